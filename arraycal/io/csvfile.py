@@ -1,0 +1,138 @@
+"""CSV tables of the file contract: comment lines, columns found by name, line-numbered errors."""
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .atomic import write_text
+
+
+@dataclass
+class Table:
+    """A CSV file read into columns. ``lines[k]`` is the file line number of data row k."""
+
+    path: Path
+    columns: dict
+    lines: np.ndarray
+    extra: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.lines)
+
+    def has(self, name):
+        return name in self.columns
+
+    def text(self, name):
+        """Column ``name`` as an array of stripped strings; a missing or empty cell is an error."""
+        col = self._get(name)
+        for k, v in enumerate(col):
+            if not v:
+                raise InputError("empty value", self.path, int(self.lines[k]), name)
+        return np.array(col, dtype=object)
+
+    def number(self, name, finite=True):
+        """Column ``name`` as floats; a non-numeric (or, with ``finite``, NaN/inf) cell is an error."""
+        col = self._get(name)
+        try:
+            values = np.array(col, dtype=float)
+        except ValueError:
+            values = None
+        if values is None or (finite and not np.all(np.isfinite(values))):
+            for k, v in enumerate(col):
+                try:
+                    x = float(v)
+                except ValueError:
+                    raise InputError(f"not a number: {v!r}", self.path, int(self.lines[k]),
+                                     name) from None
+                if finite and not math.isfinite(x):
+                    raise InputError(f"not a finite number: {v!r}", self.path,
+                                     int(self.lines[k]), name)
+        return values
+
+    def numbers(self, names):
+        """Several numeric columns stacked as an array of shape (N, len(names))."""
+        return np.stack([self.number(n) for n in names], axis=-1)
+
+    def _get(self, name):
+        if name not in self.columns:
+            raise InputError(f"missing column '{name}' (columns found: {', '.join(self.columns)})",
+                             self.path)
+        return self.columns[name]
+
+
+def read_table(path, required=()):
+    """Read a contract CSV file: ``#`` comment lines before the header, one header row, data rows.
+
+    Raises InputError naming the file (and line) if it is missing, empty, ragged or lacks one of
+    the ``required`` columns.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("file not found", path) from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"not UTF-8 text ({err.reason} at byte {err.start})", path) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", path) from None
+    rows = csv.reader(io.StringIO(text))
+    header, header_line = None, 0
+    names, cells, lines = [], [], []
+    for row in rows:
+        lineno = rows.line_num
+        if header is None:
+            if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+                continue
+            header, header_line = [h.strip() for h in row], lineno
+            dup = {h for h in header if header.count(h) > 1}
+            if dup:
+                raise InputError(f"duplicate column name(s) {sorted(dup)}", path, lineno)
+            names = header
+            continue
+        if not row or not "".join(row).strip():
+            continue
+        if len(row) != len(names):
+            raise InputError(f"{len(row)} fields, header has {len(names)}", path, lineno)
+        cells.append([c.strip() for c in row])
+        lines.append(lineno)
+    if header is None:
+        raise InputError("empty file: no header row", path)
+    if not cells:
+        raise InputError(f"no data rows after the header on line {header_line}", path)
+    columns = {n: [r[i] for r in cells] for i, n in enumerate(names)}
+    table = Table(path, columns, np.array(lines))
+    for name in required:
+        table._get(name)
+    return table
+
+
+def format_csv(columns, comments=()):
+    """CSV text from an ordered mapping name -> sequence; floats printed with 12 significant digits."""
+    names = list(columns)
+    n = len(next(iter(columns.values()))) if columns else 0
+    out = io.StringIO()
+    for c in comments:
+        out.write(f"# {c}\n")
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(names)
+    cols = [_format_column(columns[k]) for k in names]
+    for i in range(n):
+        w.writerow([c[i] for c in cols])
+    return out.getvalue()
+
+
+def write_csv(path, columns, comments=()):
+    """Write a CSV file atomically (see ``format_csv``)."""
+    write_text(path, format_csv(columns, comments))
+
+
+def _format_column(values):
+    arr = np.asarray(values)
+    if arr.dtype.kind == "f":
+        return [f"{v:.12g}" for v in arr]
+    return [str(v) for v in arr]

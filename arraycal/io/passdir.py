@@ -1,0 +1,227 @@
+"""Pass directories and layout files of the file contract (``shared/spec/formats.md``, version 1)."""
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..model import CoilGeometry
+from .atomic import write_text
+from .csvfile import read_table, write_csv
+
+PASS_FORMAT = "arraycal-pass/1"
+NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
+SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
+MONITOR_COLUMNS = ("time_s", "be_nT", "bn_nT", "bu_nT")
+POSE_COLUMNS = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
+# a geomagnetic field reading lies well inside this band (nT); outside it a unit is wrong
+_PLAUSIBLE_FIELD_NT = (1_000.0, 200_000.0)
+
+
+@dataclass
+class Nav:
+    """Coil navigation: ``time_s`` (N,), ``pose`` (N, 6) in m and rad, ``current_A`` (N,)."""
+
+    time_s: np.ndarray
+    pose: np.ndarray
+    current_A: np.ndarray
+
+
+@dataclass
+class Series:
+    """A three-axis magnetometer record: ``time_s`` (N,), ``b_nT`` (N, 3)."""
+
+    time_s: np.ndarray
+    b_nT: np.ndarray
+
+
+@dataclass
+class Pass:
+    """One survey pass: coil, timing, navigation, seabed sensors by id, optional monitor (ENU)."""
+
+    name: str
+    coil: CoilGeometry
+    nav: Nav
+    sensors: dict
+    monitor: Series | None = None
+    sensor_lag_s: float = 0.0
+    site: dict | None = None
+    path: Path | None = None
+    meta: dict = field(default_factory=dict)
+
+
+@dataclass
+class Layout:
+    """Nominal array: ids, pose (K, 6) m and rad (attitude NaN where unknown), sigmas (K, 2) m."""
+
+    ids: list
+    pose: np.ndarray
+    sigma_hz_m: np.ndarray
+    path: Path | None = None
+
+    def index(self):
+        return {sid: k for k, sid in enumerate(self.ids)}
+
+
+def read_pass(directory):
+    """Read and check a pass directory. Raises InputError naming the file and line on bad input."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputError("pass directory not found", d)
+    meta = _read_pass_toml(d / "pass.toml")
+    coil_meta = meta.get("coil", {})
+    coil = CoilGeometry(
+        side_x_m=_positive(coil_meta, "side_x_m", d / "pass.toml", 1.8),
+        side_y_m=_positive(coil_meta, "side_y_m", d / "pass.toml", 1.8),
+        turns=int(_positive(coil_meta, "turns", d / "pass.toml", 200)),
+    )
+    lag = meta.get("timing", {}).get("sensor_lag_s", 0.0)
+    if not isinstance(lag, int | float) or not np.isfinite(lag) or abs(lag) > 60:
+        raise InputError(f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}",
+                         d / "pass.toml")
+    return Pass(name=d.name, coil=coil, nav=read_nav(d / "nav.csv"),
+                sensors=read_sensors(d / "sensors.csv"),
+                monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
+                sensor_lag_s=float(lag), site=meta.get("site"), path=d, meta=meta)
+
+
+def _read_pass_toml(path):
+    try:
+        meta = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("file not found (every pass directory needs pass.toml)", path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise InputError(f"not valid TOML: {err}", path) from None
+    fmt = meta.get("format")
+    if fmt != PASS_FORMAT:
+        raise InputError(f"format = {fmt!r}; this arraycal reads format = \"{PASS_FORMAT}\"", path)
+    return meta
+
+
+def _positive(table, key, path, default):
+    value = table.get(key, default)
+    if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
+        raise InputError(f"[coil] {key} must be a positive number, got {value!r}", path)
+    return float(value)
+
+
+def _increasing(t, table, what):
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = bad[0] + 1
+        kind = "duplicate" if t[k] == t[k - 1] else "backwards"
+        raise InputError(f"{kind} time_s {t[k]!r} after {t[k - 1]!r}{what}", table.path,
+                         int(table.lines[k]), "time_s")
+
+
+def _plausible_field(b, table):
+    mag = np.median(np.linalg.norm(b, axis=1))
+    lo, hi = _PLAUSIBLE_FIELD_NT
+    if not lo <= mag <= hi:
+        raise InputError(f"median field magnitude {mag:.4g} nT is implausible for a geomagnetic "
+                         f"reading (expected {lo:.0f} to {hi:.0f} nT): wrong unit "
+                         "(microtesla or tesla given as nanotesla)?", table.path)
+
+
+def read_nav(path):
+    t = read_table(path, NAV_COLUMNS)
+    time = t.number("time_s")
+    _increasing(time, t, "")
+    pose = t.numbers(POSE_COLUMNS)
+    pose[:, 3:] = np.radians(pose[:, 3:])
+    return Nav(time, pose, t.number("current_A"))
+
+
+def read_sensors(path):
+    t = read_table(path, SENSOR_COLUMNS)
+    ids, time, b = t.text("sensor_id"), t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
+    sensors = {}
+    for sid in dict.fromkeys(ids):
+        rows = np.flatnonzero(ids == sid)
+        sub = type(t)(t.path, {}, t.lines[rows])
+        _increasing(time[rows], sub, f" for sensor '{sid}'")
+        _plausible_field(b[rows], sub)
+        sensors[str(sid)] = Series(time[rows], b[rows])
+    return sensors
+
+
+def read_monitor(path):
+    t = read_table(path, MONITOR_COLUMNS)
+    time = t.number("time_s")
+    _increasing(time, t, "")
+    b = t.numbers(("be_nT", "bn_nT", "bu_nT"))
+    _plausible_field(b, t)
+    return Series(time, b)
+
+
+def write_pass(p, directory):
+    """Write pass ``p`` as a contract directory (created; files written atomically)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    lines = [f'format = "{PASS_FORMAT}"', "", "[coil]", f"side_x_m = {p.coil.side_x_m!r}",
+             f"side_y_m = {p.coil.side_y_m!r}", f"turns = {int(p.coil.turns)}", "", "[timing]",
+             f"sensor_lag_s = {float(p.sensor_lag_s)!r}"]
+    if p.site:
+        lines += ["", "[site]"] + [f"{k} = {float(v)!r}" for k, v in p.site.items()]
+    write_text(d / "pass.toml", "\n".join(lines) + "\n")
+    nav = {"time_s": p.nav.time_s}
+    deg = np.degrees(p.nav.pose[:, 3:])
+    nav.update({c: p.nav.pose[:, i] for i, c in enumerate(POSE_COLUMNS[:3])})
+    nav.update({c: deg[:, i] for i, c in enumerate(POSE_COLUMNS[3:])})
+    nav["current_A"] = p.nav.current_A
+    write_csv(d / "nav.csv", nav)
+    ids = list(p.sensors)
+    sid = np.concatenate([[s] * len(p.sensors[s].time_s) for s in ids])
+    write_csv(d / "sensors.csv", {
+        "time_s": np.concatenate([p.sensors[s].time_s for s in ids]),
+        "sensor_id": sid,
+        **{c: np.concatenate([p.sensors[s].b_nT[:, i] for s in ids])
+           for i, c in enumerate(("bx_nT", "by_nT", "bz_nT"))},
+    })
+    if p.monitor is not None:
+        write_csv(d / "monitor.csv", {"time_s": p.monitor.time_s,
+                                      **{c: p.monitor.b_nT[:, i]
+                                         for i, c in enumerate(MONITOR_COLUMNS[1:])}})
+
+
+def read_layout(path):
+    """Read layout.csv. Attitude columns are optional (NaN when absent), sigmas default to NaN."""
+    t = read_table(path, ("sensor_id", "x_m", "y_m", "z_m"))
+    ids = [str(s) for s in t.text("sensor_id")]
+    seen = {}
+    for k, sid in enumerate(ids):
+        if sid in seen:
+            raise InputError(f"duplicate sensor_id '{sid}' (first on line {seen[sid]})", t.path,
+                             int(t.lines[k]), "sensor_id")
+        seen[sid] = int(t.lines[k])
+    n = len(ids)
+    pose = np.full((n, 6), np.nan)
+    pose[:, :3] = t.numbers(("x_m", "y_m", "z_m"))
+    above = np.flatnonzero(pose[:, 2] >= 0)
+    if above.size:
+        k = above[0]
+        raise InputError(f"sensor '{ids[k]}' has z_m = {pose[k, 2]:g}: at or above the sea surface "
+                         "(z is up, negative below the surface)", t.path, int(t.lines[k]), "z_m")
+    for i, c in enumerate(POSE_COLUMNS[3:]):
+        if t.has(c):
+            pose[:, 3 + i] = np.radians(t.number(c))
+    sig = np.full((n, 2), np.nan)
+    for i, c in enumerate(("sigma_h_m", "sigma_z_m")):
+        if t.has(c):
+            sig[:, i] = t.number(c)
+            bad = np.flatnonzero(~(sig[:, i] > 0))
+            if bad.size:
+                raise InputError(f"{c} must be positive", t.path, int(t.lines[bad[0]]), c)
+    return Layout(ids, pose, sig, t.path)
+
+
+def write_layout(layout, path, comments=()):
+    cols = {"sensor_id": np.array(layout.ids, dtype=object)}
+    cols.update({c: layout.pose[:, i] for i, c in enumerate(POSE_COLUMNS[:3])})
+    if np.all(np.isfinite(layout.pose[:, 3:])):
+        cols.update({c: np.degrees(layout.pose[:, 3 + i]) for i, c in enumerate(POSE_COLUMNS[3:])})
+    if np.all(np.isfinite(layout.sigma_hz_m)):
+        cols["sigma_h_m"], cols["sigma_z_m"] = layout.sigma_hz_m[:, 0], layout.sigma_hz_m[:, 1]
+    write_csv(path, cols, comments)

@@ -1,0 +1,131 @@
+"""From pass data to the observations the estimator fits (paper section 3.5).
+
+For each (sensor, pass): correct the sensor lag, interpolate navigation to the sensor sample times
+(heading and roll unwrapped), classify samples as coil on / off from ``current_A`` (leaving out
+samples whose averaging window meets a switching edge), subtract the mean coil-off reading, and
+form the monitor fluctuation relative to the same coil-off times.
+"""
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .model import CoilGeometry
+
+MIN_BACKGROUND_SAMPLES = 5
+
+
+@dataclass
+class Observations:
+    """Coil-on samples of one sensor in one pass, ready to fit.
+
+    ``time_s`` (n,) lag-corrected; ``coil_pose`` (n, 6) m/rad interpolated navigation;
+    ``ampere_turns`` (n,); ``b_nT`` (n, 3) reading minus mean coil-off reading (sensor axes);
+    ``dmon_nT`` (n, 3) monitor fluctuation relative to the coil-off mean (ENU; zeros without a
+    monitor); ``off_std_nT`` (3,) spread of the coil-off readings after removing the monitor
+    fluctuation's magnitude (a noise scale).
+    """
+
+    sensor_id: str
+    pass_name: str
+    coil: CoilGeometry
+    time_s: np.ndarray
+    coil_pose: np.ndarray
+    ampere_turns: np.ndarray
+    b_nT: np.ndarray
+    dmon_nT: np.ndarray
+    background_nT: np.ndarray
+    n_off: int
+    has_monitor: bool
+
+    def __len__(self):
+        return self.time_s.size
+
+
+def prepare(passes, sensor_ids=None):
+    """Observations for every sensor of every pass (or only ``sensor_ids``), as a list.
+
+    A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
+    when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
+    or when streams do not overlap in time.
+    """
+    out = []
+    for p in passes:
+        for sid, series in p.sensors.items():
+            if sensor_ids is not None and sid not in sensor_ids:
+                continue
+            obs = _prepare_one(p, sid, series)
+            if obs is not None:
+                out.append(obs)
+    return out
+
+
+def interpolate_nav(nav, times):
+    """Navigation pose (n, 6) linearly interpolated at ``times``; angles unwrapped first."""
+    pose = nav.pose.copy()
+    pose[:, 3:] = np.unwrap(pose[:, 3:], axis=0)
+    return np.column_stack([np.interp(times, nav.time_s, pose[:, i]) for i in range(6)])
+
+
+def classify_coil(nav, times, interval):
+    """Per sample: +1 coil on, 0 coil off, -1 left out (a switch within its averaging window).
+
+    ``interval`` is the sensor's sample interval: each sample is taken to represent the window
+    [t - interval/2, t + interval/2]; the navigation epochs that bracket the window decide.
+    """
+    eps = 1e-6 * interval
+    lo = np.searchsorted(nav.time_s, times - interval / 2 + eps, "right") - 1
+    hi = np.searchsorted(nav.time_s, times + interval / 2 - eps, "left")
+    lo = np.clip(lo, 0, nav.time_s.size - 1)
+    hi = np.clip(hi, 0, nav.time_s.size - 1)
+    cur = nav.current_A
+    is_on = (cur != 0).astype(int)
+    c_on = np.concatenate([[0], np.cumsum(is_on)])
+    n_on = c_on[hi + 1] - c_on[lo]
+    width = hi - lo + 1
+    # a coil-on window must also keep one current (polarity or level changes are switches)
+    same = np.abs(cur[hi] - cur[lo]) <= 1e-3 * np.maximum(np.abs(cur[lo]), 1e-12)
+    state = np.full(times.size, -1)
+    state[n_on == 0] = 0
+    state[(n_on == width) & same] = 1
+    outside = (times < nav.time_s[0]) | (times > nav.time_s[-1])
+    state[outside] = -1
+    return state
+
+
+def _prepare_one(p, sid, series):
+    t = series.time_s - p.sensor_lag_s
+    interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    state = classify_coil(p.nav, t, interval)
+    on, off = state == 1, state == 0
+    if not on.any():
+        return None
+    where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
+    if off.sum() < MIN_BACKGROUND_SAMPLES:
+        raise InputError(f"sensor '{sid}' has {int(off.sum())} coil-off samples in this pass; "
+                         f"its background needs at least {MIN_BACKGROUND_SAMPLES}", where)
+    if p.monitor is not None:
+        mt = p.monitor.time_s
+        cover = (t >= mt[0]) & (t <= mt[-1])
+        if not cover[on].any():
+            raise InputError(f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
+                             f"samples {t[on][0]:.3f}-{t[on][-1]:.3f} s: they do not overlap",
+                             p.path / "monitor.csv" if p.path else None)
+        dropped = int((on & ~cover).sum())
+        if dropped:
+            warnings.warn(f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
+                          "monitor record were left out", stacklevel=2)
+        on &= cover
+        off &= cover
+        mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
+        dmon = mon - mon[off].mean(axis=0)
+    else:
+        dmon = np.zeros((t.size, 3))
+    background = series.b_nT[off].mean(axis=0)
+    pose = interpolate_nav(p.nav, t[on])
+    current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
+    return Observations(sid, p.name, p.coil, t[on], pose, p.coil.turns * current,
+                        series.b_nT[on] - background, dmon[on], background, int(off.sum()),
+                        p.monitor is not None)

@@ -1,0 +1,269 @@
+"""Scenario files (TOML, ``format = "arraycal-scenario/1"``): what ``simulate`` and ``reproduce`` run.
+
+A scenario describes the coil, the geomagnetic field and monitor, the equipment grades and the
+named configurations that combine them, the sensors (truth), the nominal layout the crew believes,
+and the passes as legs: coil-off periods and straight coil-on lines with their motion
+disturbances. ``scenarios/paper.toml`` documents every key.
+"""
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .model import CoilGeometry
+
+SCENARIO_FORMAT = "arraycal-scenario/1"
+
+
+@dataclass(frozen=True)
+class NavGrade:
+    position_noise_m: float = 0.05
+    heading_bias_deg: float = 0.1
+    attitude_bias_deg: float = 0.02
+    heading_noise_deg: float = 0.1
+    attitude_noise_deg: float = 0.1
+
+
+@dataclass(frozen=True)
+class MagGrade:
+    noise_nT: float = 0.1
+    orthogonality_deg: float = 0.1
+    linearity_rel: float = 1e-4
+    scale_rel: float = 1e-3
+
+
+@dataclass(frozen=True)
+class Leg:
+    """A coil-off period (``start_m`` is None) or a straight coil-on line, with its disturbances."""
+
+    duration_s: float
+    coil_on: bool
+    start_m: tuple | None = None
+    end_m: tuple | None = None
+    heading_deg: float | None = None  # mean heading; None: the line's bearing
+    speed_jitter_mps: float = 0.0
+    speed_jitter_interval_s: float = 0.2
+    offset_sines: tuple = ()  # (axis, amplitude m, period s)
+    heading_sines: tuple = ()  # (amplitude deg, period s)
+    pitch_sines: tuple = ()
+    roll_sines: tuple = ()
+
+    @property
+    def bearing_deg(self):
+        d = np.subtract(self.end_m, self.start_m)
+        return float(np.degrees(np.arctan2(d[0], d[1])) % 360.0)
+
+
+@dataclass(frozen=True)
+class PassPlan:
+    name: str
+    start_time_s: float
+    legs: tuple
+
+
+@dataclass(frozen=True)
+class Config:
+    """One equipment configuration: grades and rates, and the paper's result where it has one."""
+
+    name: str
+    nav: NavGrade
+    mag: MagGrade
+    nav_hz: float
+    sensor_hz: float
+    monitor_hz: float
+    paper_result: tuple | None = None
+
+
+@dataclass
+class Scenario:
+    name: str
+    coil: CoilGeometry
+    current_A: float
+    moment_error_rel: float
+    stable_enu_nT: np.ndarray
+    random_nT: float
+    drift_start_nT: tuple
+    drift_end_nT: tuple
+    monitor: bool
+    monitor_noise_nT: float
+    monitor_noise_distribution: str
+    sensor_averaging: bool
+    averaging_substeps: int
+    noise_distribution: str
+    bias_distribution: str
+    sensor_error_distribution: str
+    full_scale_nT: float
+    configs: dict
+    default_config: str
+    sensor_ids: list
+    sensor_pose: np.ndarray  # (K, 6) m, rad
+    layout: dict
+    passes: list
+    solver: dict = field(default_factory=dict)
+    path: Path | None = None
+    text: str = ""
+
+    def config(self, name=None):
+        """The named configuration (``"H-H(5)"`` or ``"H-H5"``); the default one if ``name`` is None."""
+        name = self.default_config if name is None else name
+        norm = {_norm(k): k for k in self.configs}
+        if _norm(name) not in norm:
+            raise InputError(f"no configuration {name!r}; this scenario has "
+                             f"{', '.join(self.configs)}", self.path)
+        return self.configs[norm[_norm(name)]]
+
+
+def _norm(name):
+    return name.replace("(", "").replace(")", "").replace(" ", "").upper()
+
+
+def load_scenario(path):
+    """Read and check a scenario TOML file. Raises InputError naming the file and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except FileNotFoundError:
+        raise InputError("scenario file not found", path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise InputError(f"not valid TOML: {err}", path) from None
+    return scenario_from_dict(data, path, text)
+
+
+def scenario_from_dict(data, path=None, text=""):
+    r = _Reader(data, path)
+    if data.get("format") != SCENARIO_FORMAT:
+        raise InputError(f"format = {data.get('format')!r}; expected \"{SCENARIO_FORMAT}\"", path)
+    coil = CoilGeometry(r.num("coil.side_x_m", 1.8, pos=True), r.num("coil.side_y_m", 1.8, pos=True),
+                        int(r.num("coil.turns", 200, pos=True)))
+    grades_nav = {k: NavGrade(**r.fields(f"grades.nav.{k}", NavGrade)) for k in
+                  r.get("grades.nav", {"high": {}})}
+    grades_mag = {k: MagGrade(**r.fields(f"grades.mag.{k}", MagGrade)) for k in
+                  r.get("grades.mag", {"high": {}})}
+    configs = {}
+    for name, c in r.get("configs", {"default": {"nav": "high", "mag": "high"}}).items():
+        key = f"configs.{name}"
+        nav, mag = c.get("nav", "high"), c.get("mag", "high")
+        if nav not in grades_nav or mag not in grades_mag:
+            raise InputError(f"[{key}] names grade nav={nav!r} mag={mag!r}, not in [grades]", path)
+        rate = r.num(f"{key}.rate_hz", r.num("sampling.rate_hz", 5.0, pos=True), pos=True)
+        res = c.get("paper_result")
+        configs[name] = Config(name, grades_nav[nav], grades_mag[mag],
+                               nav_hz=r.num(f"{key}.nav_hz", rate, pos=True),
+                               sensor_hz=r.num(f"{key}.sensor_hz", rate, pos=True),
+                               monitor_hz=r.num(f"{key}.monitor_hz", rate, pos=True),
+                               paper_result=tuple(res) if res else None)
+    sensors = r.get("sensors", None)
+    if not sensors:
+        raise InputError("no [[sensors]] in the scenario", path)
+    ids, pose = [], []
+    for k, s in enumerate(sensors):
+        sid = str(s.get("id", f"S{k + 1}"))
+        if sid in ids:
+            raise InputError(f"[[sensors]] #{k + 1}: duplicate id {sid!r}", path)
+        ids.append(sid)
+        p = [r.num(f"sensors.{k}.{c}", 0.0 if c not in "x_m y_m z_m" else None)
+             for c in ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")]
+        if p[2] >= 0:
+            raise InputError(f"[[sensors]] {sid}: z_m = {p[2]} is not below the surface", path)
+        pose.append(p[:3] + list(np.radians(p[3:])))
+    passes = []
+    for k, p in enumerate(r.get("passes", None) or []):
+        legs = tuple(_leg(r, f"passes.{k}.legs.{j}") for j in range(len(p.get("legs", []))))
+        if not any(leg.coil_on for leg in legs):
+            raise InputError(f"pass {k + 1} has no coil-on leg", path)
+        passes.append(PassPlan(str(p.get("name", f"pass{k + 1}")),
+                               r.num(f"passes.{k}.start_time_s", 0.0), legs))
+    if not passes:
+        raise InputError("no [[passes]] in the scenario", path)
+    default = data.get("default_config", next(iter(configs)))
+    scen = Scenario(
+        name=str(data.get("name", path.stem if path else "scenario")), coil=coil,
+        current_A=r.num("coil.current_A", 25.0, pos=True),
+        moment_error_rel=r.num("coil.moment_error_rel", 0.0),
+        stable_enu_nT=np.array(r.get("geomagnetic.stable_enu_nT", [-3000.0, 33800.0, -36800.0]),
+                               float),
+        random_nT=r.num("geomagnetic.random_nT", 0.0),
+        drift_start_nT=tuple(r.get("geomagnetic.drift_start_nT", [0.0, 0.0])),
+        drift_end_nT=tuple(r.get("geomagnetic.drift_end_nT", [0.0, 0.0])),
+        monitor=bool(r.get("monitor.present", True)),
+        monitor_noise_nT=r.num("monitor.noise_nT", 0.1),
+        monitor_noise_distribution=r.choice("monitor.noise_distribution", "uniform"),
+        sensor_averaging=bool(r.get("sampling.sensor_averaging", True)),
+        averaging_substeps=int(r.num("sampling.averaging_substeps", 8, pos=True)),
+        noise_distribution=r.choice("error_model.noise_distribution", "gaussian"),
+        bias_distribution=r.choice("error_model.bias_distribution", "sign"),
+        sensor_error_distribution=r.choice("error_model.sensor_error_distribution", "uniform"),
+        full_scale_nT=r.num("error_model.full_scale_nT", 100_000.0, pos=True),
+        configs=configs, default_config=default, sensor_ids=ids, sensor_pose=np.array(pose),
+        layout=dict(r.get("layout", {})), passes=passes, solver=dict(r.get("solver", {})),
+        path=path, text=text)
+    scen.config(default)
+    return scen
+
+
+def _leg(r, key):
+    on = r.choice(f"{key}.coil", "off", ("on", "off")) == "on"
+    dur = r.num(f"{key}.duration_s", None, pos=True)
+    if not on:
+        return Leg(dur, False)
+
+    def sines(name, width):
+        value = r.get(f"{key}.{name}", [])
+        if any(len(s) != width for s in value):
+            raise InputError(f"[{key}] {name}: each entry needs {width} numbers", r.path)
+        return tuple(tuple(float(x) for x in s) for s in value)
+
+    start, end = r.get(f"{key}.start_m", None), r.get(f"{key}.end_m", None)
+    if start is None or end is None or len(start) != 3 or len(end) != 3:
+        raise InputError(f"[{key}] a coil-on leg needs start_m and end_m = [x, y, z]", r.path)
+    return Leg(dur, True, tuple(map(float, start)), tuple(map(float, end)),
+               r.get(f"{key}.heading_deg", None),
+               r.num(f"{key}.speed_jitter_mps", 0.0), r.num(f"{key}.speed_jitter_interval_s", 0.2,
+                                                          pos=True),
+               sines("offset_sines", 3), sines("heading_sines", 2), sines("pitch_sines", 2),
+               sines("roll_sines", 2))
+
+
+class _Reader:
+    """Dotted-key access to a TOML dict with errors that name the file and the key."""
+
+    def __init__(self, data, path):
+        self.data, self.path = data, path
+
+    def get(self, key, default):
+        node = self.data
+        for part in key.split("."):
+            if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                node = node[int(part)]
+            elif isinstance(node, dict) and part in node:
+                node = node[part]
+            else:
+                if default is None:
+                    raise InputError(f"missing key '{key}'", self.path)
+                return default
+        return node
+
+    def num(self, key, default, pos=False):
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+            raise InputError(f"'{key}' must be a number, got {value!r}", self.path)
+        if pos and not value > 0:
+            raise InputError(f"'{key}' must be positive, got {value!r}", self.path)
+        return float(value)
+
+    def choice(self, key, default, allowed=("gaussian", "uniform", "sign")):
+        value = self.get(key, default)
+        if value not in allowed:
+            raise InputError(f"'{key}' must be one of {allowed}, got {value!r}", self.path)
+        return value
+
+    def fields(self, key, cls):
+        table = self.get(key, {})
+        unknown = set(table) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise InputError(f"[{key}] unknown key(s) {sorted(unknown)}", self.path)
+        return {k: self.num(f"{key}.{k}", None) for k in table}

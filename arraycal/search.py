@@ -1,0 +1,69 @@
+"""Starting poses without a prior: grid search over position, closed-form attitude (Wahba).
+
+For a candidate sensor position p the model predicts, in geographic axes, v_i = B_coil,g(p, i) +
+dB_mon(i); the reading is w_i = C_g^s v_i + noise. The rotation that fits best is the solution of
+Wahba's problem, from the SVD of sum_i w_i v_i^T, and its cost is closed form, so a search over
+positions alone finds the basin of the global minimum for any attitude.
+"""
+
+import numpy as np
+
+from .frames import matrix2angles
+from .model import as_components, coil_field_world
+
+
+def wahba(w, v):
+    """Rotations R (M, 3, 3) minimising sum_i |w_i - R v_i|^2 and the minimum costs (M,).
+
+    ``w`` (n, 3) readings; ``v`` (M, n, 3) model vectors for M candidates.
+    """
+    b = np.einsum("ni,mnj->mij", w, v)
+    u, s, vt = np.linalg.svd(b)
+    d = np.sign(np.linalg.det(u) * np.linalg.det(vt))
+    r = u @ (np.eye(3)[None] * np.stack([np.ones_like(d), np.ones_like(d), d], -1)[:, None, :]) @ vt
+    cost = (w * w).sum() + (v * v).sum(axis=(1, 2)) - 2 * (s[:, 0] + s[:, 1] + d * s[:, 2])
+    return r, cost
+
+
+def search_start(observations, step_m=5.0, max_samples=200, depths_m=None):
+    """Best starting pose (6,) m/rad of one sensor from its observations (any passes).
+
+    Searches a horizontal grid over the coil-on tracks (plus a margin) at depths ``depths_m``
+    below the mean coil height, then a finer grid around the best point.
+    """
+    coil_pose = np.concatenate([o.coil_pose for o in observations])
+    at = np.concatenate([o.ampere_turns for o in observations])
+    w = np.concatenate([o.b_nT for o in observations])
+    dmon = np.concatenate([o.dmon_nT for o in observations])
+    coil = observations[0].coil
+    stride = max(1, len(at) // max_samples)
+    coil_pose, at, w, dmon = coil_pose[::stride], at[::stride], w[::stride], dmon[::stride]
+    if depths_m is None:
+        depths_m = np.geomspace(3.0, 150.0, 16)
+    z0 = float(np.mean(coil_pose[:, 2]))
+    lo, hi = coil_pose[:, :2].min(axis=0) - 2 * step_m, coil_pose[:, :2].max(axis=0) + 2 * step_m
+    gx = np.arange(lo[0], hi[0] + step_m, step_m)
+    gy = np.arange(lo[1], hi[1] + step_m, step_m)
+    cand = np.array(np.meshgrid(gx, gy, z0 - np.asarray(depths_m), indexing="ij")).reshape(3, -1).T
+    best = _best(cand, coil_pose, at, w, dmon, coil)
+    for fine in (step_m / 4, step_m / 16):
+        off = np.arange(-3, 4) * fine
+        local = best[0] + np.array(np.meshgrid(off, off, off * 2, indexing="ij")).reshape(3, -1).T
+        local = local[local[:, 2] < z0 - 1.0]
+        best = _best(np.vstack([local, best[0][None]]), coil_pose, at, w, dmon, coil)
+    pos, rot = best
+    return np.concatenate([pos, matrix2angles(rot)])
+
+
+def _best(cand, coil_pose, at, w, dmon, coil, chunk=2000):
+    best_cost, best = np.inf, None
+    cp = as_components(coil_pose)
+    for k in range(0, len(cand), chunk):
+        c = cand[k:k + chunk]
+        bg = coil_field_world([c[:, i:i + 1] for i in range(3)], cp, coil, at)
+        v = np.stack(np.broadcast_arrays(*bg), axis=-1) + dmon[None]
+        r, cost = wahba(w, v)
+        j = int(np.argmin(cost))
+        if cost[j] < best_cost:
+            best_cost, best = cost[j], (c[j].copy(), r[j])
+    return best

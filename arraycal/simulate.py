@@ -1,0 +1,206 @@
+"""The full-system simulator (paper section 3): true motion, coil field, every error, pass data.
+
+``simulate(scenario, config, seed)`` returns the passes as they would come off the boat (the file
+contract's content, in memory) and the truth. The coil field comes from ``arraycal.model``, the
+same forward model the solver fits.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .io.passdir import Layout, Nav, Pass, Series
+from .model import as_components, coil_field_sensor, distort, world2sensor
+
+
+@dataclass
+class Truth:
+    """What the simulator drew: sensor poses (K, 6) m/rad, per-sensor errors, navigation biases."""
+
+    ids: list
+    pose: np.ndarray
+    sensor_errors: dict  # id -> {"scale", "nonorth", "linearity"} arrays (3,)
+    nav_bias_rad: dict  # pass name -> (heading, pitch, roll) bias, rad
+    moment_scale: float
+
+
+def simulate(scenario, config=None, seed=0):
+    """Simulate every pass of ``scenario`` in configuration ``config`` (name or Config).
+
+    Returns ``(passes, truth, layout)``: a list of ``Pass``, the ``Truth`` and the nominal
+    ``Layout`` (truth plus the scenario's layout errors). Deterministic for a given seed.
+    """
+    cfg = scenario.config(config) if not hasattr(config, "nav") else config
+    rng = np.random.default_rng(seed)
+    s = scenario
+    errors = {sid: _draw_sensor_errors(rng, cfg.mag, s) for sid in s.sensor_ids}
+    moment_scale = 1.0 + s.moment_error_rel * rng.standard_normal()
+    passes, biases = [], {}
+    for plan in s.passes:
+        bias = np.radians([cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg,
+                           cfg.nav.attitude_bias_deg]) * _unit_draw(rng, s.bias_distribution, 3)
+        biases[plan.name] = bias
+        passes.append(_simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale))
+    truth = Truth(list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale)
+    return passes, truth, _nominal_layout(rng, s)
+
+
+def _unit_draw(rng, kind, n):
+    """n draws of unit scale: 'gaussian' N(0, 1), 'uniform' in [-1, 1], 'sign' +-1."""
+    if kind == "gaussian":
+        return rng.standard_normal(n)
+    if kind == "uniform":
+        return rng.uniform(-1.0, 1.0, n)
+    return rng.choice([-1.0, 1.0], n)
+
+
+def _draw_sensor_errors(rng, mag, s):
+    d = s.sensor_error_distribution
+    return {"scale": mag.scale_rel * _unit_draw(rng, d, 3),
+            "nonorth": np.radians(mag.orthogonality_deg) * _unit_draw(rng, d, 3),
+            "linearity": mag.linearity_rel * _unit_draw(rng, d, 3)}
+
+
+def _timeline(plan):
+    t, out = plan.start_time_s, []
+    for leg in plan.legs:
+        out.append((t, t + leg.duration_s, leg))
+        t += leg.duration_s
+    return out
+
+
+def true_coil_track(plan, times, rng_jitter):
+    """True coil pose (N, 6) m/rad and coil-on flag (N,) at ``times`` for a pass plan.
+
+    ``rng_jitter`` maps a leg index to its speed-jitter draws (per jitter interval).
+    """
+    times = np.asarray(times, float)
+    pose = np.zeros((times.size, 6))
+    on = np.zeros(times.size, bool)
+    legs = _timeline(plan)
+    line_legs = [k for k, (_, _, leg) in enumerate(legs) if leg.coil_on]
+    for k, (t0, t1, leg) in enumerate(legs):
+        last = k == len(legs) - 1
+        sel = (times >= t0) & ((times < t1) | (last & (times <= t1)))
+        if leg.coil_on:
+            sel |= (times >= t0) & (times <= t1)  # a line includes both its end epochs
+            u = times[sel] - t0
+            pose[sel] = _line_pose(leg, u, rng_jitter[k])
+            on[sel] = True
+        else:
+            # coil off: transit in a straight line from the previous line's end to the next start
+            prev = [j for j in line_legs if j < k]
+            nxt = [j for j in line_legs if j > k]
+            a = _line_pose(legs[prev[-1]][2], np.array([legs[prev[-1]][2].duration_s]),
+                           rng_jitter[prev[-1]])[0] if prev else None
+            b = _line_pose(legs[nxt[0]][2], np.zeros(1), rng_jitter[nxt[0]])[0] if nxt else None
+            a = b if a is None else a
+            b = a if b is None else b
+            f = ((times[sel] - t0) / (t1 - t0))[:, None]
+            p = a + f * (b - a)
+            p[:, 3] = b[3]
+            p[:, 4:] = 0.0
+            pose[sel] = np.where(on[sel, None], pose[sel], p)
+    return pose, on
+
+
+def _line_pose(leg, u, jitter):
+    start, end = np.asarray(leg.start_m), np.asarray(leg.end_m)
+    length = np.linalg.norm(end - start)
+    direction = (end - start) / length
+    dt = leg.speed_jitter_interval_s
+    # progress: nominal speed plus a piecewise-constant speed jitter, integrated
+    k = np.clip(np.floor(u / dt).astype(int), 0, len(jitter) - 1)
+    cum = np.concatenate([[0.0], np.cumsum(jitter) * dt])
+    s = length / leg.duration_s * u + cum[k] + jitter[k] * (u - k * dt)
+    pos = start + s[:, None] * direction
+    for axis, amp, period in leg.offset_sines:
+        pos[:, int(axis)] += amp * np.sin(2 * np.pi * u / period)
+    heading = leg.bearing_deg if leg.heading_deg is None else leg.heading_deg
+    att = [heading + _sines(leg.heading_sines, u), _sines(leg.pitch_sines, u),
+           _sines(leg.roll_sines, u)]
+    return np.column_stack([pos, np.radians(np.column_stack(att))])
+
+
+def _sines(sines, u):
+    return sum((a * np.sin(2 * np.pi * u / p) for a, p in sines), np.zeros_like(u))
+
+
+def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
+    legs = _timeline(plan)
+    t_start, t_end = legs[0][0], legs[-1][1]
+    jitter = {k: leg.speed_jitter_mps * rng.uniform(-1, 1, int(np.ceil(
+        leg.duration_s / leg.speed_jitter_interval_s)) + 1) if leg.coil_on else None
+        for k, (_, _, leg) in enumerate(legs)}
+
+    def grid(rate):
+        return t_start + np.arange(int(round((t_end - t_start) * rate)) + 1) / rate
+
+    # navigation as recorded: truth plus noise and constant biases (paper Table 1)
+    t_nav = grid(cfg.nav_hz)
+    pose, on = true_coil_track(plan, t_nav, jitter)
+    nd = s.noise_distribution
+    n = t_nav.size
+    noise = np.column_stack(
+        [cfg.nav.position_noise_m * _unit_draw(rng, nd, n) for _ in range(3)]
+        + [np.radians(cfg.nav.heading_noise_deg) * _unit_draw(rng, nd, n)]
+        + [np.radians(cfg.nav.attitude_noise_deg) * _unit_draw(rng, nd, n) for _ in range(2)])
+    nav_pose = pose + noise
+    nav_pose[:, 3:] += bias
+    nav = Nav(t_nav, nav_pose, np.where(on, s.current_A, 0.0))
+
+    # geomagnetic fluctuation: drift plus a random value held over each sensor sample interval
+    dt_s = 1.0 / cfg.sensor_hz
+    n_int = int(round((t_end - t_start) / dt_s)) + 2
+    hold = s.random_nT * rng.uniform(-1, 1, (n_int, 3))
+    d0, d1 = rng.uniform(*s.drift_start_nT, 3), rng.uniform(*s.drift_end_nT, 3)
+
+    def fluctuation(t):
+        k = np.clip(np.ceil((t - t_start) / dt_s - 1e-9).astype(int), 0, n_int - 1)
+        f = np.clip((t - t_start) / (t_end - t_start), 0, 1)[:, None]
+        return d0 + f * (d1 - d0) + hold[k]
+
+    # seabed sensors: each stamp is the mean over the preceding interval (lag dt/2) or a snapshot
+    t_stamp = grid(cfg.sensor_hz)
+    m = s.averaging_substeps if s.sensor_averaging else 1
+    offsets = -dt_s + (np.arange(m) + 0.5) * dt_s / m if s.sensor_averaging else np.zeros(1)
+    t_sub = (t_stamp[:, None] + offsets[None, :]).ravel()
+    coil_pose, coil_on = true_coil_track(plan, t_sub, jitter)
+    ampere_turns = np.where(coil_on, s.coil.turns * s.current_A * moment_scale, 0.0)
+    geo = as_components(s.stable_enu_nT + fluctuation(t_sub))
+    sensors = {}
+    for sid, p in zip(s.sensor_ids, s.sensor_pose):
+        e = errors[sid]
+        coil_b = coil_field_sensor(list(p), as_components(coil_pose), s.coil, ampere_turns)
+        earth_b = world2sensor(list(p), geo)
+        total = [coil_b[i] + earth_b[i] for i in range(3)]
+        reading = np.column_stack(distort(total, e["scale"], e["nonorth"], e["linearity"],
+                                          s.full_scale_nT))
+        reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
+        reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)
+        sensors[sid] = Series(t_stamp.copy(), reading)
+
+    monitor = None
+    if s.monitor:
+        # the monitor stamps the true (centre) time of its samples
+        t_mon = grid(cfg.monitor_hz) - (dt_s / 2 if s.sensor_averaging else 0.0)
+        t_mon = t_mon[t_mon >= t_start]
+        b = s.stable_enu_nT + fluctuation(t_mon)
+        b += s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution,
+                                             b.size).reshape(b.shape)
+        monitor = Series(t_mon, b)
+    lag = dt_s / 2 if s.sensor_averaging else 0.0
+    return Pass(plan.name, s.coil, nav, sensors, monitor, sensor_lag_s=lag)
+
+
+def _nominal_layout(rng, s):
+    lay = s.layout
+    k = len(s.sensor_ids)
+    pose = s.sensor_pose.copy()
+    pose[:, :2] += lay.get("error_h_m", 0.0) * rng.standard_normal((k, 2))
+    pose[:, 2] += lay.get("error_z_m", 0.0) * rng.standard_normal(k)
+    if not lay.get("attitude_known", False):
+        pose[:, 3:] = np.nan
+    sig = np.column_stack([np.full(k, lay.get("sigma_h_m", np.nan)),
+                           np.full(k, lay.get("sigma_z_m", np.nan))])
+    return Layout(list(s.sensor_ids), pose, sig)
