@@ -52,12 +52,16 @@ def coil_field(points_m, side_x=1.8, side_y=1.8, ampere_turns=5000.0):
     p = np.atleast_2d(np.asarray(points_m, float))
     if p.shape[-1] != 3:
         raise ValueError(f"points_m must have shape (N, 3), got {p.shape}")
-    return np.stack(coil_field_components(p[:, 0], p[:, 1], p[:, 2], side_x, side_y,
-                                          np.asarray(ampere_turns, float)), axis=-1)
+    return np.stack(
+        coil_field_components(
+            p[:, 0], p[:, 1], p[:, 2], side_x, side_y, np.asarray(ampere_turns, float)
+        ),
+        axis=-1,
+    )
 
 
 def dipole_field(points_m, moment_Am2):
-    """Field in nT, shape (N, 3), of a point dipole at the origin with moment vector (3,) in A m^2."""
+    """Field in nT, shape (N, 3), of a point dipole at the origin, moment (3,) in A m^2."""
     p = np.atleast_2d(np.asarray(points_m, float))
     mvec = np.asarray(moment_Am2, float)
     r = np.linalg.norm(p, axis=-1, keepdims=True)

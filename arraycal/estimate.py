@@ -102,8 +102,13 @@ def _block_residual(pose, obs_list):
     parts = []
     for o in obs_list:
         f = _residual_function(o.coil).map(len(o), "serial")
-        r = f(pose, ca.DM(o.coil_pose.T), ca.DM(o.ampere_turns[None, :]), ca.DM(o.dmon_nT.T),
-              ca.DM(o.b_nT.T))
+        r = f(
+            pose,
+            ca.DM(o.coil_pose.T),
+            ca.DM(o.ampere_turns[None, :]),
+            ca.DM(o.dmon_nT.T),
+            ca.DM(o.b_nT.T),
+        )
         parts.append(ca.vec(r))
     return ca.vertcat(*parts)
 
@@ -136,7 +141,7 @@ def solve(observations, settings=SolveSettings(), layout=None):
     scale = np.tile(_POSE_SCALE, len(ids))
     objective, hessian = 0, []
     for k, sid in enumerate(ids):
-        pose = x[6 * k:6 * k + 6] * _POSE_SCALE
+        pose = x[6 * k : 6 * k + 6] * _POSE_SCALE
         r = _block_residual(pose, blocks[sid])
         jac = ca.mtimes(_block_function(blocks[sid])(pose)[1], ca.DM(np.diag(_POSE_SCALE)))
         objective += 0.5 * ca.sumsqr(r)
@@ -144,13 +149,23 @@ def solve(observations, settings=SolveSettings(), layout=None):
     # Gauss-Newton Hessian J^T J (block diagonal): positive semi-definite, cheap, exact at zero
     # residual; the exact Hessian of the mapped residuals costs ten times more per iteration
     lam_f, p_sym, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("p", 0), ca.MX.sym("lam_g", 0)
-    hess_lag = ca.Function("nlp_hess_l", [x, p_sym, lam_f, lam_g],
-                           [lam_f * ca.triu(ca.diagcat(*hessian))],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    hess_lag = ca.Function(
+        "nlp_hess_l",
+        [x, p_sym, lam_f, lam_g],
+        [lam_f * ca.triu(ca.diagcat(*hessian))],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x"],
+    )
     lbx, ubx = _bounds(blocks, ids)
-    opts = {"ipopt.print_level": 5 if settings.verbose else 0, "print_time": settings.verbose,
-            "ipopt.sb": "yes", "ipopt.max_iter": settings.max_iter, "ipopt.tol": settings.tol,
-            "ipopt.acceptable_tol": 1e-6, "hess_lag": hess_lag}
+    opts = {
+        "ipopt.print_level": 5 if settings.verbose else 0,
+        "print_time": settings.verbose,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": settings.max_iter,
+        "ipopt.tol": settings.tol,
+        "ipopt.acceptable_tol": 1e-6,
+        "hess_lag": hess_lag,
+    }
     nlp = ca.nlpsol("arraycal", "ipopt", {"x": x, "f": objective}, opts)
     x0 = np.clip(np.concatenate(starts), lbx, ubx) / scale
     out = nlp(x0=x0, lbx=lbx / scale, ubx=ubx / scale)
@@ -160,8 +175,11 @@ def solve(observations, settings=SolveSettings(), layout=None):
 
     results = []
     for k, sid in enumerate(ids):
-        results.append(_sensor_result(sid, xs[6 * k:6 * k + 6], blocks[sid], settings,
-                                      status in _GOOD_STATUS))
+        results.append(
+            _sensor_result(
+                sid, xs[6 * k : 6 * k + 6], blocks[sid], settings, status in _GOOD_STATUS
+            )
+        )
     results += _no_data(layout, ids)
     return Solution(results, status, int(stats.get("iter_count", 0)), settings)
 
@@ -204,32 +222,50 @@ def _sensor_result(sid, pose, obs_list, settings, converged):
     samples = n // 3
     nan_cov = np.full((6, 6), np.nan)
     if not converged:
-        return SensorResult(sid, pose, nan_cov, rms, samples, "failed",
-                            "the solver did not converge", passes)
+        return SensorResult(
+            sid, pose, nan_cov, rms, samples, "failed", "the solver did not converge", passes
+        )
     info = jac.T @ jac
     d = np.sqrt(np.diag(info))
     if n <= 6 or np.any(d == 0):
-        return SensorResult(sid, pose, nan_cov, rms, samples, "unobservable",
-                            "too few samples", passes)
+        return SensorResult(
+            sid, pose, nan_cov, rms, samples, "unobservable", "too few samples", passes
+        )
     normalised = info / np.outer(d, d)
     eig = np.linalg.eigvalsh(normalised)
     if eig[0] < settings.min_information:
-        return SensorResult(sid, pose, nan_cov, rms, samples, "unobservable",
-                            f"information matrix is singular (normalised eigenvalue {eig[0]:.1e})",
-                            passes)
+        return SensorResult(
+            sid,
+            pose,
+            nan_cov,
+            rms,
+            samples,
+            "unobservable",
+            f"information matrix is singular (normalised eigenvalue {eig[0]:.1e})",
+            passes,
+        )
     s2 = float(r @ r) / (n - 6)
     cov = np.linalg.inv(normalised) / np.outer(d, d) * s2
     res = SensorResult(sid, pose, cov, rms, samples, "ok", "", passes)
     sig_att = np.degrees(res.sigma[3:]).max()
-    if (res.sigma_position_m > settings.unobservable_position_m
-            or sig_att > settings.unobservable_attitude_deg):
-        return replace(res, cov=nan_cov, status="unobservable",
-                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
-                            "cannot determine this sensor")
+    if (
+        res.sigma_position_m > settings.unobservable_position_m
+        or sig_att > settings.unobservable_attitude_deg
+    ):
+        return replace(
+            res,
+            cov=nan_cov,
+            status="unobservable",
+            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
+            "cannot determine this sensor",
+        )
     if res.sigma_position_m > settings.target_position_m or sig_att > settings.target_attitude_deg:
-        return replace(res, status="weak",
-                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
-                            f"{settings.target_position_m} m / {settings.target_attitude_deg} deg")
+        return replace(
+            res,
+            status="weak",
+            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
+            f"{settings.target_position_m} m / {settings.target_attitude_deg} deg",
+        )
     return res
 
 
@@ -240,6 +276,15 @@ def _no_data(layout, ids):
     for sid in layout.ids:
         if sid not in ids:
             pose = layout.pose[layout.index()[sid]].copy()
-            out.append(SensorResult(sid, pose, np.full((6, 6), np.nan), np.nan, 0, "unobservable",
-                                    "no coil-on samples for this sensor in any pass"))
+            out.append(
+                SensorResult(
+                    sid,
+                    pose,
+                    np.full((6, 6), np.nan),
+                    np.nan,
+                    0,
+                    "unobservable",
+                    "no coil-on samples for this sensor in any pass",
+                )
+            )
     return out

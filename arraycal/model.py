@@ -47,11 +47,18 @@ def world2sensor(sensor_pose, v_world):
 
 def coil_field_sensor(sensor_pose, coil_pose, coil, ampere_turns):
     """Coil field (3 components, nT) in the sensor's axes: eqs. 6-8 of the paper."""
-    return world2sensor(sensor_pose, coil_field_world(sensor_pose[:3], coil_pose, coil, ampere_turns))
+    return world2sensor(
+        sensor_pose, coil_field_world(sensor_pose[:3], coil_pose, coil, ampere_turns)
+    )
 
 
-def distort(b, scale=(0.0, 0.0, 0.0), nonorth=(0.0, 0.0, 0.0), linearity=(0.0, 0.0, 0.0),
-            full_scale_nT=100_000.0):
+def distort(
+    b,
+    scale=(0.0, 0.0, 0.0),
+    nonorth=(0.0, 0.0, 0.0),
+    linearity=(0.0, 0.0, 0.0),
+    full_scale_nT=100_000.0,
+):
     """Reading of a real three-axis magnetometer for the field ``b`` (3 components, sensor axes).
 
     - ``nonorth`` = (a_yx, a_zx, a_zy), radians: the y axis is tilted by a_yx toward x, the z axis
@@ -83,6 +90,10 @@ def predict_coil_field(sensor_pose, coil_poses, ampere_turns, coil=CoilGeometry(
 
     ``sensor_pose`` (6,) in metres/radians, ``coil_poses`` (N, 6), ``ampere_turns`` (N,) or scalar.
     """
-    b = coil_field_sensor(list(np.asarray(sensor_pose, float)), as_components(coil_poses), coil,
-                          np.asarray(ampere_turns, float))
+    b = coil_field_sensor(
+        list(np.asarray(sensor_pose, float)),
+        as_components(coil_poses),
+        coil,
+        np.asarray(ampere_turns, float),
+    )
     return np.stack(np.broadcast_arrays(*b), axis=-1)

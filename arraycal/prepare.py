@@ -104,19 +104,27 @@ def _prepare_one(p, sid, series):
         return None
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     if off.sum() < MIN_BACKGROUND_SAMPLES:
-        raise InputError(f"sensor '{sid}' has {int(off.sum())} coil-off samples in this pass; "
-                         f"its background needs at least {MIN_BACKGROUND_SAMPLES}", where)
+        raise InputError(
+            f"sensor '{sid}' has {int(off.sum())} coil-off samples in this pass; "
+            f"its background needs at least {MIN_BACKGROUND_SAMPLES}",
+            where,
+        )
     if p.monitor is not None:
         mt = p.monitor.time_s
         cover = (t >= mt[0]) & (t <= mt[-1])
         if not cover[on].any():
-            raise InputError(f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
-                             f"samples {t[on][0]:.3f}-{t[on][-1]:.3f} s: they do not overlap",
-                             p.path / "monitor.csv" if p.path else None)
+            raise InputError(
+                f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
+                f"samples {t[on][0]:.3f}-{t[on][-1]:.3f} s: they do not overlap",
+                p.path / "monitor.csv" if p.path else None,
+            )
         dropped = int((on & ~cover).sum())
         if dropped:
-            warnings.warn(f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
-                          "monitor record were left out", stacklevel=2)
+            warnings.warn(
+                f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
+                "monitor record were left out",
+                stacklevel=2,
+            )
         on &= cover
         off &= cover
         mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
@@ -126,6 +134,16 @@ def _prepare_one(p, sid, series):
     background = series.b_nT[off].mean(axis=0)
     pose = interpolate_nav(p.nav, t[on])
     current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
-    return Observations(sid, p.name, p.coil, t[on], pose, p.coil.turns * current,
-                        series.b_nT[on] - background, dmon[on], background, int(off.sum()),
-                        p.monitor is not None)
+    return Observations(
+        sid,
+        p.name,
+        p.coil,
+        t[on],
+        pose,
+        p.coil.turns * current,
+        series.b_nT[on] - background,
+        dmon[on],
+        background,
+        int(off.sum()),
+        p.monitor is not None,
+    )

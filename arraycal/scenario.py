@@ -1,4 +1,4 @@
-"""Scenario files (TOML, ``format = "arraycal-scenario/1"``): what ``simulate`` and ``reproduce`` run.
+"""Scenario files (TOML, ``format = "arraycal-scenario/1"``): what ``simulate`` runs.
 
 A scenario describes the coil, the geomagnetic field and monitor, the equipment grades and the
 named configurations that combine them, the sensors (truth), the nominal layout the crew believes,
@@ -107,12 +107,13 @@ class Scenario:
     text: str = ""
 
     def config(self, name=None):
-        """The named configuration (``"H-H(5)"`` or ``"H-H5"``); the default one if ``name`` is None."""
+        """The named configuration (``"H-H(5)"`` or ``"H-H5"``); the default if ``name`` is None."""
         name = self.default_config if name is None else name
         norm = {_norm(k): k for k in self.configs}
         if _norm(name) not in norm:
-            raise InputError(f"no configuration {name!r}; this scenario has "
-                             f"{', '.join(self.configs)}", self.path)
+            raise InputError(
+                f"no configuration {name!r}; this scenario has {', '.join(self.configs)}", self.path
+            )
         return self.configs[norm[_norm(name)]]
 
 
@@ -136,13 +137,20 @@ def load_scenario(path):
 def scenario_from_dict(data, path=None, text=""):
     r = _Reader(data, path)
     if data.get("format") != SCENARIO_FORMAT:
-        raise InputError(f"format = {data.get('format')!r}; expected \"{SCENARIO_FORMAT}\"", path)
-    coil = CoilGeometry(r.num("coil.side_x_m", 1.8, pos=True), r.num("coil.side_y_m", 1.8, pos=True),
-                        int(r.num("coil.turns", 200, pos=True)))
-    grades_nav = {k: NavGrade(**r.fields(f"grades.nav.{k}", NavGrade)) for k in
-                  r.get("grades.nav", {"high": {}})}
-    grades_mag = {k: MagGrade(**r.fields(f"grades.mag.{k}", MagGrade)) for k in
-                  r.get("grades.mag", {"high": {}})}
+        raise InputError(f'format = {data.get("format")!r}; expected "{SCENARIO_FORMAT}"', path)
+    coil = CoilGeometry(
+        r.num("coil.side_x_m", 1.8, pos=True),
+        r.num("coil.side_y_m", 1.8, pos=True),
+        int(r.num("coil.turns", 200, pos=True)),
+    )
+    grades_nav = {
+        k: NavGrade(**r.fields(f"grades.nav.{k}", NavGrade))
+        for k in r.get("grades.nav", {"high": {}})
+    }
+    grades_mag = {
+        k: MagGrade(**r.fields(f"grades.mag.{k}", MagGrade))
+        for k in r.get("grades.mag", {"high": {}})
+    }
     configs = {}
     for name, c in r.get("configs", {"default": {"nav": "high", "mag": "high"}}).items():
         key = f"configs.{name}"
@@ -151,11 +159,15 @@ def scenario_from_dict(data, path=None, text=""):
             raise InputError(f"[{key}] names grade nav={nav!r} mag={mag!r}, not in [grades]", path)
         rate = r.num(f"{key}.rate_hz", r.num("sampling.rate_hz", 5.0, pos=True), pos=True)
         res = c.get("paper_result")
-        configs[name] = Config(name, grades_nav[nav], grades_mag[mag],
-                               nav_hz=r.num(f"{key}.nav_hz", rate, pos=True),
-                               sensor_hz=r.num(f"{key}.sensor_hz", rate, pos=True),
-                               monitor_hz=r.num(f"{key}.monitor_hz", rate, pos=True),
-                               paper_result=tuple(res) if res else None)
+        configs[name] = Config(
+            name,
+            grades_nav[nav],
+            grades_mag[mag],
+            nav_hz=r.num(f"{key}.nav_hz", rate, pos=True),
+            sensor_hz=r.num(f"{key}.sensor_hz", rate, pos=True),
+            monitor_hz=r.num(f"{key}.monitor_hz", rate, pos=True),
+            paper_result=tuple(res) if res else None,
+        )
     sensors = r.get("sensors", None)
     if not sensors:
         raise InputError("no [[sensors]] in the scenario", path)
@@ -165,8 +177,10 @@ def scenario_from_dict(data, path=None, text=""):
         if sid in ids:
             raise InputError(f"[[sensors]] #{k + 1}: duplicate id {sid!r}", path)
         ids.append(sid)
-        p = [r.num(f"sensors.{k}.{c}", 0.0 if c not in "x_m y_m z_m" else None)
-             for c in ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")]
+        p = [
+            r.num(f"sensors.{k}.{c}", 0.0 if c not in "x_m y_m z_m" else None)
+            for c in ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
+        ]
         if p[2] >= 0:
             raise InputError(f"[[sensors]] {sid}: z_m = {p[2]} is not below the surface", path)
         pose.append(p[:3] + list(np.radians(p[3:])))
@@ -175,17 +189,22 @@ def scenario_from_dict(data, path=None, text=""):
         legs = tuple(_leg(r, f"passes.{k}.legs.{j}") for j in range(len(p.get("legs", []))))
         if not any(leg.coil_on for leg in legs):
             raise InputError(f"pass {k + 1} has no coil-on leg", path)
-        passes.append(PassPlan(str(p.get("name", f"pass{k + 1}")),
-                               r.num(f"passes.{k}.start_time_s", 0.0), legs))
+        passes.append(
+            PassPlan(
+                str(p.get("name", f"pass{k + 1}")), r.num(f"passes.{k}.start_time_s", 0.0), legs
+            )
+        )
     if not passes:
         raise InputError("no [[passes]] in the scenario", path)
     default = data.get("default_config", next(iter(configs)))
     scen = Scenario(
-        name=str(data.get("name", path.stem if path else "scenario")), coil=coil,
+        name=str(data.get("name", path.stem if path else "scenario")),
+        coil=coil,
         current_A=r.num("coil.current_A", 25.0, pos=True),
         moment_error_rel=r.num("coil.moment_error_rel", 0.0),
-        stable_enu_nT=np.array(r.get("geomagnetic.stable_enu_nT", [-3000.0, 33800.0, -36800.0]),
-                               float),
+        stable_enu_nT=np.array(
+            r.get("geomagnetic.stable_enu_nT", [-3000.0, 33800.0, -36800.0]), float
+        ),
         random_nT=r.num("geomagnetic.random_nT", 0.0),
         drift_start_nT=tuple(r.get("geomagnetic.drift_start_nT", [0.0, 0.0])),
         drift_end_nT=tuple(r.get("geomagnetic.drift_end_nT", [0.0, 0.0])),
@@ -198,9 +217,16 @@ def scenario_from_dict(data, path=None, text=""):
         bias_distribution=r.choice("error_model.bias_distribution", "sign"),
         sensor_error_distribution=r.choice("error_model.sensor_error_distribution", "uniform"),
         full_scale_nT=r.num("error_model.full_scale_nT", 100_000.0, pos=True),
-        configs=configs, default_config=default, sensor_ids=ids, sensor_pose=np.array(pose),
-        layout=dict(r.get("layout", {})), passes=passes, solver=dict(r.get("solver", {})),
-        path=path, text=text)
+        configs=configs,
+        default_config=default,
+        sensor_ids=ids,
+        sensor_pose=np.array(pose),
+        layout=dict(r.get("layout", {})),
+        passes=passes,
+        solver=dict(r.get("solver", {})),
+        path=path,
+        text=text,
+    )
     scen.config(default)
     return scen
 
@@ -220,12 +246,19 @@ def _leg(r, key):
     start, end = r.get(f"{key}.start_m", None), r.get(f"{key}.end_m", None)
     if start is None or end is None or len(start) != 3 or len(end) != 3:
         raise InputError(f"[{key}] a coil-on leg needs start_m and end_m = [x, y, z]", r.path)
-    return Leg(dur, True, tuple(map(float, start)), tuple(map(float, end)),
-               r.get(f"{key}.heading_deg", None),
-               r.num(f"{key}.speed_jitter_mps", 0.0), r.num(f"{key}.speed_jitter_interval_s", 0.2,
-                                                          pos=True),
-               sines("offset_sines", 3), sines("heading_sines", 2), sines("pitch_sines", 2),
-               sines("roll_sines", 2))
+    return Leg(
+        dur,
+        True,
+        tuple(map(float, start)),
+        tuple(map(float, end)),
+        r.get(f"{key}.heading_deg", None),
+        r.num(f"{key}.speed_jitter_mps", 0.0),
+        r.num(f"{key}.speed_jitter_interval_s", 0.2, pos=True),
+        sines("offset_sines", 3),
+        sines("heading_sines", 2),
+        sines("pitch_sines", 2),
+        sines("roll_sines", 2),
+    )
 
 
 class _Reader:

@@ -59,8 +59,8 @@ def _best(cand, coil_pose, at, w, dmon, coil, chunk=2000):
     best_cost, best = np.inf, None
     cp = as_components(coil_pose)
     for k in range(0, len(cand), chunk):
-        c = cand[k:k + chunk]
-        bg = coil_field_world([c[:, i:i + 1] for i in range(3)], cp, coil, at)
+        c = cand[k : k + chunk]
+        bg = coil_field_world([c[:, i : i + 1] for i in range(3)], cp, coil, at)
         v = np.stack(np.broadcast_arrays(*bg), axis=-1) + dmon[None]
         r, cost = wahba(w, v)
         j = int(np.argmin(cost))

@@ -37,8 +37,9 @@ def simulate(scenario, config=None, seed=0):
     moment_scale = 1.0 + s.moment_error_rel * rng.standard_normal()
     passes, biases = [], {}
     for plan in s.passes:
-        bias = np.radians([cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg,
-                           cfg.nav.attitude_bias_deg]) * _unit_draw(rng, s.bias_distribution, 3)
+        bias = np.radians(
+            [cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg, cfg.nav.attitude_bias_deg]
+        ) * _unit_draw(rng, s.bias_distribution, 3)
         biases[plan.name] = bias
         passes.append(_simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale))
     truth = Truth(list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale)
@@ -56,9 +57,11 @@ def _unit_draw(rng, kind, n):
 
 def _draw_sensor_errors(rng, mag, s):
     d = s.sensor_error_distribution
-    return {"scale": mag.scale_rel * _unit_draw(rng, d, 3),
-            "nonorth": np.radians(mag.orthogonality_deg) * _unit_draw(rng, d, 3),
-            "linearity": mag.linearity_rel * _unit_draw(rng, d, 3)}
+    return {
+        "scale": mag.scale_rel * _unit_draw(rng, d, 3),
+        "nonorth": np.radians(mag.orthogonality_deg) * _unit_draw(rng, d, 3),
+        "linearity": mag.linearity_rel * _unit_draw(rng, d, 3),
+    }
 
 
 def _timeline(plan):
@@ -91,8 +94,15 @@ def true_coil_track(plan, times, rng_jitter):
             # coil off: transit in a straight line from the previous line's end to the next start
             prev = [j for j in line_legs if j < k]
             nxt = [j for j in line_legs if j > k]
-            a = _line_pose(legs[prev[-1]][2], np.array([legs[prev[-1]][2].duration_s]),
-                           rng_jitter[prev[-1]])[0] if prev else None
+            a = (
+                _line_pose(
+                    legs[prev[-1]][2],
+                    np.array([legs[prev[-1]][2].duration_s]),
+                    rng_jitter[prev[-1]],
+                )[0]
+                if prev
+                else None
+            )
             b = _line_pose(legs[nxt[0]][2], np.zeros(1), rng_jitter[nxt[0]])[0] if nxt else None
             a = b if a is None else a
             b = a if b is None else b
@@ -117,8 +127,11 @@ def _line_pose(leg, u, jitter):
     for axis, amp, period in leg.offset_sines:
         pos[:, int(axis)] += amp * np.sin(2 * np.pi * u / period)
     heading = leg.bearing_deg if leg.heading_deg is None else leg.heading_deg
-    att = [heading + _sines(leg.heading_sines, u), _sines(leg.pitch_sines, u),
-           _sines(leg.roll_sines, u)]
+    att = [
+        heading + _sines(leg.heading_sines, u),
+        _sines(leg.pitch_sines, u),
+        _sines(leg.roll_sines, u),
+    ]
     return np.column_stack([pos, np.radians(np.column_stack(att))])
 
 
@@ -129,9 +142,13 @@ def _sines(sines, u):
 def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
     legs = _timeline(plan)
     t_start, t_end = legs[0][0], legs[-1][1]
-    jitter = {k: leg.speed_jitter_mps * rng.uniform(-1, 1, int(np.ceil(
-        leg.duration_s / leg.speed_jitter_interval_s)) + 1) if leg.coil_on else None
-        for k, (_, _, leg) in enumerate(legs)}
+    jitter = {
+        k: leg.speed_jitter_mps
+        * rng.uniform(-1, 1, int(np.ceil(leg.duration_s / leg.speed_jitter_interval_s)) + 1)
+        if leg.coil_on
+        else None
+        for k, (_, _, leg) in enumerate(legs)
+    }
 
     def grid(rate):
         return t_start + np.arange(int(round((t_end - t_start) * rate)) + 1) / rate
@@ -144,7 +161,8 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
     noise = np.column_stack(
         [cfg.nav.position_noise_m * _unit_draw(rng, nd, n) for _ in range(3)]
         + [np.radians(cfg.nav.heading_noise_deg) * _unit_draw(rng, nd, n)]
-        + [np.radians(cfg.nav.attitude_noise_deg) * _unit_draw(rng, nd, n) for _ in range(2)])
+        + [np.radians(cfg.nav.attitude_noise_deg) * _unit_draw(rng, nd, n) for _ in range(2)]
+    )
     nav_pose = pose + noise
     nav_pose[:, 3:] += bias
     nav = Nav(t_nav, nav_pose, np.where(on, s.current_A, 0.0))
@@ -174,8 +192,9 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
         coil_b = coil_field_sensor(list(p), as_components(coil_pose), s.coil, ampere_turns)
         earth_b = world2sensor(list(p), geo)
         total = [coil_b[i] + earth_b[i] for i in range(3)]
-        reading = np.column_stack(distort(total, e["scale"], e["nonorth"], e["linearity"],
-                                          s.full_scale_nT))
+        reading = np.column_stack(
+            distort(total, e["scale"], e["nonorth"], e["linearity"], s.full_scale_nT)
+        )
         reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
         reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)
         sensors[sid] = Series(t_stamp.copy(), reading)
@@ -186,8 +205,9 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
         t_mon = grid(cfg.monitor_hz) - (dt_s / 2 if s.sensor_averaging else 0.0)
         t_mon = t_mon[t_mon >= t_start]
         b = s.stable_enu_nT + fluctuation(t_mon)
-        b += s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution,
-                                             b.size).reshape(b.shape)
+        b += s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution, b.size).reshape(
+            b.shape
+        )
         monitor = Series(t_mon, b)
     lag = dt_s / 2 if s.sensor_averaging else 0.0
     return Pass(plan.name, s.coil, nav, sensors, monitor, sensor_lag_s=lag)
@@ -201,6 +221,7 @@ def _nominal_layout(rng, s):
     pose[:, 2] += lay.get("error_z_m", 0.0) * rng.standard_normal(k)
     if not lay.get("attitude_known", False):
         pose[:, 3:] = np.nan
-    sig = np.column_stack([np.full(k, lay.get("sigma_h_m", np.nan)),
-                           np.full(k, lay.get("sigma_z_m", np.nan))])
+    sig = np.column_stack(
+        [np.full(k, lay.get("sigma_h_m", np.nan)), np.full(k, lay.get("sigma_z_m", np.nan))]
+    )
     return Layout(list(s.sensor_ids), pose, sig)

@@ -1,4 +1,4 @@
-"""Atomic output: every file goes through a temporary file and a rename; inputs are never touched."""
+"""Atomic output: every file goes via a temporary file and a rename; inputs are never touched."""
 
 import os
 import tempfile
@@ -28,8 +28,9 @@ def prepare_output_dir(out, inputs=()):
     for item in inputs:
         item = Path(item).resolve()
         if out == item or (item.is_dir() and item in out.parents):
-            raise InputError(f"output directory would be inside input {item}; choose another --out",
-                             out)
+            raise InputError(
+                f"output directory would be inside input {item}; choose another --out", out
+            )
     if out.exists() and not out.is_dir():
         raise InputError("--out exists and is not a directory", out)
     out.mkdir(parents=True, exist_ok=True)

@@ -36,7 +36,7 @@ class Table:
         return np.array(col, dtype=object)
 
     def number(self, name, finite=True):
-        """Column ``name`` as floats; a non-numeric (or, with ``finite``, NaN/inf) cell is an error."""
+        """Column ``name`` as floats; non-numeric (or with ``finite`` NaN/inf) cells are errors."""
         col = self._get(name)
         try:
             values = np.array(col, dtype=float)
@@ -47,11 +47,13 @@ class Table:
                 try:
                     x = float(v)
                 except ValueError:
-                    raise InputError(f"not a number: {v!r}", self.path, int(self.lines[k]),
-                                     name) from None
+                    raise InputError(
+                        f"not a number: {v!r}", self.path, int(self.lines[k]), name
+                    ) from None
                 if finite and not math.isfinite(x):
-                    raise InputError(f"not a finite number: {v!r}", self.path,
-                                     int(self.lines[k]), name)
+                    raise InputError(
+                        f"not a finite number: {v!r}", self.path, int(self.lines[k]), name
+                    )
         return values
 
     def numbers(self, names):
@@ -60,8 +62,9 @@ class Table:
 
     def _get(self, name):
         if name not in self.columns:
-            raise InputError(f"missing column '{name}' (columns found: {', '.join(self.columns)})",
-                             self.path)
+            raise InputError(
+                f"missing column '{name}' (columns found: {', '.join(self.columns)})", self.path
+            )
         return self.columns[name]
 
 
@@ -112,7 +115,7 @@ def read_table(path, required=()):
 
 
 def format_csv(columns, comments=()):
-    """CSV text from an ordered mapping name -> sequence; floats printed with 12 significant digits."""
+    """CSV text from an ordered mapping name -> sequence; floats printed to round-trip exactly."""
     names = list(columns)
     n = len(next(iter(columns.values()))) if columns else 0
     out = io.StringIO()
@@ -134,5 +137,5 @@ def write_csv(path, columns, comments=()):
 def _format_column(values):
     arr = np.asarray(values)
     if arr.dtype.kind == "f":
-        return [f"{v:.12g}" for v in arr]
+        return [repr(float(v)) for v in arr]
     return [str(v) for v in arr]

@@ -1,4 +1,4 @@
-"""Pass directories and layout files of the file contract (``shared/spec/formats.md``, version 1)."""
+"""Pass directories and layout files of the file contract (``shared/spec/formats.md``, v1)."""
 
 import tomllib
 from dataclasses import dataclass, field
@@ -79,12 +79,20 @@ def read_pass(directory):
     )
     lag = meta.get("timing", {}).get("sensor_lag_s", 0.0)
     if not isinstance(lag, int | float) or not np.isfinite(lag) or abs(lag) > 60:
-        raise InputError(f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}",
-                         d / "pass.toml")
-    return Pass(name=d.name, coil=coil, nav=read_nav(d / "nav.csv"),
-                sensors=read_sensors(d / "sensors.csv"),
-                monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
-                sensor_lag_s=float(lag), site=meta.get("site"), path=d, meta=meta)
+        raise InputError(
+            f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}", d / "pass.toml"
+        )
+    return Pass(
+        name=d.name,
+        coil=coil,
+        nav=read_nav(d / "nav.csv"),
+        sensors=read_sensors(d / "sensors.csv"),
+        monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
+        sensor_lag_s=float(lag),
+        site=meta.get("site"),
+        path=d,
+        meta=meta,
+    )
 
 
 def _read_pass_toml(path):
@@ -96,7 +104,7 @@ def _read_pass_toml(path):
         raise InputError(f"not valid TOML: {err}", path) from None
     fmt = meta.get("format")
     if fmt != PASS_FORMAT:
-        raise InputError(f"format = {fmt!r}; this arraycal reads format = \"{PASS_FORMAT}\"", path)
+        raise InputError(f'format = {fmt!r}; this arraycal reads format = "{PASS_FORMAT}"', path)
     return meta
 
 
@@ -112,17 +120,24 @@ def _increasing(t, table, what):
     if bad.size:
         k = bad[0] + 1
         kind = "duplicate" if t[k] == t[k - 1] else "backwards"
-        raise InputError(f"{kind} time_s {t[k]!r} after {t[k - 1]!r}{what}", table.path,
-                         int(table.lines[k]), "time_s")
+        raise InputError(
+            f"{kind} time_s {t[k]!r} after {t[k - 1]!r}{what}",
+            table.path,
+            int(table.lines[k]),
+            "time_s",
+        )
 
 
 def _plausible_field(b, table):
     mag = np.median(np.linalg.norm(b, axis=1))
     lo, hi = _PLAUSIBLE_FIELD_NT
     if not lo <= mag <= hi:
-        raise InputError(f"median field magnitude {mag:.4g} nT is implausible for a geomagnetic "
-                         f"reading (expected {lo:.0f} to {hi:.0f} nT): wrong unit "
-                         "(microtesla or tesla given as nanotesla)?", table.path)
+        raise InputError(
+            f"median field magnitude {mag:.4g} nT is implausible for a geomagnetic "
+            f"reading (expected {lo:.0f} to {hi:.0f} nT): wrong unit "
+            "(microtesla or tesla given as nanotesla)?",
+            table.path,
+        )
 
 
 def read_nav(path):
@@ -160,9 +175,17 @@ def write_pass(p, directory):
     """Write pass ``p`` as a contract directory (created; files written atomically)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    lines = [f'format = "{PASS_FORMAT}"', "", "[coil]", f"side_x_m = {p.coil.side_x_m!r}",
-             f"side_y_m = {p.coil.side_y_m!r}", f"turns = {int(p.coil.turns)}", "", "[timing]",
-             f"sensor_lag_s = {float(p.sensor_lag_s)!r}"]
+    lines = [
+        f'format = "{PASS_FORMAT}"',
+        "",
+        "[coil]",
+        f"side_x_m = {p.coil.side_x_m!r}",
+        f"side_y_m = {p.coil.side_y_m!r}",
+        f"turns = {int(p.coil.turns)}",
+        "",
+        "[timing]",
+        f"sensor_lag_s = {float(p.sensor_lag_s)!r}",
+    ]
     if p.site:
         lines += ["", "[site]"] + [f"{k} = {float(v)!r}" for k, v in p.site.items()]
     write_text(d / "pass.toml", "\n".join(lines) + "\n")
@@ -174,16 +197,25 @@ def write_pass(p, directory):
     write_csv(d / "nav.csv", nav)
     ids = list(p.sensors)
     sid = np.concatenate([[s] * len(p.sensors[s].time_s) for s in ids])
-    write_csv(d / "sensors.csv", {
-        "time_s": np.concatenate([p.sensors[s].time_s for s in ids]),
-        "sensor_id": sid,
-        **{c: np.concatenate([p.sensors[s].b_nT[:, i] for s in ids])
-           for i, c in enumerate(("bx_nT", "by_nT", "bz_nT"))},
-    })
+    write_csv(
+        d / "sensors.csv",
+        {
+            "time_s": np.concatenate([p.sensors[s].time_s for s in ids]),
+            "sensor_id": sid,
+            **{
+                c: np.concatenate([p.sensors[s].b_nT[:, i] for s in ids])
+                for i, c in enumerate(("bx_nT", "by_nT", "bz_nT"))
+            },
+        },
+    )
     if p.monitor is not None:
-        write_csv(d / "monitor.csv", {"time_s": p.monitor.time_s,
-                                      **{c: p.monitor.b_nT[:, i]
-                                         for i, c in enumerate(MONITOR_COLUMNS[1:])}})
+        write_csv(
+            d / "monitor.csv",
+            {
+                "time_s": p.monitor.time_s,
+                **{c: p.monitor.b_nT[:, i] for i, c in enumerate(MONITOR_COLUMNS[1:])},
+            },
+        )
 
 
 def read_layout(path):
@@ -193,8 +225,12 @@ def read_layout(path):
     seen = {}
     for k, sid in enumerate(ids):
         if sid in seen:
-            raise InputError(f"duplicate sensor_id '{sid}' (first on line {seen[sid]})", t.path,
-                             int(t.lines[k]), "sensor_id")
+            raise InputError(
+                f"duplicate sensor_id '{sid}' (first on line {seen[sid]})",
+                t.path,
+                int(t.lines[k]),
+                "sensor_id",
+            )
         seen[sid] = int(t.lines[k])
     n = len(ids)
     pose = np.full((n, 6), np.nan)
@@ -202,8 +238,13 @@ def read_layout(path):
     above = np.flatnonzero(pose[:, 2] >= 0)
     if above.size:
         k = above[0]
-        raise InputError(f"sensor '{ids[k]}' has z_m = {pose[k, 2]:g}: at or above the sea surface "
-                         "(z is up, negative below the surface)", t.path, int(t.lines[k]), "z_m")
+        raise InputError(
+            f"sensor '{ids[k]}' has z_m = {pose[k, 2]:g}: at or above the sea surface "
+            "(z is up, negative below the surface)",
+            t.path,
+            int(t.lines[k]),
+            "z_m",
+        )
     for i, c in enumerate(POSE_COLUMNS[3:]):
         if t.has(c):
             pose[:, 3 + i] = np.radians(t.number(c))

@@ -1,0 +1,118 @@
+"""The jobs the command line runs, as library functions: read, compute, write. Nothing prints."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .estimate import SolveSettings, solve
+from .frames import angle_diff_deg
+from .io.atomic import prepare_output_dir, write_text
+from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
+from .io.solution import _clean, file_digest, write_solution
+from .prepare import prepare
+from .scenario import load_scenario
+from .simulate import simulate
+
+
+def simulate_to_dir(scenario_path, out, config=None, seed=0):
+    """Simulate a scenario and write its passes, the nominal layout and the truth into ``out``.
+
+    Writes ``out/<pass>/`` (contract pass directories), ``out/layout.csv`` (what the crew
+    believes), ``out/truth.csv`` (true poses, layout format) and ``out/truth.json`` (every drawn
+    error). Returns the list of pass directories.
+    """
+    scenario = load_scenario(scenario_path)
+    cfg = scenario.config(config)
+    out = prepare_output_dir(out, [scenario_path])
+    passes, truth, layout = simulate(scenario, cfg, seed)
+    dirs = []
+    for p in passes:
+        write_pass(p, out / p.name)
+        dirs.append(out / p.name)
+    note = [f"arraycal simulate {Path(scenario_path).name} --config {cfg.name} --seed {seed}"]
+    write_layout(layout, out / "layout.csv", note + ["nominal layout: truth plus layout errors"])
+    write_layout(
+        Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan)),
+        out / "truth.csv",
+        note + ["true sensor poses"],
+    )
+    doc = {
+        "scenario": str(scenario_path),
+        "config": cfg.name,
+        "seed": seed,
+        "moment_scale": truth.moment_scale,
+        "nav_bias_deg": {k: np.degrees(v) for k, v in truth.nav_bias_rad.items()},
+        "sensors": {
+            sid: {
+                "pose_m_deg": np.concatenate([p[:3], np.degrees(p[3:])]),
+                "scale_rel": e["scale"],
+                "nonorth_deg": np.degrees(e["nonorth"]),
+                "linearity_rel": e["linearity"],
+            }
+            for sid, p, e in zip(truth.ids, truth.pose, truth.sensor_errors.values())
+        },
+    }
+    write_text(out / "truth.json", json.dumps(_clean(doc), indent=1) + "\n")
+    return dirs
+
+
+def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
+    """Read pass directories (and a layout), solve every sensor jointly, write the solution.
+
+    With a layout the solver starts from it (unless ``settings.start`` says otherwise) and reports
+    layout sensors without data as unobservable. Returns the ``Solution``.
+    """
+    settings = settings or SolveSettings()
+    if not pass_dirs:
+        raise InputError("no pass directory given")
+    out = prepare_output_dir(out, list(pass_dirs) + ([layout_path] if layout_path else []))
+    passes = [read_pass(d) for d in pass_dirs]
+    names = [p.name for p in passes]
+    if len(set(names)) != len(names):
+        passes = [dataclasses.replace(p, name=str(p.path)) for p in passes]
+    layout = read_layout(layout_path) if layout_path else None
+    if layout is not None:
+        known = set(layout.ids)
+        for p in passes:
+            for sid in p.sensors:
+                if sid not in known:
+                    raise InputError(
+                        f"sensor '{sid}' is in the data but not in the layout {layout_path}",
+                        p.path / "sensors.csv",
+                    )
+        if settings.start == "search":
+            settings = dataclasses.replace(settings, start="layout")
+    observations = prepare(passes)
+    solution = solve(observations, settings, layout)
+    inputs = {
+        "passes": [
+            {
+                "path": str(p.path),
+                "files": {f.name: file_digest(f) for f in sorted(p.path.iterdir()) if f.is_file()},
+            }
+            for p in passes
+        ]
+    }
+    if layout_path:
+        inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
+    write_solution(solution, out, inputs)
+    return solution
+
+
+def compare_to_truth(solution, truth_ids, truth_pose):
+    """Per sensor (in solution order): position error (m) and the three angle errors (deg)."""
+    index = {sid: k for k, sid in enumerate(truth_ids)}
+    rows = []
+    for s in solution.sensors:
+        t = truth_pose[index[s.sensor_id]]
+        rows.append(
+            (
+                s.sensor_id,
+                float(np.linalg.norm(s.pose[:3] - t[:3])),
+                angle_diff_deg(np.degrees(s.pose[3:]), np.degrees(t[3:])),
+            )
+        )
+    return rows

@@ -1,0 +1,219 @@
+"""Command definitions. Each command parses, calls one library function and reports."""
+
+import functools
+import sys
+import warnings
+from pathlib import Path
+
+import click
+import numpy as np
+
+from .. import __version__
+from ..errors import EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNOBSERVABLE, ArraycalError
+from ..estimate import SolveSettings
+from .progress import Progress
+
+REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad input (the message
+names the file, line or column); 4 the solver did not converge for some sensor; 5 some sensor is
+unobservable from the data (its row says so)."""
+
+
+def _guard(func):
+    """Turn library errors into one line on stderr and the documented exit code; no traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                code = func(*args, **kwargs)
+            except ArraycalError as err:
+                click.echo(f"arraycal: error: {err}", err=True)
+                sys.exit(err.exit_code)
+            except KeyboardInterrupt:
+                click.echo("arraycal: interrupted", err=True)
+                sys.exit(130)
+            except Exception as err:  # a bug: say so in one line
+                click.echo(
+                    f"arraycal: internal error: {type(err).__name__}: {err} (please report it)",
+                    err=True,
+                )
+                sys.exit(EXIT_INTERNAL)
+            finally:
+                for w in caught:
+                    click.echo(f"arraycal: warning: {w.message}", err=True)
+        sys.exit(code or EXIT_OK)
+
+    return wrapper
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_CODES)
+@click.version_option(__version__, prog_name="arraycal")
+def main():
+    """Calibrate the positions and attitudes of seabed magnetometer arrays with a towed coil.
+
+    \b
+    Quick start:
+      arraycal demo                 simulate the paper's scenario, solve it, show it beside truth
+    """
+
+
+@main.command(
+    epilog="Example:\n\n  arraycal simulate scenarios/paper.toml --out sim --config L-L5 "
+    "--seed 3\n\n" + EXIT_CODES
+)
+@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option("--config", default=None, help="Equipment configuration, e.g. 'H-H(5)' or H-H5.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Random seed.")
+@_guard
+def simulate(scenario, out, config, seed):
+    """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out."""
+    from ..api import simulate_to_dir
+
+    dirs = simulate_to_dir(scenario, out, config, seed)
+    click.echo(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
+
+
+@main.command(
+    epilog="Example:\n\n  arraycal solve sim/pass1 --out sol --array sim/layout.csv\n\n"
+    + EXIT_CODES
+)
+@click.argument("passes", nargs=-1, required=True, type=click.Path(file_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option(
+    "--array",
+    "layout",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Nominal layout.csv: starting poses and the list of sensors expected.",
+)
+@click.option(
+    "--method", type=click.Choice(["paper"]), default="paper", show_default=True, help="Estimator."
+)
+@click.option(
+    "--start",
+    type=click.Choice(["search", "layout", "paper"]),
+    default="search",
+    show_default=True,
+    help="Starting poses: grid search + Wahba (no prior needed), the "
+    "layout, or the paper's fixed start (0, 0, -31 m, 0, 0, 0).",
+)
+@click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
+@_guard
+def solve(passes, out, layout, method, start, verbose):
+    """Solve every sensor found in PASSES (one or more pass directories) in one NLP."""
+    from ..api import solve_dirs
+
+    sol = solve_dirs(
+        [Path(p) for p in passes],
+        out,
+        layout,
+        SolveSettings(method=method, start=start, verbose=verbose),
+    )
+    click.echo(_solution_table(sol))
+    click.echo(
+        f"solver: {sol.return_status}, {sol.iterations} iterations; wrote "
+        f"{Path(out) / 'solution.csv'} and solution.json"
+    )
+    return _exit_code(sol)
+
+
+@main.command(
+    epilog="Example:\n\n  arraycal reproduce scenarios/paper.toml --runs 50 --out table4"
+    "\n\n" + EXIT_CODES
+)
+@click.argument(
+    "scenario", type=click.Path(dir_okay=False), default=str(REPO_SCENARIOS / "paper.toml")
+)
+@click.option("--runs", default=50, show_default=True, type=click.IntRange(1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Also write table4.csv, table4.json and table4.png here.",
+)
+@_guard
+def reproduce(scenario, runs, seed, workers, out):
+    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs."""
+    from ..reproduce import format_table, reproduce, write_table
+
+    results = reproduce(scenario, runs, seed, workers, progress=Progress("reproduce"))
+    click.echo(format_table(results))
+    if out:
+        write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
+        click.echo(f"wrote {Path(out) / 'table4.csv'}, table4.json and table4.png")
+
+
+@main.command(epilog=EXIT_CODES)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    default="arraycal-demo",
+    show_default=True,
+    help="Where the simulated passes and the solution go.",
+)
+@click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
+@click.option("--seed", default=1, show_default=True, type=int)
+@_guard
+def demo(out, config, seed):
+    """Simulate the paper's scenario, solve it with no prior, print the result beside the truth."""
+    from ..api import simulate_to_dir, solve_dirs
+    from ..io.passdir import read_layout
+
+    out = Path(out)
+    scenario = REPO_SCENARIOS / "paper.toml"
+    dirs = simulate_to_dir(scenario, out / "data", config, seed)
+    sol = solve_dirs(dirs, out / "solution")
+    truth = read_layout(out / "data" / "truth.csv")
+    click.echo(
+        f"arraycal demo: {scenario.name}, seed {seed}; data in {out / 'data'}, "
+        f"solution in {out / 'solution'}"
+    )
+    click.echo(_solution_table(sol, truth))
+    return _exit_code(sol)
+
+
+def _exit_code(sol):
+    status = {s.status for s in sol.sensors}
+    if "failed" in status:
+        return EXIT_NOT_CONVERGED
+    if "unobservable" in status:
+        return EXIT_UNOBSERVABLE
+    return EXIT_OK
+
+
+def _solution_table(sol, truth=None):
+    head = (
+        f"{'sensor':<8} {'':<6} {'x_m':>9} {'y_m':>9} {'z_m':>9} {'head_deg':>9} "
+        f"{'pitch_deg':>9} {'roll_deg':>9}  {'rms_nT':>6} {'n':>6}  status"
+    )
+    lines = [head]
+    index = truth.index() if truth is not None else {}
+    for s in sol.sensors:
+        p = np.concatenate([s.pose[:3], np.degrees(s.pose[3:])])
+        sig = np.concatenate([s.sigma[:3], np.degrees(s.sigma[3:])])
+        lines.append(
+            f"{s.sensor_id:<8} {'solved':<6} "
+            + " ".join(f"{v:9.3f}" for v in p)
+            + f"  {s.rms_nT:6.3f} {s.samples:6d}  {s.status}"
+        )
+        lines.append(f"{'':<8} {'1-sig':<6} " + " ".join(f"{v:9.3f}" for v in sig))
+        if s.sensor_id in index:
+            t = truth.pose[index[s.sensor_id]]
+            t = np.concatenate([t[:3], np.degrees(t[3:])])
+            err = p - t
+            err[3:] = (err[3:] + 180) % 360 - 180
+            lines.append(f"{'':<8} {'truth':<6} " + " ".join(f"{v:9.3f}" for v in t))
+            lines.append(
+                f"{'':<8} {'error':<6} "
+                + " ".join(f"{v:9.3f}" for v in err)
+                + f"  |dp| = {np.linalg.norm(err[:3]):.3f} m"
+            )
+        if s.note:
+            lines.append(f"{'':<8} note: {s.note}")
+    return "\n".join(lines)

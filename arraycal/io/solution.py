@@ -1,0 +1,107 @@
+"""Outputs of ``arraycal solve``: solution.csv, then solution.json (written last)."""
+
+import dataclasses
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .atomic import write_text
+from .csvfile import write_csv
+
+SOLUTION_FORMAT = "arraycal-solution/1"
+POSE = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
+SIGMA = tuple(f"sigma_{c}" for c in POSE)
+
+
+def pose_to_file_units(pose):
+    """(6,) m/rad -> m/deg."""
+    return np.concatenate([pose[:3], np.degrees(pose[3:])])
+
+
+def cov_to_file_units(cov):
+    """(6, 6) in m/rad -> m/deg."""
+    d = np.array([1, 1, 1] + [180 / np.pi] * 3)
+    return cov * np.outer(d, d)
+
+
+def sensor_rows(solution):
+    """The solution.csv columns as an ordered dict of arrays."""
+    sensors = solution.sensors
+    pose = np.array([pose_to_file_units(s.pose) for s in sensors]).reshape(-1, 6)
+    sig = np.array([np.sqrt(np.diag(cov_to_file_units(s.cov))) for s in sensors]).reshape(-1, 6)
+    cols = {"sensor_id": np.array([s.sensor_id for s in sensors], dtype=object)}
+    cols.update({c: pose[:, i] for i, c in enumerate(POSE)})
+    cols.update({c: sig[:, i] for i, c in enumerate(SIGMA)})
+    cols["rms_nT"] = np.array([s.rms_nT for s in sensors], float)
+    cols["samples"] = np.array([s.samples for s in sensors], dtype=object)
+    cols["status"] = np.array([s.status for s in sensors], dtype=object)
+    return cols
+
+
+def file_digest(path):
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def write_solution(solution, out, inputs):
+    """Write solution.csv and then solution.json into directory ``out``.
+
+    ``inputs`` is a JSON-able description of what was read (paths and hashes).
+    """
+    out = Path(out)
+    write_csv(out / "solution.csv", sensor_rows(solution))
+    doc = {
+        "format": SOLUTION_FORMAT,
+        "arraycal_version": __version__,
+        "method": solution.settings.method,
+        "solver": {
+            "name": "ipopt",
+            "return_status": solution.return_status,
+            "iterations": solution.iterations,
+            "converged": solution.converged,
+        },
+        "settings": dataclasses.asdict(solution.settings),
+        "inputs": inputs,
+        "shared": solution.shared,
+        "sensors": [_sensor_doc(s) for s in solution.sensors],
+    }
+    write_text(out / "solution.json", json.dumps(_clean(doc), indent=1) + "\n")
+
+
+def _sensor_doc(s):
+    pose = pose_to_file_units(s.pose)
+    cov = cov_to_file_units(s.cov)
+    doc = {"sensor_id": s.sensor_id}
+    doc.update({c: pose[i] for i, c in enumerate(POSE)})
+    doc.update(
+        {c: math.sqrt(cov[i, i]) if np.isfinite(cov[i, i]) else None for i, c in enumerate(SIGMA)}
+    )
+    doc.update(
+        {
+            "rms_nT": s.rms_nT,
+            "samples": s.samples,
+            "status": s.status,
+            "note": s.note,
+            "passes": s.passes,
+            "covariance": {"order": list(POSE), "matrix": cov.tolist()},
+        }
+    )
+    return doc
+
+
+def _clean(obj):
+    """JSON-safe copy: numpy scalars to Python, NaN/inf to null, tuples to lists."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,57 @@
+"""Shared test helpers: scenario variants built from scenarios/paper.toml by code (seeded)."""
+
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from arraycal.scenario import scenario_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def paper_dict():
+    return tomllib.loads(PAPER.read_text())
+
+
+def scenario(modify=None):
+    """The paper's scenario as a dict, changed in place by ``modify(d)``, then parsed."""
+    d = copy.deepcopy(paper_dict())
+    if modify:
+        modify(d)
+    return scenario_from_dict(d, PAPER)
+
+
+def noise_free(d):
+    """No error of any kind, sensors sampled as snapshots at the navigation epochs."""
+    for grade in d["grades"]["nav"].values():
+        for k in grade:
+            grade[k] = 0.0
+    for grade in d["grades"]["mag"].values():
+        for k in grade:
+            grade[k] = 0.0
+    d["geomagnetic"].update(random_nT=0.0, drift_start_nT=[0.0, 0.0], drift_end_nT=[0.0, 0.0])
+    d["monitor"]["noise_nT"] = 0.0
+    d["sampling"]["sensor_averaging"] = False
+    for p in d["passes"]:
+        for leg in p["legs"]:
+            if "speed_jitter_mps" in leg:
+                leg["speed_jitter_mps"] = 0.0
+
+
+def noise_only(d):
+    """Only random errors: magnetometer and navigation noise, fluctuation seen by the monitor."""
+    noise_free(d)
+    d["grades"]["mag"]["low"]["noise_nT"] = 0.5
+    d["grades"]["nav"]["low"].update(
+        position_noise_m=0.05, heading_noise_deg=0.5, attitude_noise_deg=0.5
+    )
+    d["geomagnetic"]["random_nT"] = 5.0
+    d["monitor"]["noise_nT"] = 0.1
+
+
+@pytest.fixture
+def paper():
+    return scenario()

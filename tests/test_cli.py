@@ -1,0 +1,121 @@
+"""The command line end to end, as a user runs it (subprocess: real exit codes, no traceback)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import PAPER
+
+
+def run(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "arraycal", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    r = run("simulate", PAPER, "--out", out, "--config", "L-L5", "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_simulate_writes_the_contract(simulated):
+    for f in ("pass.toml", "nav.csv", "sensors.csv", "monitor.csv"):
+        assert (simulated / "pass1" / f).is_file()
+    for f in ("layout.csv", "truth.csv", "truth.json"):
+        assert (simulated / f).is_file()
+    assert json.loads((simulated / "truth.json").read_text())["config"] == "L-L(5)"
+
+
+def test_solve_end_to_end(simulated, tmp_path):
+    r = run(
+        "solve", simulated / "pass1", "--out", tmp_path / "sol", "--array", simulated / "layout.csv"
+    )
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "sol" / "solution.json").read_text())
+    assert doc["solver"]["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    s = doc["sensors"][0]
+    assert s["sensor_id"] == "S1" and s["status"] in ("ok", "weak")
+    assert abs(s["x_m"] + 5) < 0.2 and abs(s["z_m"] + 30) < 0.2
+    assert len(s["covariance"]["matrix"]) == 6
+    header = (tmp_path / "sol" / "solution.csv").read_text().splitlines()[0].split(",")
+    assert header == [
+        "sensor_id",
+        "x_m",
+        "y_m",
+        "z_m",
+        "heading_deg",
+        "pitch_deg",
+        "roll_deg",
+        "sigma_x_m",
+        "sigma_y_m",
+        "sigma_z_m",
+        "sigma_heading_deg",
+        "sigma_pitch_deg",
+        "sigma_roll_deg",
+        "rms_nT",
+        "samples",
+        "status",
+    ]
+
+
+def test_same_inputs_give_byte_identical_outputs(simulated, tmp_path):
+    for k in (1, 2):
+        assert run("solve", simulated / "pass1", "--out", tmp_path / f"s{k}").returncode == 0
+    for f in ("solution.csv", "solution.json"):
+        a = (tmp_path / "s1" / f).read_text().replace(str(tmp_path / "s1"), "")
+        b = (tmp_path / "s2" / f).read_text().replace(str(tmp_path / "s2"), "")
+        assert a == b
+
+
+def test_bad_input_is_one_line_with_exit_code_3(simulated, tmp_path):
+    r = run("solve", tmp_path / "nothing", "--out", tmp_path / "sol")
+    assert r.returncode == 3
+    assert r.stderr.count("\n") == 1 and "pass directory not found" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "sol" / "solution.json").exists()
+
+
+def test_output_inside_an_input_directory_is_refused(simulated):
+    r = run("solve", simulated / "pass1", "--out", simulated / "pass1" / "sol")
+    assert r.returncode == 3 and "inside input" in r.stderr
+    assert not (simulated / "pass1" / "sol").exists()
+
+
+def test_usage_error_exit_code_2():
+    r = run("solve")
+    assert r.returncode == 2
+
+
+def test_unknown_config_is_bad_input(tmp_path):
+    r = run("simulate", PAPER, "--out", tmp_path, "--config", "X-Y(7)")
+    assert r.returncode == 3 and "no configuration 'X-Y(7)'" in r.stderr
+
+
+def test_demo_runs(tmp_path):
+    r = run("demo", "--out", tmp_path / "demo")
+    assert r.returncode == 0, r.stderr
+    assert "truth" in r.stdout and "error" in r.stdout
+    assert (tmp_path / "demo" / "solution" / "solution.json").is_file()
+
+
+def test_reproduce_small(tmp_path):
+    r = run("reproduce", PAPER, "--runs", "2", "--workers", "1", "--out", tmp_path / "t4")
+    assert r.returncode == 0, r.stderr
+    assert "L-L(5)" in r.stdout and "H-H(100)" in r.stdout
+    for f in ("table4.csv", "table4.json", "table4.png"):
+        assert (tmp_path / "t4" / f).is_file()
+
+
+def test_help_has_examples():
+    for cmd in ("simulate", "solve", "reproduce"):
+        r = run(cmd, "--help")
+        assert r.returncode == 0 and "Example" in r.stdout and "Exit codes" in r.stdout
