@@ -1,53 +1,75 @@
 """The joint estimator: one casadi NLP over every sensor of the array, from one or more passes.
 
-Method ``paper`` (eqs. 9-10 of the paper): for each sensor the residual of sample i is
+Method ``full`` (the default) estimates, with every sensor's pose: its per-axis scale and
+non-orthogonality (self-calibration), the coil moment scale, each pass's navigation attitude
+biases and clock offset (shared by all sensors), each with a prior from the equipment's figures
+(``arraycal.noise``). Samples are weighted by their own covariance, sensor noise plus navigation
+noise propagated through the model (a sample close under the coil, where the gradient is steep,
+is noisier), with a Huber loss on the whitened residuals; both by iteratively reweighted
+Gauss-Newton on one NLP.
 
-    r_i = B_s,calc(pose, nav_i) + C_g^s(pose) dB_mon(i) - (reading_i - mean coil-off reading)
+Method ``paper`` is eqs. 9-10 of the paper: pose only, unit weights, no priors.
 
-i.e. the monitor fluctuation is removed inside the model, since C_g^s is unknown. The unknowns
-are the 6 pose variables of every sensor (block structure: no residual couples two sensors), with
-the paper's bounds. Variables are scaled to order one (positions in units of 10 m, angles in rad).
-
-The uncertainty is the Gauss-Newton covariance at the solution, (J^T J)^-1 s^2 with s^2 the
-residual variance of that sensor; a sensor whose information matrix is singular, or nearly so,
-is reported ``unobservable`` with no sigma.
+The uncertainty is the posterior covariance (``arraycal.covariance``): the undamped J^T W J at
+the solution plus the priors, shared parameters marginalised, scaled up by the residual variance
+where the fit is worse than the noise model says. A sensor whose information matrix is singular,
+or nearly so, is ``unobservable`` with no sigma.
 """
 
-import functools
+import warnings
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
+from .covariance import posterior
 from .errors import InputError
-from .model import coil_field_sensor, world2sensor
+from .nlp import (N_SENSOR, PASS_NAMES, Unknowns, block_normal, block_raw_residual,
+                  block_residual, make_blocks, navigation_jacobian)
 from .search import search_start
 
-_POSE_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0])
 _GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+METHODS = ("full", "paper")
 
 
 @dataclass(frozen=True)
 class SolveSettings:
     """Settings of ``solve``. Targets are on 1-sigma: 3-D position sigma and largest angle sigma."""
 
-    method: str = "paper"
+    method: str = "full"
     start: str = "search"  # 'search' (grid + Wahba), 'layout', or 'paper' (fixed start below)
     paper_start: tuple = (0.0, 0.0, -31.0, 0.0, 0.0, 0.0)  # m, deg
+    self_calibration: bool = True
+    moment_scale: bool = True
+    nav_bias: bool = True
+    time_offset: bool = True
+    nav_weighting: bool = True
+    robust: bool = True
+    huber_threshold: float = 3.5  # on the norm of a sample's whitened 3-vector
+    layout_prior: bool = True
+    irls_iterations: int = 8
     target_position_m: float = 0.05
     target_attitude_deg: float = 0.2
     max_iter: int = 500
-    tol: float = 1e-10
+    tol: float = 1e-7
     verbose: bool = False
-    # a sensor is unobservable when its normalised information matrix has an eigenvalue below this
     min_information: float = 1e-10
     unobservable_position_m: float = 10.0
     unobservable_attitude_deg: float = 30.0
 
+    def effective(self):
+        """The settings with the extras the method does not use switched off."""
+        if self.method == "paper":
+            return replace(self, self_calibration=False, moment_scale=False, nav_bias=False,
+                           time_offset=False, nav_weighting=False, robust=False,
+                           layout_prior=False)
+        return self
+
 
 @dataclass
 class SensorResult:
-    """Estimate for one sensor: pose (6,) m/rad, covariance (6, 6) m/rad (NaN if unobservable)."""
+    """Estimate for one sensor: pose (6,) m/rad, covariance (6, 6) m/rad (NaN if unobservable),
+    self-calibration (6,) = scale (3, relative) and non-orthogonality (3, rad) with its sigma."""
 
     sensor_id: str
     pose: np.ndarray
@@ -57,6 +79,11 @@ class SensorResult:
     status: str
     note: str = ""
     passes: list = field(default_factory=list)
+    calibration: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    calibration_sigma: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
+    noise_nT: float = np.nan
+    downweighted: int = 0
+    chi2_per_dof: float = np.nan
 
     @property
     def sigma(self):
@@ -76,6 +103,7 @@ class Solution:
     iterations: int
     settings: SolveSettings
     shared: dict = field(default_factory=dict)
+    irls_iterations: int = 0
 
     def by_id(self):
         return {s.sensor_id: s for s in self.sensors}
@@ -85,188 +113,309 @@ class Solution:
         return self.return_status in _GOOD_STATUS
 
 
-@functools.lru_cache(maxsize=16)
-def _residual_function(coil):
-    """casadi Function (pose, coil_pose, ampere_turns, dmon, b) -> residual (3,) for one sample."""
-    pose, cp, dm, b = (ca.SX.sym(n, k) for n, k in (("pose", 6), ("cp", 6), ("dm", 3), ("b", 3)))
-    at = ca.SX.sym("at")
-    pose_c, cp_c = [pose[i] for i in range(6)], [cp[i] for i in range(6)]
-    model = coil_field_sensor(pose_c, cp_c, coil, at)
-    fluct = world2sensor(pose_c, [dm[i] for i in range(3)])
-    r = ca.vertcat(*[model[i] + fluct[i] - b[i] for i in range(3)])
-    return ca.Function("residual", [pose, cp, at, dm, b], [r])
-
-
-def _block_residual(pose, obs_list):
-    """Stacked residual (3 n,) of one sensor's observations, as a casadi expression of ``pose``."""
-    parts = []
-    for o in obs_list:
-        f = _residual_function(o.coil).map(len(o), "serial")
-        r = f(
-            pose,
-            ca.DM(o.coil_pose.T),
-            ca.DM(o.ampere_turns[None, :]),
-            ca.DM(o.dmon_nT.T),
-            ca.DM(o.b_nT.T),
-        )
-        parts.append(ca.vec(r))
-    return ca.vertcat(*parts)
-
-
-def _block_function(obs_list):
-    """casadi Function pose (6,) -> (stacked residual (3n,), its Jacobian (3n, 6)) of one sensor."""
-    p = ca.MX.sym("pose", 6)
-    r = _block_residual(p, obs_list)
-    return ca.Function("block", [p], [r, ca.jacobian(r, p)])
-
-
-def solve(observations, settings=SolveSettings(), layout=None):
+def solve(observations, settings=None, layout=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
-    ``settings.start == 'layout'``, and lists sensors that have no data (reported unobservable).
-    Returns a ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
+    ``settings.start == 'layout'``, a prior with its sigmas (method ``full``), and lists sensors
+    that have no data (reported unobservable). Returns a ``Solution``; check
+    ``Solution.converged`` and each sensor's ``status``.
     """
-    if settings.method != "paper":
-        raise InputError(f"unknown method {settings.method!r} (available: paper)")
-    blocks = {}
-    for o in observations:
-        blocks.setdefault(o.sensor_id, []).append(o)
-    ids = list(blocks)
-    starts = [_start(blocks[sid], sid, settings, layout) for sid in ids]
+    settings = settings or SolveSettings()
+    if settings.method not in METHODS:
+        raise InputError(f"unknown method {settings.method!r} (available: {', '.join(METHODS)})")
+    opt = settings.effective()
+    ids = list(dict.fromkeys(o.sensor_id for o in observations))
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
+    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations))
+    blocks = make_blocks(observations, unk)
+    by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
 
-    x = ca.MX.sym("x", 6 * len(ids))
-    scale = np.tile(_POSE_SCALE, len(ids))
-    objective, hessian = 0, []
+    x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
-        pose = x[6 * k : 6 * k + 6] * _POSE_SCALE
-        r = _block_residual(pose, blocks[sid])
-        jac = ca.mtimes(_block_function(blocks[sid])(pose)[1], ca.DM(np.diag(_POSE_SCALE)))
-        objective += 0.5 * ca.sumsqr(r)
-        hessian.append(ca.mtimes(jac.T, jac))
-    # Gauss-Newton Hessian J^T J (block diagonal): positive semi-definite, cheap, exact at zero
-    # residual; the exact Hessian of the mapped residuals costs ten times more per iteration
-    lam_f, p_sym, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("p", 0), ca.MX.sym("lam_g", 0)
-    hess_lag = ca.Function(
-        "nlp_hess_l",
-        [x, p_sym, lam_f, lam_g],
-        [lam_f * ca.triu(ca.diagcat(*hessian))],
-        ["x", "p", "lam_f", "lam_g"],
-        ["triu_hess_gamma_x_x"],
-    )
-    lbx, ubx = _bounds(blocks, ids)
-    opts = {
-        "ipopt.print_level": 5 if settings.verbose else 0,
-        "print_time": settings.verbose,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": settings.max_iter,
-        "ipopt.tol": settings.tol,
-        "ipopt.acceptable_tol": 1e-6,
-        "hess_lag": hess_lag,
-    }
-    nlp = ca.nlpsol("arraycal", "ipopt", {"x": x, "f": objective}, opts)
-    x0 = np.clip(np.concatenate(starts), lbx, ubx) / scale
-    out = nlp(x0=x0, lbx=lbx / scale, ubx=ubx / scale)
-    stats = nlp.stats()
-    status = stats.get("return_status", "unknown")
-    xs = np.asarray(out["x"]).ravel() * scale
+        x0[unk.sensor(k)[:6]] = _start([b.obs for b in by_sensor[k]], sid, opt, layout)
+    mu, sig = _priors(unk, by_sensor, blocks, opt, layout, x0)
+    lbx, ubx = _bounds(unk, by_sensor)
+    free = _free(unk, opt, sig)
+    lbx = np.where(free, lbx, mu)
+    ubx = np.where(free, ubx, mu)
+    x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
+    nlp = _build_nlp(unk, blocks, mu, sig, free, opt)
 
-    results = []
-    for k, sid in enumerate(ids):
-        results.append(
-            _sensor_result(
-                sid, xs[6 * k : 6 * k + 6], blocks[sid], settings, status in _GOOD_STATUS
-            )
-        )
+    sensor_sigma = [_initial_noise(bs, opt) for bs in by_sensor]
+    weights = [_identity(b, sensor_sigma[b.sensor]) for b in blocks]
+    if opt.nav_weighting:
+        weights, _, _ = _reweight(blocks, x0, sensor_sigma, opt, robust=False)
+    status, iterations, irls = "unknown", 0, 0
+    x = x0
+    down = np.zeros(len(ids), int)
+    for irls in range(1, opt.irls_iterations + 1):
+        out = nlp(x0=x / unk.scale, p=np.concatenate([w.ravel() for w in weights]),
+                  lbx=lbx / unk.scale, ubx=ubx / unk.scale)
+        stats = nlp.stats()
+        status = stats.get("return_status", "unknown")
+        iterations += int(stats.get("iter_count", 0))
+        x = np.asarray(out["x"]).ravel() * unk.scale
+        if opt.method == "paper" or status not in _GOOD_STATUS:
+            break
+        new, sensor_sigma, down = _reweight(blocks, x, sensor_sigma, opt, opt.robust)
+        change = max(np.abs(a - b).max() / (np.abs(b).max() + 1e-30) for a, b in zip(new, weights))
+        weights = new
+        if change < 1e-3:
+            break
+
+    def evaluate(i, z):
+        normal, chi2 = block_normal(blocks[i], ca.DM(z), ca.DM(weights[i].ravel()))
+        return np.asarray(normal), float(chi2)
+
+    if opt.method == "paper":
+        def factor(chi2, dof):
+            return chi2 / dof
+    else:
+        def factor(chi2, dof):
+            return max(1.0, chi2 / dof)
+
+    post = posterior(blocks, evaluate, x, unk, sig, free, factor, opt.min_information)
+    converged = status in _GOOD_STATUS
+    results = [_sensor_result(sid, k, x, unk, by_sensor[k], post, opt, converged, sensor_sigma[k],
+                              down[k])
+               for k, sid in enumerate(ids)]
     results += _no_data(layout, ids)
-    return Solution(results, status, int(stats.get("iter_count", 0)), settings)
+    shared = _shared_report(unk, x, post, sig, free)
+    return Solution(results, status, iterations, settings, shared, irls)
 
 
 def _start(obs_list, sid, settings, layout):
     if settings.start == "paper":
         p = np.array(settings.paper_start, float)
         return np.concatenate([p[:3], np.radians(p[3:])])
+    guess = search_start(obs_list)
     if settings.start == "layout" and layout is not None and sid in layout.ids:
         nominal = layout.pose[layout.index()[sid]]
-        guess = search_start(obs_list)
         guess[:3] = nominal[:3]
         if np.all(np.isfinite(nominal[3:])):
             guess[3:] = nominal[3:]
-        return guess
-    return search_start(obs_list)
+    return guess
 
 
-def _bounds(blocks, ids):
+def _priors(unk, by_sensor, blocks, opt, layout, x0):
+    """Prior means (zero for every error) and 1-sigma (inf where there is no prior)."""
+    mu, sig = np.zeros(unk.n), np.full(unk.n, np.inf)
+    for k, bs in enumerate(by_sensor):
+        noise = bs[0].obs.noise
+        idx = unk.sensor(k)
+        sig[idx[6:9]] = noise.sensor_scale_rel
+        sig[idx[9:12]] = np.radians(noise.sensor_orthogonality_deg)
+        sid = unk.sensor_ids[k]
+        if opt.layout_prior and layout is not None and sid in layout.ids:
+            row = layout.index()[sid]
+            sh, sz = layout.sigma_hz_m[row]
+            if np.isfinite(sh) and np.isfinite(sz):
+                mu[idx[:3]] = layout.pose[row, :3]
+                sig[idx[:3]] = [sh, sh, sz]
+    noise = blocks[0].obs.noise
+    sig[unk.moment] = noise.moment_rel
+    for j, name in enumerate(unk.pass_names):
+        n = next(b.obs.noise for b in blocks if b.obs.pass_name == name)
+        sig[unk.passes(j)] = [np.radians(n.nav_heading_bias_deg),
+                              np.radians(n.nav_attitude_bias_deg),
+                              np.radians(n.nav_attitude_bias_deg), n.time_offset_s]
+    return mu, sig
+
+
+def _free(unk, opt, sig):
+    free = np.ones(unk.n, bool)
+    for k in range(len(unk.sensor_ids)):
+        free[unk.sensor(k)[6:]] = opt.self_calibration
+    free[unk.moment] = opt.moment_scale
+    for j in range(len(unk.pass_names)):
+        idx = unk.passes(j)
+        free[idx[:3]] = opt.nav_bias
+        free[idx[3]] = opt.time_offset
+    return free & (sig > 0)
+
+
+def _bounds(unk, by_sensor):
     """The paper's bounds, generalised: positions within 60 m of the tracks, below the coil."""
-    lo, hi = [], []
-    for sid in ids:
-        cp = np.concatenate([o.coil_pose for o in blocks[sid]])
+    lo, hi = np.empty(unk.n), np.empty(unk.n)
+    for k, bs in enumerate(by_sensor):
+        cp = np.concatenate([b.obs.coil_pose for b in bs])
         xy_lo, xy_hi = cp[:, :2].min(axis=0) - 60.0, cp[:, :2].max(axis=0) + 60.0
         ztop = cp[:, 2].min() - 1.0
-        lo.append([xy_lo[0], xy_lo[1], ztop - 300.0, -2 * np.pi, -np.pi / 2, -1.5 * np.pi])
-        hi.append([xy_hi[0], xy_hi[1], ztop, 4 * np.pi, np.pi / 2, 1.5 * np.pi])
-    return np.concatenate(lo), np.concatenate(hi)
+        idx = unk.sensor(k)
+        lo[idx] = [xy_lo[0], xy_lo[1], ztop - 300.0, -2 * np.pi, -np.pi / 2, -1.5 * np.pi]\
+            + [-0.05] * 6
+        hi[idx] = [xy_hi[0], xy_hi[1], ztop, 4 * np.pi, np.pi / 2, 1.5 * np.pi] + [0.05] * 6
+    lo[unk.moment], hi[unk.moment] = -0.2, 0.2
+    for j in range(len(unk.pass_names)):
+        idx = unk.passes(j)
+        lo[idx] = [-np.radians(10)] * 3 + [-2.0]
+        hi[idx] = [np.radians(10)] * 3 + [2.0]
+    return lo, hi
 
 
-def _sensor_result(sid, pose, obs_list, settings, converged):
-    r, jac = (np.asarray(v) for v in _block_function(obs_list)(pose))
-    r = r.ravel()
-    n = r.size
-    rms = float(np.sqrt(np.mean(r**2)))
-    pose = pose.copy()
+def _build_nlp(unk, blocks, mu, sig, free, opt):
+    """One NLP: data term (whitening matrices as parameters) plus priors; Gauss-Newton Hessian."""
+    x = ca.MX.sym("x", unk.n)
+    sizes = [9 * len(b.obs) for b in blocks]
+    p = ca.MX.sym("p", int(sum(sizes)))
+    phys = x * ca.DM(unk.scale)
+    objective, hessian, offset = 0, ca.MX(unk.n, unk.n), 0
+    for b, size in zip(blocks, sizes):
+        z, w = phys[b.z_index.tolist()], p[offset:offset + size]
+        offset += size
+        objective += 0.5 * ca.sumsqr(block_residual(b, z, w))
+        d = ca.DM(np.diag(unk.scale[b.z_index]))
+        sel = ca.DM(ca.Sparsity.triplet(len(b.z_index), unk.n, list(range(len(b.z_index))),
+                                        [int(c) for c in b.z_index]), 1.0)
+        hessian += ca.mtimes([sel.T, d, block_normal(b, z, w)[0], d, sel])
+    has_prior = np.flatnonzero(np.isfinite(sig) & free)
+    if has_prior.size:
+        pr = (phys[has_prior.tolist()] - ca.DM(mu[has_prior])) / ca.DM(sig[has_prior])
+        objective += 0.5 * ca.sumsqr(pr)
+        diag = np.zeros(unk.n)
+        diag[has_prior] = (unk.scale[has_prior] / sig[has_prior]) ** 2
+        hessian += ca.DM(np.diag(diag))
+    # Gauss-Newton Hessian J^T J: positive semi-definite, exact at zero residual, and an order of
+    # magnitude cheaper than the exact Hessian of the mapped residuals
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+    hess = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    opts = {"ipopt.print_level": 5 if opt.verbose else 0, "print_time": opt.verbose,
+            "ipopt.sb": "yes", "ipopt.max_iter": opt.max_iter, "ipopt.tol": opt.tol,
+            "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 2, "ipopt.mu_init": 1e-4,
+            "hess_lag": hess}
+    return ca.nlpsol("arraycal", "ipopt", {"x": x, "p": p, "f": objective}, opts)
+
+
+def _identity(block, sigma):
+    return np.tile((np.eye(3) / sigma).ravel(), (len(block.obs), 1))
+
+
+def _initial_noise(blocks_of_sensor, opt):
+    if opt.method == "paper":
+        return 1.0  # the paper's unit weights: residuals in nT
+    given = blocks_of_sensor[0].obs.noise.sensor_nT
+    return max(given, 0.01) if given is not None else 0.5
+
+
+def _reweight(blocks, x, sensor_sigma, opt, robust):
+    """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
+
+    Returns the whitening matrices (n, 9) per block, the sensor noise per sensor (estimated
+    robustly where pass.toml does not give it) and the number of down-weighted samples per sensor.
+    """
+    k_n = len(sensor_sigma)
+    raw, nav_cov = [], []
+    for b in blocks:
+        z = x[b.z_index]
+        n = len(b.obs)
+        raw.append(block_raw_residual(b, z))
+        jn = navigation_jacobian(b, z) if opt.nav_weighting else np.zeros((n, 3, 6))
+        nav_cov.append(np.einsum("nij,j,nkj->nik", jn, b.obs.noise.nav_variance(), jn))
+    sigma = list(sensor_sigma)
+    for k in range(k_n):
+        mine = [i for i, b in enumerate(blocks) if b.sensor == k]
+        if blocks[mine[0]].obs.noise.sensor_nT is None:
+            r2 = np.concatenate([(raw[i] ** 2).sum(axis=1) for i in mine])
+            v = np.concatenate([np.trace(nav_cov[i], axis1=1, axis2=2) / 3 for i in mine])
+            sigma[k] = _robust_noise(r2, v)
+    weights, down = [], np.zeros(k_n, int)
+    for i, b in enumerate(blocks):
+        cov = nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)
+        w0 = np.linalg.inv(np.linalg.cholesky(cov))
+        e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw[i]), axis=1)
+        omega = np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else \
+            np.ones_like(e)
+        down[b.sensor] += int((omega < 1).sum())
+        weights.append((np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9))
+    return weights, sigma, down
+
+
+def _robust_noise(r2, v, floor=0.01):
+    """Sensor noise s such that median(|r|^2 / (s^2 + v)) is the chi-square(3) median."""
+    target = 2.365974  # median of chi-square with 3 degrees of freedom
+    lo, hi = np.log(floor), np.log(max(np.sqrt(np.median(r2)), floor) * 10)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if np.median(r2 / (np.exp(2 * mid) + v)) > target:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.exp(hi))
+
+
+def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down):
+    idx = unk.sensor(k)
+    pose = x[idx[:6]].copy()
     pose[3] = np.mod(pose[3], 2 * np.pi)
     pose[5] = np.mod(pose[5] + np.pi, 2 * np.pi) - np.pi
-    passes = [o.pass_name for o in obs_list]
-    samples = n // 3
-    nan_cov = np.full((6, 6), np.nan)
+    # rms of the unweighted residuals in nT
+    sq, n = 0.0, 0
+    for b in blocks_k:
+        sq += float(np.sum(np.square(block_raw_residual(b, x[b.z_index]))))
+        n += 3 * len(b.obs)
+    cov12 = post.sensor_cov[k]
+    res = SensorResult(sid, pose, cov12[:6, :6], float(np.sqrt(sq / n)), n // 3, "ok", "",
+                       [b.obs.pass_name for b in blocks_k], x[idx[6:]].copy(),
+                       np.sqrt(np.diag(cov12))[6:], float(noise), int(down),
+                       float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)))
+    nan6 = np.full((6, 6), np.nan)
     if not converged:
-        return SensorResult(
-            sid, pose, nan_cov, rms, samples, "failed", "the solver did not converge", passes
-        )
-    info = jac.T @ jac
-    d = np.sqrt(np.diag(info))
-    if n <= 6 or np.any(d == 0):
-        return SensorResult(
-            sid, pose, nan_cov, rms, samples, "unobservable", "too few samples", passes
-        )
-    normalised = info / np.outer(d, d)
-    eig = np.linalg.eigvalsh(normalised)
-    if eig[0] < settings.min_information:
-        return SensorResult(
-            sid,
-            pose,
-            nan_cov,
-            rms,
-            samples,
-            "unobservable",
-            f"information matrix is singular (normalised eigenvalue {eig[0]:.1e})",
-            passes,
-        )
-    s2 = float(r @ r) / (n - 6)
-    cov = np.linalg.inv(normalised) / np.outer(d, d) * s2
-    res = SensorResult(sid, pose, cov, rms, samples, "ok", "", passes)
+        return replace(res, cov=nan6, status="failed", note="the solver did not converge")
+    if post.min_information[k] < opt.min_information or not np.all(np.isfinite(res.cov)):
+        return replace(res, cov=nan6, status="unobservable",
+                       note=f"information matrix is singular (normalised eigenvalue "
+                            f"{post.min_information[k]:.1e}): the data cannot determine it")
     sig_att = np.degrees(res.sigma[3:]).max()
-    if (
-        res.sigma_position_m > settings.unobservable_position_m
-        or sig_att > settings.unobservable_attitude_deg
-    ):
-        return replace(
-            res,
-            cov=nan_cov,
-            status="unobservable",
-            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
-            "cannot determine this sensor",
-        )
-    if res.sigma_position_m > settings.target_position_m or sig_att > settings.target_attitude_deg:
-        return replace(
-            res,
-            status="weak",
-            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
-            f"{settings.target_position_m} m / {settings.target_attitude_deg} deg",
-        )
+    if (res.sigma_position_m > opt.unobservable_position_m
+            or sig_att > opt.unobservable_attitude_deg):
+        return replace(res, cov=nan6, status="unobservable",
+                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
+                            "cannot determine this sensor")
+    if res.sigma_position_m > opt.target_position_m or sig_att > opt.target_attitude_deg:
+        return replace(res, status="weak",
+                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
+                            f"{opt.target_position_m} m / {opt.target_attitude_deg} deg")
     return res
+
+
+def _shared_report(unk, x, post, sig, free):
+    """Shared parameters with sigma, prior sigma, and whether the data determined them."""
+    shared = unk.shared()
+    sd = np.sqrt(np.diag(post.shared_cov))
+
+    def entry(i, to_unit, unit):
+        j = int(np.flatnonzero(shared == i)[0])
+        if not free[i]:
+            return {"value": 0.0, "unit": unit, "estimated": False}
+        prior = sig[i] * to_unit
+        s = sd[j] * to_unit
+        determined = bool(np.isfinite(s) and s < 0.7 * prior)
+        return {"value": float(x[i] * to_unit), "sigma": float(s), "prior_sigma": float(prior),
+                "unit": unit, "estimated": True, "determined": determined,
+                **({} if determined else {"note": "not determined by the data: the estimate is "
+                                                  "the prior's"})}
+
+    out = {"moment_scale_error": entry(unk.moment, 1.0, "relative")}
+    for j, name in enumerate(unk.pass_names):
+        idx = unk.passes(j)
+        out[f"pass {name}"] = {
+            PASS_NAMES[m].replace("_bias", "_bias_deg"): entry(idx[m], 180 / np.pi, "deg")
+            for m in range(3)} | {"time_offset_s": entry(idx[3], 1.0, "s")}
+    if any(not v.get("determined", True) for v in _leaves(out)):
+        warnings.warn("some shared parameters are not determined by the data (see solution.json"
+                      " 'shared'); their estimates are their priors", stacklevel=3)
+    return out
+
+
+def _leaves(d):
+    for v in d.values():
+        if "value" in v:
+            yield v
+        else:
+            yield from _leaves(v)
 
 
 def _no_data(layout, ids):
@@ -276,15 +425,9 @@ def _no_data(layout, ids):
     for sid in layout.ids:
         if sid not in ids:
             pose = layout.pose[layout.index()[sid]].copy()
-            out.append(
-                SensorResult(
-                    sid,
-                    pose,
-                    np.full((6, 6), np.nan),
-                    np.nan,
-                    0,
-                    "unobservable",
-                    "no coil-on samples for this sensor in any pass",
-                )
-            )
+            out.append(SensorResult(sid, pose, np.full((6, 6), np.nan), np.nan, 0, "unobservable",
+                                    "no coil-on samples for this sensor in any pass"))
     return out
+
+
+__all__ = ["N_SENSOR", "SensorResult", "Solution", "SolveSettings", "solve"]

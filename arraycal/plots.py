@@ -14,28 +14,38 @@ import numpy as np  # noqa: E402
 def monte_carlo_figure(results):
     """Interval plot of position and attitude error per configuration (paper Figs. 14 and 15).
 
-    ``results``: ConfigResult list. Boxes span the runs' quartiles, whiskers 5-95 %, the dot is
-    the mean, the cross the paper's Table 4 value.
+    ``results``: ConfigResult list (one per configuration and method). Boxes span the runs'
+    quartiles, whiskers 5-95 %; the dot is the mean, the cross the paper's Table 4 value.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
-    names = [r.name for r in results]
-    x = np.arange(len(results))
-    for ax, attr, k, unit in (
-        (axes[0], "e_s", 0, "position error e_s (m)"),
-        (axes[1], "e_o", 1, "attitude error e_o (deg)"),
-    ):
-        data = [getattr(r, attr) for r in results]
-        ax.boxplot(data, positions=x, whis=(5, 95), widths=0.5, showfliers=True)
-        ax.plot(x, [d.mean() for d in data], "o", color="C0", label="arraycal mean")
-        paper = [r.paper[k] if r.paper else np.nan for r in results]
-        ax.plot(x, paper, "x", color="C3", ms=10, mew=2, label="paper Table 4")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), layout="constrained")
+    names = list(dict.fromkeys(r.name for r in results))
+    methods = list(dict.fromkeys(r.method for r in results))
+    x = np.arange(len(names))
+    width = 0.8 / len(methods)
+    for ax, attr, k, unit in ((axes[0], "e_s", 0, "position error e_s (m)"),
+                              (axes[1], "e_o", 1, "attitude error e_o (deg)")):
+        for i, m in enumerate(methods):
+            rows = [next(r for r in results if r.name == n and r.method == m) for n in names]
+            pos = x - 0.4 + width * (i + 0.5)
+            data = [getattr(r, attr) for r in rows]
+            bp = ax.boxplot(data, positions=pos, whis=(5, 95), widths=width * 0.8,
+                            showfliers=False, patch_artist=True)
+            for patch in bp["boxes"]:
+                patch.set_facecolor(f"C{i}")
+                patch.set_alpha(0.35)
+            ax.plot(pos, [d.mean() for d in data], "o", color=f"C{i}",
+                    label=f"arraycal, {m} method (mean)")
+        paper = [next(r for r in results if r.name == n).paper for n in names]
+        ax.plot(x, [p[k] if p else np.nan for p in paper], "x", color="C3", ms=10, mew=2,
+                label="paper Table 4")
         ax.set_xticks(x, names)
         ax.set_ylabel(unit)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-    axes[0].legend()
+    axes[0].legend(fontsize=8)
     n = len(results[0].e_s) if results else 0
-    fig.suptitle(f"Monte Carlo errors per configuration ({n} runs each)")
+    fig.suptitle(f"Monte Carlo errors per configuration ({n} runs each, same data for every "
+                 "method)")
     return fig
 
 

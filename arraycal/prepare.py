@@ -7,12 +7,13 @@ form the monitor fluctuation relative to the same coil-off times.
 """
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import InputError
 from .model import CoilGeometry
+from .noise import NoiseSpec
 
 MIN_BACKGROUND_SAMPLES = 5
 
@@ -21,11 +22,12 @@ MIN_BACKGROUND_SAMPLES = 5
 class Observations:
     """Coil-on samples of one sensor in one pass, ready to fit.
 
-    ``time_s`` (n,) lag-corrected; ``coil_pose`` (n, 6) m/rad interpolated navigation;
+    ``time_s`` (n,) lag-corrected; ``coil_pose`` (n, 6) m/rad interpolated navigation and
+    ``coil_rate`` (n, 6) its time derivative (m/s, rad/s), for a clock-offset correction;
     ``ampere_turns`` (n,); ``b_nT`` (n, 3) reading minus mean coil-off reading (sensor axes);
     ``dmon_nT`` (n, 3) monitor fluctuation relative to the coil-off mean (ENU; zeros without a
-    monitor); ``off_std_nT`` (3,) spread of the coil-off readings after removing the monitor
-    fluctuation's magnitude (a noise scale).
+    monitor); ``background_nT`` (3,) the mean coil-off reading; ``noise`` the pass's
+    ``NoiseSpec``.
     """
 
     sensor_id: str
@@ -33,12 +35,14 @@ class Observations:
     coil: CoilGeometry
     time_s: np.ndarray
     coil_pose: np.ndarray
+    coil_rate: np.ndarray
     ampere_turns: np.ndarray
     b_nT: np.ndarray
     dmon_nT: np.ndarray
     background_nT: np.ndarray
     n_off: int
     has_monitor: bool
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
 
     def __len__(self):
         return self.time_s.size
@@ -133,17 +137,9 @@ def _prepare_one(p, sid, series):
         dmon = np.zeros((t.size, 3))
     background = series.b_nT[off].mean(axis=0)
     pose = interpolate_nav(p.nav, t[on])
+    h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
+    rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
     current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
-    return Observations(
-        sid,
-        p.name,
-        p.coil,
-        t[on],
-        pose,
-        p.coil.turns * current,
-        series.b_nT[on] - background,
-        dmon[on],
-        background,
-        int(off.sum()),
-        p.monitor is not None,
-    )
+    return Observations(sid, p.name, p.coil, t[on], pose, rate, p.coil.turns * current,
+                        series.b_nT[on] - background, dmon[on], background, int(off.sum()),
+                        p.monitor is not None, p.noise)

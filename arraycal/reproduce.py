@@ -5,6 +5,7 @@ averaged over the runs of each configuration (the paper's 50).
 """
 
 import json
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -20,49 +21,70 @@ from .simulate import simulate
 @dataclass
 class ConfigResult:
     name: str
+    method: str
     paper: tuple | None
+    target: tuple | None
     e_s: np.ndarray  # (runs,) m
     e_o: np.ndarray  # (runs,) deg
-    sigma_ratio: np.ndarray  # (runs,) reported 3-D position sigma / e_s, for a consistency look
+    sigma_position: np.ndarray  # (runs,) reported 3-D position sigma, m
+    nees: np.ndarray  # (runs,) normalised estimation error squared of the 6-D pose
     failures: int
 
 
-def run_one(scenario, config, seed, settings):
-    """One Monte Carlo run: simulate, prepare, solve. Returns (e_s m, e_o deg, sigma3d m, ok)."""
+def pose_errors(sensor, true_pose):
+    """(e_s m, e_o deg, NEES) of one sensor's estimate against its true pose (6,) m/rad."""
+    dp = sensor.pose[:3] - true_pose[:3]
+    da = np.radians(angle_diff_deg(np.degrees(sensor.pose[3:]), np.degrees(true_pose[3:])))
+    e = np.concatenate([dp, da])
+    try:
+        nees = float(e @ np.linalg.solve(sensor.cov, e))
+    except np.linalg.LinAlgError:
+        nees = np.nan
+    return float(np.linalg.norm(dp)), float(np.degrees(np.abs(da)).max()), nees
+
+
+def run_one(scenario, config, seed, methods):
+    """One Monte Carlo run: simulate once, solve with each settings of ``methods`` (a dict).
+
+    Returns {method: (e_s m, e_o deg, sigma3d m, NEES, ok)} for the scenario's first sensor.
+    """
     passes, truth, _ = simulate(scenario, config, seed)
-    sol = solve(prepare(passes), settings)
-    s = sol.by_id()[truth.ids[0]]
-    e_s = float(np.linalg.norm(s.pose[:3] - truth.pose[0, :3]))
-    e_o = float(np.abs(angle_diff_deg(np.degrees(s.pose[3:]), np.degrees(truth.pose[0, 3:]))).max())
-    return e_s, e_o, s.sigma_position_m, s.status not in ("failed",)
+    obs = prepare(passes)
+    out = {}
+    for name, settings in methods.items():
+        s = solve(obs, settings).by_id()[truth.ids[0]]
+        out[name] = (*pose_errors(s, truth.pose[0])[:2], s.sigma_position_m,
+                     pose_errors(s, truth.pose[0])[2], s.status != "failed")
+    return out
 
 
 def _task(args):
-    path, config, seed, settings = args
-    return run_one(load_scenario(path), config, seed, settings)
+    path, config, seed, methods = args
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return run_one(load_scenario(path), config, seed, methods)
 
 
-def reproduce(
-    scenario_path, runs=50, seed=0, workers=2, settings=None, progress=None, configs=None
-):
-    """Run every configuration of the scenario ``runs`` times; returns a list of ConfigResult.
+def default_methods(scenario):
+    """The paper's estimator from the paper's start, and the full method from no prior."""
+    start = scenario.solver.get("paper_start")
+    paper = SolveSettings(method="paper", start="paper", paper_start=tuple(start)) if start else \
+        SolveSettings(method="paper")
+    return {"paper": paper, "full": SolveSettings(method="full")}
+
+
+def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=None,
+              configs=None):
+    """Run every configuration of the scenario ``runs`` times with each method (same data).
 
     Run k of every configuration uses seed ``seed * 100_000 + k``. ``progress(done, total)`` is
-    called as runs finish. The paper's estimator starts from the scenario's ``[solver]
-    paper_start`` unless ``settings`` says otherwise.
+    called as runs finish. Returns a list of ConfigResult, configuration-major.
     """
     scenario = load_scenario(scenario_path)
-    if settings is None:
-        start = scenario.solver.get("paper_start")
-        settings = (
-            SolveSettings(start="paper", paper_start=tuple(start)) if start else SolveSettings()
-        )
+    methods = methods or default_methods(scenario)
     names = list(configs or scenario.configs)
-    tasks = [
-        (str(scenario_path), name, seed * 100_000 + k, settings)
-        for name in names
-        for k in range(runs)
-    ]
+    tasks = [(str(scenario_path), name, seed * 100_000 + k, methods)
+             for name in names for k in range(runs)]
     results = []
     if workers > 1:
         with ProcessPoolExecutor(workers) as pool:
@@ -77,35 +99,44 @@ def reproduce(
                 progress(k + 1, len(tasks))
     out = []
     for i, name in enumerate(names):
-        block = np.array(results[i * runs : (i + 1) * runs], float)
-        out.append(
-            ConfigResult(
-                name,
-                scenario.configs[name].paper_result,
-                block[:, 0],
-                block[:, 1],
-                block[:, 2] / block[:, 0],
-                int(runs - block[:, 3].sum()),
-            )
-        )
+        cfg = scenario.configs[name]
+        for m in methods:
+            block = np.array([r[m] for r in results[i * runs:(i + 1) * runs]], float)
+            out.append(ConfigResult(name, m, cfg.paper_result, cfg.full_target, block[:, 0],
+                                    block[:, 1], block[:, 2], block[:, 3],
+                                    int(runs - block[:, 4].sum())))
     return out
 
 
-def format_table(results):
-    """Table 4 beside the paper: mean (and standard deviation) of e_s and e_o per configuration."""
-    head = (
-        f"{'config':<10} {'paper e_s m':>11} {'paper e_o deg':>13} {'e_s m (sd)':>16} "
-        f"{'e_o deg (sd)':>16} {'d e_s':>7} {'d e_o':>7} {'runs':>5}"
-    )
-    lines = [head, "-" * len(head)]
+def _grouped(results):
+    groups = {}
     for r in results:
-        ps, po = r.paper if r.paper else (np.nan, np.nan)
-        lines.append(
-            f"{r.name:<10} {ps:>11.2f} {po:>13.2f} "
-            f"{r.e_s.mean():>8.3f} ({r.e_s.std():.3f}) {r.e_o.mean():>8.3f} "
-            f"({r.e_o.std():.3f}) {r.e_s.mean() - ps:>+7.3f} {r.e_o.mean() - po:>+7.3f} "
-            f"{len(r.e_s):>5}"
-        )
+        groups.setdefault(r.name, {})[r.method] = r
+    return groups
+
+
+def format_table(results):
+    """Table 4 beside the paper: mean (sd) of e_s (m) and e_o (deg) per configuration and method,
+    the full method's targets, and its mean NEES (6 for a consistent covariance)."""
+    groups = _grouped(results)
+    methods = list(next(iter(groups.values())))
+    head = f"{'config':<9} {'Table 4':>12}"
+    for m in methods:
+        head += f" | {m + ' e_s m (sd)':>19} {'e_o deg (sd)':>15}"
+    head += f" | {'target':>12} | {'NEES':>5}"
+    lines = [head, "-" * len(head)]
+    for name, by in groups.items():
+        r0 = next(iter(by.values()))
+        ps, po = r0.paper or (np.nan, np.nan)
+        line = f"{name:<9} {ps:>5.2f} /{po:>5.2f}"
+        for m in methods:
+            r = by[m]
+            line += (f" | {r.e_s.mean():>10.3f} ({r.e_s.std():.3f}) {r.e_o.mean():>7.3f} "
+                     f"({r.e_o.std():.3f})")
+        ts, to = r0.target or (np.nan, np.nan)
+        last = by[methods[-1]]
+        line += f" | {ts:>5.3f} /{to:>5.3f} | {np.nanmean(last.nees):>5.2f}"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -118,32 +149,21 @@ def write_table(results, out, meta):
 
     out = prepare_output_dir(out)
     nan = (np.nan, np.nan)
-    write_csv(
-        out / "table4.csv",
-        {
-            "config": np.array([r.name for r in results], dtype=object),
-            "paper_e_s_m": np.array([(r.paper or nan)[0] for r in results], float),
-            "paper_e_o_deg": np.array([(r.paper or nan)[1] for r in results], float),
-            "mean_e_s_m": np.array([r.e_s.mean() for r in results]),
-            "sd_e_s_m": np.array([r.e_s.std() for r in results]),
-            "mean_e_o_deg": np.array([r.e_o.mean() for r in results]),
-            "sd_e_o_deg": np.array([r.e_o.std() for r in results]),
-            "runs": np.array([len(r.e_s) for r in results], dtype=object),
-            "failures": np.array([r.failures for r in results], dtype=object),
-        },
-    )
-    doc = dict(
-        meta,
-        configs=[
-            {
-                "name": r.name,
-                "paper": r.paper,
-                "e_s_m": r.e_s,
-                "e_o_deg": r.e_o,
-                "failures": r.failures,
-            }
-            for r in results
-        ],
-    )
+    write_csv(out / "table4.csv", {
+        "config": np.array([r.name for r in results], dtype=object),
+        "method": np.array([r.method for r in results], dtype=object),
+        "paper_e_s_m": np.array([(r.paper or nan)[0] for r in results], float),
+        "paper_e_o_deg": np.array([(r.paper or nan)[1] for r in results], float),
+        "mean_e_s_m": np.array([r.e_s.mean() for r in results]),
+        "sd_e_s_m": np.array([r.e_s.std() for r in results]),
+        "mean_e_o_deg": np.array([r.e_o.mean() for r in results]),
+        "sd_e_o_deg": np.array([r.e_o.std() for r in results]),
+        "mean_nees": np.array([np.nanmean(r.nees) for r in results]),
+        "runs": np.array([len(r.e_s) for r in results], dtype=object),
+        "failures": np.array([r.failures for r in results], dtype=object)})
+    doc = dict(meta, results=[{"config": r.name, "method": r.method, "paper": r.paper,
+                               "target": r.target, "e_s_m": r.e_s, "e_o_deg": r.e_o,
+                               "sigma_position_m": r.sigma_position, "nees": r.nees,
+                               "failures": r.failures} for r in results])
     write_text(out / "table4.json", json.dumps(_clean(doc), indent=1) + "\n")
     save_figure(monte_carlo_figure(results), out / "table4.png")

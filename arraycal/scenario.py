@@ -75,6 +75,7 @@ class Config:
     sensor_hz: float
     monitor_hz: float
     paper_result: tuple | None = None
+    full_target: tuple | None = None  # the full method's accuracy target, where one is set
 
 
 @dataclass
@@ -167,6 +168,7 @@ def scenario_from_dict(data, path=None, text=""):
             sensor_hz=r.num(f"{key}.sensor_hz", rate, pos=True),
             monitor_hz=r.num(f"{key}.monitor_hz", rate, pos=True),
             paper_result=tuple(res) if res else None,
+            full_target=tuple(c["full_target"]) if "full_target" in c else None,
         )
     sensors = r.get("sensors", None)
     if not sensors:

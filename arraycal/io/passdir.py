@@ -8,6 +8,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import CoilGeometry
+from ..noise import NoiseSpec
 from .atomic import write_text
 from .csvfile import read_table, write_csv
 
@@ -48,6 +49,7 @@ class Pass:
     monitor: Series | None = None
     sensor_lag_s: float = 0.0
     site: dict | None = None
+    noise: NoiseSpec = field(default_factory=NoiseSpec)
     path: Path | None = None
     meta: dict = field(default_factory=dict)
 
@@ -90,6 +92,7 @@ def read_pass(directory):
         monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
         sensor_lag_s=float(lag),
         site=meta.get("site"),
+        noise=NoiseSpec.from_table(meta.get("noise", {}), d / "pass.toml"),
         path=d,
         meta=meta,
     )
@@ -188,6 +191,7 @@ def write_pass(p, directory):
     ]
     if p.site:
         lines += ["", "[site]"] + [f"{k} = {float(v)!r}" for k, v in p.site.items()]
+    lines += ["", "[noise]"] + [f"{k} = {float(v)!r}" for k, v in p.noise.to_table().items()]
     write_text(d / "pass.toml", "\n".join(lines) + "\n")
     nav = {"time_s": p.nav.time_s}
     deg = np.degrees(p.nav.pose[:, 3:])

@@ -1,0 +1,95 @@
+"""Posterior covariance of the joint estimate: undamped J^T W J plus priors, shared parameters
+marginalised by a Schur complement, per-sensor marginals, and rank and conditioning checks.
+
+The information matrix has arrow structure: a 12 x 12 block per sensor (A_k), its coupling to the
+shared parameters (B_k) and the shared block (C). With S = C - sum_k B_k^T A_k^-1 B_k,
+
+    cov(shared)   = S^-1
+    cov(sensor k) = A_k^-1 + A_k^-1 B_k S^-1 B_k^T A_k^-1
+
+which is exact (not an approximation) and never forms the full matrix.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .nlp import N_SENSOR
+
+
+@dataclass
+class Posterior:
+    sensor_cov: list  # (12, 12) per sensor, NaN rows/columns for fixed unknowns or unobservable
+    shared_cov: np.ndarray  # (S, S) over the shared unknowns, NaN for fixed ones
+    min_information: np.ndarray  # (K,) smallest eigenvalue of each normalised sensor block
+    chi2: np.ndarray  # (K,) whitened residual sum of squares per sensor
+    n_residuals: np.ndarray  # (K,)
+
+
+def posterior(blocks, evaluate, x, unknowns, prior_sigma, free, variance_factor, min_information):
+    """Covariances at the solution ``x``.
+
+    ``evaluate(i, z)`` returns block i's Gauss-Newton normal matrix J^T J (17, 17) of its
+    whitened residuals and their sum of squares;
+    ``prior_sigma`` (n,) is inf where there is no prior; ``free`` (n,) marks estimated unknowns;
+    ``variance_factor(chi2, dof)`` gives the factor by which a sensor's data variance is scaled.
+    """
+    k_n = len(unknowns.sensor_ids)
+    shared = unknowns.shared()
+    n_s = shared.size
+    a = np.zeros((k_n, N_SENSOR, N_SENSOR))
+    b = np.zeros((k_n, N_SENSOR, n_s))
+    c_blocks = np.zeros((k_n, n_s, n_s))
+    chi2, nres = np.zeros(k_n), np.zeros(k_n, int)
+    for i, blk in enumerate(blocks):
+        normal, sq = evaluate(i, x[blk.z_index])
+        gi = blk.z_index[N_SENSOR:] - unknowns.moment
+        k = blk.sensor
+        a[k] += normal[:N_SENSOR, :N_SENSOR]
+        b[k][:, gi] += normal[:N_SENSOR, N_SENSOR:]
+        c_blocks[k][np.ix_(gi, gi)] += normal[N_SENSOR:, N_SENSOR:]
+        chi2[k] += sq
+        nres[k] += 3 * len(blk.obs)
+    prior_info = np.where(np.isfinite(prior_sigma), 1.0 / np.square(prior_sigma), 0.0)
+    fs = free[shared]
+    c = np.diag(prior_info[shared])
+    sensor_cov, min_info = [], np.zeros(k_n)
+    inv_a, keep = [], []
+    for k in range(k_n):
+        idx = unknowns.sensor(k)
+        f = free[idx]
+        dof = max(nres[k] - int(f.sum()), 1)
+        s2 = variance_factor(chi2[k], dof)
+        a[k] /= s2
+        b[k] /= s2
+        ak = a[k] + np.diag(prior_info[idx])
+        sub = ak[np.ix_(f, f)]
+        d = np.sqrt(np.diag(sub))
+        if np.any(d == 0) or not np.all(np.isfinite(sub)):
+            min_info[k] = 0.0
+        else:
+            min_info[k] = np.linalg.eigvalsh(sub / np.outer(d, d))[0]
+        observable = min_info[k] >= min_information
+        keep.append(observable)
+        inv = np.full((N_SENSOR, N_SENSOR), np.nan)
+        if observable:
+            inv[np.ix_(f, f)] = np.linalg.inv(sub)
+            c += c_blocks[k] / s2
+        inv_a.append(inv)
+    shared_cov = np.full((n_s, n_s), np.nan)
+    if fs.any():
+        schur = c[np.ix_(fs, fs)].copy()
+        for k in range(k_n):
+            if keep[k]:
+                f = free[unknowns.sensor(k)]
+                bk = b[k][np.ix_(f, fs)]
+                schur -= bk.T @ inv_a[k][np.ix_(f, f)] @ bk
+        shared_cov[np.ix_(fs, fs)] = np.linalg.inv(schur)
+    for k in range(k_n):
+        cov = inv_a[k].copy()
+        if keep[k] and fs.any():
+            f = free[unknowns.sensor(k)]
+            g = inv_a[k][np.ix_(f, f)] @ b[k][np.ix_(f, fs)]
+            cov[np.ix_(f, f)] += g @ shared_cov[np.ix_(fs, fs)] @ g.T
+        sensor_cov.append(cov)
+    return Posterior(sensor_cov, shared_cov, min_info, chi2, nres)

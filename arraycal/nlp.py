@@ -1,0 +1,147 @@
+"""The estimator's unknowns and residuals, built from the one forward model (``arraycal.model``).
+
+Unknowns, in physical units (m, rad, relative, s):
+
+- per sensor (12): pose (x, y, z, heading, pitch, roll), per-axis scale-factor errors (3) and
+  non-orthogonality angles (3) of ``model.distort``; the rotation part of the axis distortion is
+  the attitude, so the lower-triangular form has no ambiguity with it;
+- shared by every sensor: the coil moment scale error ``dk`` (moment = nominal x (1 + dk));
+- shared by every sensor of a pass: the navigation attitude biases (heading, pitch, roll;
+  recorded = true + bias) and the clock offset ``tau`` (navigation time = lag-corrected sensor
+  time + tau, applied to first order with the navigation rates).
+
+The residual of sample i, whitened by the 3x3 matrix W_i (a parameter of the NLP, so that
+iteratively reweighted solves reuse one NLP), is::
+
+    r_i = W_i (distort(B_coil,s(pose, nav_i - bias + tau nav_rate_i, (1 + dk) NI)
+                       + C_g^s dB_mon,i) - b_i)
+"""
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .model import coil_field_sensor, distort, world2sensor
+
+SENSOR_NAMES = ("x_m", "y_m", "z_m", "heading", "pitch", "roll", "scale_x", "scale_y", "scale_z",
+                "nonorth_yx", "nonorth_zx", "nonorth_zy")
+N_SENSOR = len(SENSOR_NAMES)
+PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
+N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
+SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
+PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
+MOMENT_SCALE = 0.01
+
+
+def predicted(q, g, cp, cpr, at, dm, coil):
+    """Model reading (3 components) for sensor unknowns q (12,), block-shared g (5,) = (dk,
+    heading/pitch/roll bias, tau), navigation cp (6,), its rate cpr (6,), ampere-turns, monitor
+    fluctuation dm (3,). Works on casadi symbols and numpy arrays."""
+    pose = [q[i] for i in range(6)]
+    coil_pose = [cp[i] + g[4] * cpr[i] - (g[i - 2] if i >= 3 else 0) for i in range(6)]
+    coil_b = coil_field_sensor(pose, coil_pose, coil, at * (1 + g[0]))
+    fluct = world2sensor(pose, [dm[i] for i in range(3)])
+    total = [coil_b[i] + fluct[i] for i in range(3)]
+    return distort(total, scale=(q[6], q[7], q[8]), nonorth=(q[9], q[10], q[11]))
+
+
+@functools.lru_cache(maxsize=16)
+def sample_functions(coil):
+    """casadi Functions of one sample: the whitened residual; its Gauss-Newton normal matrix
+    J^T J (17 x 17) over (q, g) and r^T r; and d(model)/d(navigation pose) (3 x 6)."""
+    q, g, cp, cpr = ca.SX.sym("q", N_SENSOR), ca.SX.sym("g", 5), ca.SX.sym("cp", 6), ca.SX.sym(
+        "cpr", 6)
+    at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
+    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil))
+    r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
+    jac = ca.jacobian(r, ca.vertcat(q, g))
+    residual = ca.Function("residual", [q, g, cp, cpr, at, dm, b, w], [r])
+    normal = ca.Function("normal", [q, g, cp, cpr, at, dm, b, w],
+                         [ca.mtimes(jac.T, jac), ca.sumsqr(r)])
+    navjac = ca.Function("navjac", [q, g, cp, cpr, at, dm], [ca.jacobian(pred, cp)])
+    return residual, normal, navjac
+
+
+@dataclass
+class Block:
+    """The samples of one sensor in one pass, and where its unknowns sit in the vector x."""
+
+    sensor: int
+    pass_index: int
+    obs: object
+    z_index: np.ndarray  # (17,) indices into x: the sensor's 12, then dk and the pass's 4
+
+    def data(self):
+        o = self.obs
+        return (ca.DM(o.coil_pose.T), ca.DM(o.coil_rate.T), ca.DM(o.ampere_turns[None, :]),
+                ca.DM(o.dmon_nT.T), ca.DM(o.b_nT.T))
+
+
+class Unknowns:
+    """Layout of the unknown vector x: K sensor blocks of 12, then dk, then 4 per pass."""
+
+    def __init__(self, sensor_ids, pass_names):
+        self.sensor_ids, self.pass_names = list(sensor_ids), list(pass_names)
+        k, p = len(self.sensor_ids), len(self.pass_names)
+        self.moment = N_SENSOR * k
+        self.n = self.moment + 1 + len(PASS_NAMES) * p
+        self.scale = np.concatenate([np.tile(SENSOR_SCALE, k), [MOMENT_SCALE],
+                                     np.tile(PASS_SCALE, p)])
+
+    def sensor(self, k):
+        return np.arange(N_SENSOR * k, N_SENSOR * (k + 1))
+
+    def passes(self, j):
+        start = self.moment + 1 + len(PASS_NAMES) * j
+        return np.arange(start, start + len(PASS_NAMES))
+
+    def shared(self):
+        return np.arange(self.moment, self.n)
+
+    def block_index(self, k, j):
+        return np.concatenate([self.sensor(k), [self.moment], self.passes(j)])
+
+
+def make_blocks(observations, unknowns):
+    sid = {s: k for k, s in enumerate(unknowns.sensor_ids)}
+    pid = {p: j for j, p in enumerate(unknowns.pass_names)}
+    return [Block(sid[o.sensor_id], pid[o.pass_name], o,
+                  unknowns.block_index(sid[o.sensor_id], pid[o.pass_name])) for o in observations]
+
+
+def block_residual(block, z, w):
+    """Whitened residual (3 n,) of a block as a casadi expression of z (17,) and w (9 n,)."""
+    n = len(block.obs)
+    residual = sample_functions(block.obs.coil)[0]
+    cp, cpr, at, dm, b = block.data()
+    r = residual.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b,
+                                   ca.reshape(w, 9, n))
+    return ca.vec(r)
+
+
+def block_normal(block, z, w):
+    """Gauss-Newton normal matrix J^T J (17, 17) and r^T r of a block, summed over its samples
+    inside casadi (no 3n x 17 Jacobian is formed)."""
+    n = len(block.obs)
+    normal = sample_functions(block.obs.coil)[1]
+    cp, cpr, at, dm, b = block.data()
+    summed = normal.map("normal_sum", "serial", n, [0, 1], [0, 1])
+    return summed(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n))
+
+
+def navigation_jacobian(block, z):
+    """d(model)/d(navigation pose) at z, numpy (n, 3, 6)."""
+    n = len(block.obs)
+    navjac = sample_functions(block.obs.coil)[2]
+    cp, cpr, at, dm, _ = block.data()
+    j = navjac.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm)
+    return np.asarray(j).reshape(3, n, 6).transpose(1, 0, 2)
+
+
+def block_raw_residual(block, z):
+    """Unwhitened residual (n, 3) in nT of a block at numeric z."""
+    n = len(block.obs)
+    r = block_residual(block, ca.DM(z), ca.DM(np.tile(np.eye(3).ravel(), n)))
+    return np.asarray(ca.evalf(r)).reshape(n, 3)

@@ -1,0 +1,67 @@
+"""What the crew knows about its equipment: noise figures and the 1-sigma of systematic errors.
+
+Read from the optional ``[noise]`` table of pass.toml (an extension of the file contract; every
+key optional). The defaults are the low grade of the paper's Tables 1 and 2, the 1 % accuracy of
+the coil current source, and a loose 1 s on the clock offset: conservative figures for equipment
+nobody described.
+
+=============================  =======  ===================================================
+key                            default  meaning
+=============================  =======  ===================================================
+nav_position_m                 0.05     navigation position noise, 1-sigma per axis
+nav_heading_deg                0.5      navigation heading noise, 1-sigma
+nav_attitude_deg               0.5      navigation pitch and roll noise, 1-sigma
+nav_heading_bias_deg           0.5      prior 1-sigma of the constant heading bias
+nav_attitude_bias_deg          0.1      prior 1-sigma of the constant pitch and roll biases
+sensor_nT                      (none)   seabed sensor noise; estimated from the data if absent
+sensor_scale_rel               0.005    prior 1-sigma of each axis's scale-factor error
+sensor_orthogonality_deg       0.5      prior 1-sigma of each non-orthogonality angle
+moment_rel                     0.01     prior 1-sigma of the coil moment (current source)
+time_offset_s                  1.0      prior 1-sigma of the sensor-to-navigation clock offset
+=============================  =======  ===================================================
+"""
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    nav_position_m: float = 0.05
+    nav_heading_deg: float = 0.5
+    nav_attitude_deg: float = 0.5
+    nav_heading_bias_deg: float = 0.5
+    nav_attitude_bias_deg: float = 0.1
+    sensor_nT: float | None = None
+    sensor_scale_rel: float = 0.005
+    sensor_orthogonality_deg: float = 0.5
+    moment_rel: float = 0.01
+    time_offset_s: float = 1.0
+
+    @classmethod
+    def from_table(cls, table, path=None):
+        """From pass.toml's ``[noise]`` table; unknown keys and negative values are errors.
+
+        A prior 1-sigma of 0 holds that error at zero (it is not estimated).
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(table) - known)
+        if unknown:
+            raise InputError(f"[noise] unknown key(s) {unknown}", path)
+        for k, v in table.items():
+            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
+                raise InputError(f"[noise] {k} must be a number >= 0, got {v!r}", path)
+        return cls(**{k: float(v) for k, v in table.items()})
+
+    def to_table(self):
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if getattr(self, f.name) is not None}
+
+    def nav_variance(self):
+        """Variance (6,) of the navigation pose noise: m^2 and rad^2 (x, y, z, head, pitch, roll)."""
+        p, h, a = self.nav_position_m, np.radians(self.nav_heading_deg), np.radians(
+            self.nav_attitude_deg)
+        return np.array([p, p, p, h, a, a]) ** 2
