@@ -50,7 +50,9 @@ def posterior(blocks, evaluate, x, unknowns, prior_sigma, free, variance_factor,
         c_blocks[k][np.ix_(gi, gi)] += normal[N_SENSOR:, N_SENSOR:]
         chi2[k] += sq
         nres[k] += 3 * len(blk.obs)
-    prior_info = np.where(np.isfinite(prior_sigma), 1.0 / np.square(prior_sigma), 0.0)
+    has_prior = np.isfinite(prior_sigma) & (prior_sigma > 0)
+    prior_info = np.zeros(prior_sigma.size)
+    prior_info[has_prior] = 1.0 / np.square(prior_sigma[has_prior])
     fs = free[shared]
     c = np.diag(prior_info[shared])
     sensor_cov, min_info = [], np.zeros(k_n)
