@@ -85,8 +85,7 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
                     )
         if settings.start == "search":
             settings = dataclasses.replace(settings, start="layout")
-    observations = prepare(passes)
-    solution = solve(observations, settings, layout)
+    solution = solve_passes(passes, settings, layout)
     inputs = {
         "passes": [
             {
@@ -100,6 +99,30 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
         inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
     write_solution(solution, out, inputs)
     return solution
+
+
+def solve_passes(passes, settings=None, layout=None, rounds=3):
+    """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
+
+    The NLP applies a pass's clock offset tau to first order (navigation rates times tau), which
+    is exact only for small offsets; where |tau| > 10 ms, navigation and monitor are interpolated
+    anew at the corrected times and the pass is solved again. The offset reported in
+    ``Solution.shared`` is the total.
+    """
+    offsets = {p.name: 0.0 for p in passes}
+    for _ in range(rounds):
+        sol = solve(prepare(passes, time_offsets=offsets), settings, layout)
+        taus = {n: sol.shared.get(f"pass {n}", {}).get("time_offset_s", {}) for n in offsets}
+        if not sol.converged or all(not t.get("estimated") or abs(t["value"]) < 0.01
+                                    for t in taus.values()):
+            break
+        offsets = {n: offsets[n] + (taus[n]["value"] if taus[n].get("estimated") else 0.0)
+                   for n in offsets}
+    for n, t in taus.items():
+        if t.get("estimated"):
+            t["value"] += offsets[n]
+            t["applied_by_reinterpolation_s"] = offsets[n]
+    return sol
 
 
 def compare_to_truth(solution, truth_ids, truth_pose):

@@ -24,8 +24,16 @@ import numpy as np
 
 from .covariance import posterior
 from .errors import InputError
-from .nlp import (N_SENSOR, PASS_NAMES, Unknowns, block_normal, block_raw_residual,
-                  block_residual, make_blocks, navigation_jacobian)
+from .nlp import (
+    N_SENSOR,
+    PASS_NAMES,
+    Unknowns,
+    block_normal,
+    block_raw_residual,
+    block_residual,
+    make_blocks,
+    navigation_jacobian,
+)
 from .search import search_start
 
 _GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -47,6 +55,7 @@ class SolveSettings:
     robust: bool = True
     huber_threshold: float = 3.5  # on the norm of a sample's whitened 3-vector
     layout_prior: bool = True
+    window_depths: float = 2.0  # samples farther than this many depths are left out (0: none)
     irls_iterations: int = 8
     target_position_m: float = 0.05
     target_attitude_deg: float = 0.2
@@ -128,13 +137,16 @@ def solve(observations, settings=None, layout=None):
     ids = list(dict.fromkeys(o.sensor_id for o in observations))
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
+    starts = {sid: _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
+              for sid in ids}
+    observations = _window(observations, starts, opt)
     unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations))
     blocks = make_blocks(observations, unk)
     by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
 
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
-        x0[unk.sensor(k)[:6]] = _start([b.obs for b in by_sensor[k]], sid, opt, layout)
+        x0[unk.sensor(k)[:6]] = starts[sid]
     mu, sig = _priors(unk, by_sensor, blocks, opt, layout, x0)
     lbx, ubx = _bounds(unk, by_sensor)
     free = _free(unk, opt, sig)
@@ -150,7 +162,7 @@ def solve(observations, settings=None, layout=None):
     status, iterations, irls = "unknown", 0, 0
     x = x0
     down = np.zeros(len(ids), int)
-    for irls in range(1, opt.irls_iterations + 1):
+    for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
         out = nlp(x0=x / unk.scale, p=np.concatenate([w.ravel() for w in weights]),
                   lbx=lbx / unk.scale, ubx=ubx / unk.scale)
         stats = nlp.stats()
@@ -162,7 +174,7 @@ def solve(observations, settings=None, layout=None):
         new, sensor_sigma, down = _reweight(blocks, x, sensor_sigma, opt, opt.robust)
         change = max(np.abs(a - b).max() / (np.abs(b).max() + 1e-30) for a, b in zip(new, weights))
         weights = new
-        if change < 1e-3:
+        if change < 1e-2:
             break
 
     def evaluate(i, z):
@@ -186,17 +198,35 @@ def solve(observations, settings=None, layout=None):
     return Solution(results, status, iterations, settings, shared, irls)
 
 
+def _window(observations, starts, opt):
+    """Keep each sensor's samples within ``window_depths`` depths (and at least 40 m)
+    horizontally of its starting position: farther, the coil field is under 10 % of its peak and
+    its information (which falls as r^-8) is negligible, while it costs as much to evaluate."""
+    if not opt.window_depths:
+        return observations
+    out = []
+    for o in observations:
+        p = starts[o.sensor_id]
+        depth = float(np.mean(o.coil_pose[:, 2]) - p[2])
+        radius = max(40.0, opt.window_depths * depth)
+        keep = np.hypot(o.coil_pose[:, 0] - p[0], o.coil_pose[:, 1] - p[1]) <= radius
+        if keep.sum() >= 10:
+            out.append(o.subset(keep))
+    kept = {o.sensor_id for o in out}
+    # a sensor whose start lies away from every sample keeps its data: the NLP decides
+    return out + [o for o in observations if o.sensor_id not in kept]
+
+
 def _start(obs_list, sid, settings, layout):
     if settings.start == "paper":
         p = np.array(settings.paper_start, float)
         return np.concatenate([p[:3], np.radians(p[3:])])
-    guess = search_start(obs_list)
+    near = None
     if settings.start == "layout" and layout is not None and sid in layout.ids:
-        nominal = layout.pose[layout.index()[sid]]
-        guess[:3] = nominal[:3]
-        if np.all(np.isfinite(nominal[3:])):
-            guess[3:] = nominal[3:]
-    return guess
+        row = layout.index()[sid]
+        sh = layout.sigma_hz_m[row, 0]
+        near = (*layout.pose[row, :2], 3 * sh if np.isfinite(sh) else 10.0)
+    return search_start(obs_list, near=near)
 
 
 def _priors(unk, by_sensor, blocks, opt, layout, x0):

@@ -61,7 +61,7 @@ class NoiseSpec:
                 if getattr(self, f.name) is not None}
 
     def nav_variance(self):
-        """Variance (6,) of the navigation pose noise: m^2 and rad^2 (x, y, z, head, pitch, roll)."""
+        """Variance (6,) of the navigation noise, m^2 and rad^2 (x, y, z, heading, pitch, roll)."""
         p, h, a = self.nav_position_m, np.radians(self.nav_heading_deg), np.radians(
             self.nav_attitude_deg)
         return np.array([p, p, p, h, a, a]) ** 2

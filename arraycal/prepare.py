@@ -7,7 +7,7 @@ form the monitor fluctuation relative to the same coil-off times.
 """
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -47,9 +47,17 @@ class Observations:
     def __len__(self):
         return self.time_s.size
 
+    def subset(self, keep):
+        """The same observations restricted to the samples where ``keep`` (n,) is true."""
+        return replace(self, **{k: getattr(self, k)[keep] for k in (
+            "time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")})
 
-def prepare(passes, sensor_ids=None):
+
+def prepare(passes, sensor_ids=None, time_offsets=None):
     """Observations for every sensor of every pass (or only ``sensor_ids``), as a list.
+
+    ``time_offsets`` maps a pass name to a clock offset tau (s) of its seabed sensors: their
+    lag-corrected times plus tau are the navigation (and monitor) clock's times.
 
     A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
     when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
@@ -60,7 +68,8 @@ def prepare(passes, sensor_ids=None):
         for sid, series in p.sensors.items():
             if sensor_ids is not None and sid not in sensor_ids:
                 continue
-            obs = _prepare_one(p, sid, series)
+            tau = (time_offsets or {}).get(p.name, 0.0)
+            obs = _prepare_one(p, sid, series, tau)
             if obs is not None:
                 out.append(obs)
     return out
@@ -99,8 +108,17 @@ def classify_coil(nav, times, interval):
     return state
 
 
-def _prepare_one(p, sid, series):
-    t = series.time_s - p.sensor_lag_s
+def _not_spike(b, off, k=6.0):
+    """Coil-off samples whose reading lies within k robust deviations (MAD) of the coil-off
+    median on every axis: one 100 nT spike would otherwise shift the background of every
+    coil-on sample. The monitor's background is taken over the same samples."""
+    med = np.median(b[off], axis=0)
+    mad = 1.4826 * np.median(np.abs(b[off] - med), axis=0) + 0.05
+    return np.all(np.abs(b - med) <= k * mad, axis=1)
+
+
+def _prepare_one(p, sid, series, tau=0.0):
+    t = series.time_s - p.sensor_lag_s + tau
     interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     state = classify_coil(p.nav, t, interval)
     on, off = state == 1, state == 0
@@ -131,9 +149,11 @@ def _prepare_one(p, sid, series):
             )
         on &= cover
         off &= cover
+        off &= _not_spike(series.b_nT, off)
         mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
         dmon = mon - mon[off].mean(axis=0)
     else:
+        off &= _not_spike(series.b_nT, off)
         dmon = np.zeros((t.size, 3))
     background = series.b_nT[off].mean(axis=0)
     pose = interpolate_nav(p.nav, t[on])

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .estimate import SolveSettings, solve
+from .api import solve_passes
+from .estimate import SolveSettings
 from .frames import angle_diff_deg
-from .prepare import prepare
 from .scenario import load_scenario
 from .simulate import simulate
 
@@ -49,10 +49,9 @@ def run_one(scenario, config, seed, methods):
     Returns {method: (e_s m, e_o deg, sigma3d m, NEES, ok)} for the scenario's first sensor.
     """
     passes, truth, _ = simulate(scenario, config, seed)
-    obs = prepare(passes)
     out = {}
     for name, settings in methods.items():
-        s = solve(obs, settings).by_id()[truth.ids[0]]
+        s = solve_passes(passes, settings).by_id()[truth.ids[0]]
         out[name] = (*pose_errors(s, truth.pose[0])[:2], s.sigma_position_m,
                      pose_errors(s, truth.pose[0])[2], s.status != "failed")
     return out

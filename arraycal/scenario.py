@@ -93,6 +93,7 @@ class Scenario:
     monitor_noise_distribution: str
     sensor_averaging: bool
     averaging_substeps: int
+    clock_offset_s: float
     noise_distribution: str
     bias_distribution: str
     sensor_error_distribution: str
@@ -123,16 +124,40 @@ def _norm(name):
 
 
 def load_scenario(path):
-    """Read and check a scenario TOML file. Raises InputError naming the file and key."""
+    """Read and check a scenario TOML file. Raises InputError naming the file and key.
+
+    A scenario may start from another: ``base = "paper.toml"`` (relative to the file) takes every
+    table of the base and overrides it table by table (arrays such as [[sensors]] and [[passes]]
+    are replaced whole).
+    """
     path = Path(path)
+    text, data = _read_toml(path)
+    seen = {path.resolve()}
+    while "base" in data:
+        base_path = path.parent / str(data.pop("base"))
+        if base_path.resolve() in seen:
+            raise InputError("'base' refers back to itself", path)
+        seen.add(base_path.resolve())
+        _, base = _read_toml(base_path)
+        data = _merge(base, data)
+    return scenario_from_dict(data, path, text)
+
+
+def _read_toml(path):
     try:
         text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
+        return text, tomllib.loads(text)
     except FileNotFoundError:
         raise InputError("scenario file not found", path) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise InputError(f"not valid TOML: {err}", path) from None
-    return scenario_from_dict(data, path, text)
+
+
+def _merge(base, over):
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
 
 
 def scenario_from_dict(data, path=None, text=""):
@@ -215,6 +240,7 @@ def scenario_from_dict(data, path=None, text=""):
         monitor_noise_distribution=r.choice("monitor.noise_distribution", "uniform"),
         sensor_averaging=bool(r.get("sampling.sensor_averaging", True)),
         averaging_substeps=int(r.num("sampling.averaging_substeps", 8, pos=True)),
+        clock_offset_s=r.num("sampling.clock_offset_s", 0.0),
         noise_distribution=r.choice("error_model.noise_distribution", "gaussian"),
         bias_distribution=r.choice("error_model.bias_distribution", "sign"),
         sensor_error_distribution=r.choice("error_model.sensor_error_distribution", "uniform"),
@@ -263,6 +289,9 @@ def _leg(r, key):
     )
 
 
+_REQUIRED = object()
+
+
 class _Reader:
     """Dotted-key access to a TOML dict with errors that name the file and the key."""
 
@@ -277,13 +306,14 @@ class _Reader:
             elif isinstance(node, dict) and part in node:
                 node = node[part]
             else:
-                if default is None:
+                if default is _REQUIRED:
                     raise InputError(f"missing key '{key}'", self.path)
                 return default
         return node
 
     def num(self, key, default, pos=False):
-        value = self.get(key, default)
+        """A number; ``default`` None means the key is required."""
+        value = self.get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
             raise InputError(f"'{key}' must be a number, got {value!r}", self.path)
         if pos and not value > 0:

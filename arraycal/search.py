@@ -25,23 +25,34 @@ def wahba(w, v):
     return r, cost
 
 
-def search_start(observations, step_m=5.0, max_samples=200, depths_m=None):
+def search_start(observations, step_m=5.0, max_samples=200, depths_m=None, near=None):
     """Best starting pose (6,) m/rad of one sensor from its observations (any passes).
 
-    Searches a horizontal grid over the coil-on tracks (plus a margin) at depths ``depths_m``
-    below the mean coil height, then a finer grid around the best point.
+    Searches a horizontal grid at depths ``depths_m`` below the mean coil height, then finer
+    grids around the best point. The grid covers the coil positions of the strongest readings
+    (the field magnitude does not depend on the unknown attitude) plus 40 m, or, with
+    ``near = (x, y, radius)`` (a layout position and its uncertainty), that disc's square.
     """
     coil_pose = np.concatenate([o.coil_pose for o in observations])
     at = np.concatenate([o.ampere_turns for o in observations])
     w = np.concatenate([o.b_nT for o in observations])
     dmon = np.concatenate([o.dmon_nT for o in observations])
     coil = observations[0].coil
-    stride = max(1, len(at) // max_samples)
-    coil_pose, at, w, dmon = coil_pose[::stride], at[::stride], w[::stride], dmon[::stride]
+    strength = np.linalg.norm(w, axis=1)
+    order = np.argsort(strength)[::-1]
+    strong = order[: max_samples * 3 // 4]
+    rest = order[max_samples * 3 // 4:]
+    pick = np.concatenate([strong, rest[:: max(1, len(rest) // (max_samples // 4 + 1))]])
+    coil_pose, at, w, dmon = coil_pose[pick], at[pick], w[pick], dmon[pick]
     if depths_m is None:
         depths_m = np.geomspace(3.0, 150.0, 16)
     z0 = float(np.mean(coil_pose[:, 2]))
-    lo, hi = coil_pose[:, :2].min(axis=0) - 2 * step_m, coil_pose[:, :2].max(axis=0) + 2 * step_m
+    if near is None:
+        top = coil_pose[: max(5, len(strong) // 10), :2]
+        lo, hi = top.min(axis=0) - 40.0, top.max(axis=0) + 40.0
+    else:
+        lo, hi = np.array(near[:2]) - near[2], np.array(near[:2]) + near[2]
+        step_m = min(step_m, max(near[2] / 3, 0.5))
     gx = np.arange(lo[0], hi[0] + step_m, step_m)
     gy = np.arange(lo[1], hi[1] + step_m, step_m)
     cand = np.array(np.meshgrid(gx, gy, z0 - np.asarray(depths_m), indexing="ij")).reshape(3, -1).T

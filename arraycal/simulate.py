@@ -198,7 +198,8 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
         )
         reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
         reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)
-        sensors[sid] = Series(t_stamp.copy(), reading)
+        # the seabed sensors' clock may run off the navigation (GNSS) clock by clock_offset_s
+        sensors[sid] = Series(t_stamp + s.clock_offset_s, reading)
 
     monitor = None
     if s.monitor:

@@ -91,8 +91,17 @@ def simulate(scenario, out, config, seed):
     help="Nominal layout.csv: starting poses and the list of sensors expected.",
 )
 @click.option(
-    "--method", type=click.Choice(["paper"]), default="paper", show_default=True, help="Estimator."
+    "--method",
+    type=click.Choice(["full", "paper"]),
+    default="full",
+    show_default=True,
+    help="full: joint self-calibration, shared errors, weighted and robust; paper: eqs. 9-10.",
 )
+@click.option("--no-self-calibration", is_flag=True, help="Do not estimate sensor scale/axes.")
+@click.option("--no-moment-scale", is_flag=True, help="Do not estimate the coil moment scale.")
+@click.option("--no-nav-bias", is_flag=True, help="Do not estimate navigation attitude biases.")
+@click.option("--no-time-offset", is_flag=True, help="Do not estimate the clock offset.")
+@click.option("--no-robust", is_flag=True, help="Plain least squares instead of Huber.")
 @click.option(
     "--start",
     type=click.Choice(["search", "layout", "paper"]),
@@ -103,7 +112,8 @@ def simulate(scenario, out, config, seed):
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @_guard
-def solve(passes, out, layout, method, start, verbose):
+def solve(passes, out, layout, method, no_self_calibration, no_moment_scale, no_nav_bias,
+          no_time_offset, no_robust, start, verbose):
     """Solve every sensor found in PASSES (one or more pass directories) in one NLP."""
     from ..api import solve_dirs
 
@@ -111,7 +121,10 @@ def solve(passes, out, layout, method, start, verbose):
         [Path(p) for p in passes],
         out,
         layout,
-        SolveSettings(method=method, start=start, verbose=verbose),
+        SolveSettings(method=method, start=start, verbose=verbose,
+                      self_calibration=not no_self_calibration, moment_scale=not no_moment_scale,
+                      nav_bias=not no_nav_bias, time_offset=not no_time_offset,
+                      robust=not no_robust),
     )
     click.echo(_solution_table(sol))
     click.echo(

@@ -86,6 +86,16 @@ def _sensor_doc(s):
             "status": s.status,
             "note": s.note,
             "passes": s.passes,
+            "noise_nT": s.noise_nT,
+            "downweighted_samples": s.downweighted,
+            "chi2_per_dof": s.chi2_per_dof,
+            "calibration": {
+                "scale_rel": s.calibration[:3],
+                "sigma_scale_rel": s.calibration_sigma[:3],
+                "nonorth_deg": np.degrees(s.calibration[3:]),
+                "sigma_nonorth_deg": np.degrees(s.calibration_sigma[3:]),
+                "order_nonorth": ["yx", "zx", "zy"],
+            },
             "covariance": {"order": list(POSE), "matrix": cov.tolist()},
         }
     )
