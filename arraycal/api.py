@@ -113,11 +113,13 @@ def solve_passes(passes, settings=None, layout=None, rounds=3):
     for _ in range(rounds):
         sol = solve(prepare(passes, time_offsets=offsets), settings, layout)
         taus = {n: sol.shared.get(f"pass {n}", {}).get("time_offset_s", {}) for n in offsets}
-        if not sol.converged or all(not t.get("estimated") or abs(t["value"]) < 0.01
-                                    for t in taus.values()):
+        if not sol.converged or all(
+            not t.get("estimated") or abs(t["value"]) < 0.01 for t in taus.values()
+        ):
             break
-        offsets = {n: offsets[n] + (taus[n]["value"] if taus[n].get("estimated") else 0.0)
-                   for n in offsets}
+        offsets = {
+            n: offsets[n] + (taus[n]["value"] if taus[n].get("estimated") else 0.0) for n in offsets
+        }
     for n, t in taus.items():
         if t.get("estimated"):
             t["value"] += offsets[n]

@@ -34,7 +34,7 @@ from .nlp import (
     make_blocks,
     navigation_jacobian,
 )
-from .search import search_start
+from .search import search_minima
 
 _GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 METHODS = ("full", "paper")
@@ -57,6 +57,7 @@ class SolveSettings:
     layout_prior: bool = True
     window_depths: float = 2.0  # samples farther than this many depths are left out (0: none)
     irls_iterations: int = 8
+    ambiguity_chi2: float = 9.0  # another minimum this close in chi-square makes a sensor weak
     target_position_m: float = 0.05
     target_attitude_deg: float = 0.2
     max_iter: int = 500
@@ -69,9 +70,16 @@ class SolveSettings:
     def effective(self):
         """The settings with the extras the method does not use switched off."""
         if self.method == "paper":
-            return replace(self, self_calibration=False, moment_scale=False, nav_bias=False,
-                           time_offset=False, nav_weighting=False, robust=False,
-                           layout_prior=False)
+            return replace(
+                self,
+                self_calibration=False,
+                moment_scale=False,
+                nav_bias=False,
+                time_offset=False,
+                nav_weighting=False,
+                robust=False,
+                layout_prior=False,
+            )
         return self
 
 
@@ -93,6 +101,7 @@ class SensorResult:
     noise_nT: float = np.nan
     downweighted: int = 0
     chi2_per_dof: float = np.nan
+    alternatives: list = field(default_factory=list)  # [(pose (6,), delta chi-square)]
 
     @property
     def sigma(self):
@@ -137,8 +146,11 @@ def solve(observations, settings=None, layout=None):
     ids = list(dict.fromkeys(o.sensor_id for o in observations))
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
-    starts = {sid: _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
-              for sid in ids}
+    searched = {
+        sid: _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
+        for sid in ids
+    }
+    starts = {sid: found[0][0] for sid, found in searched.items()}
     observations = _window(observations, starts, opt)
     unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations))
     blocks = make_blocks(observations, unk)
@@ -163,9 +175,15 @@ def solve(observations, settings=None, layout=None):
     x = x0
     down = np.zeros(len(ids), int)
     for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
-        out = nlp(x0=x / unk.scale, p=np.concatenate([w.ravel() for w in weights]),
-                  lbx=lbx / unk.scale, ubx=ubx / unk.scale)
+        out = nlp(
+            x0=x / unk.scale,
+            p=np.concatenate([w.ravel() for w in weights]),
+            lbx=lbx / unk.scale,
+            ubx=ubx / unk.scale,
+        )
         stats = nlp.stats()
+        if opt.verbose:
+            print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")})
         status = stats.get("return_status", "unknown")
         iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel() * unk.scale
@@ -178,21 +196,37 @@ def solve(observations, settings=None, layout=None):
             break
 
     def evaluate(i, z):
-        normal, chi2 = block_normal(blocks[i], ca.DM(z), ca.DM(weights[i].ravel()))
-        return np.asarray(normal), float(chi2)
+        w = ca.DM(weights[i].ravel())
+        r = np.asarray(block_residual(blocks[i], ca.DM(z), w)).ravel()
+        return np.asarray(block_normal(blocks[i], ca.DM(z), w)), float(r @ r)
 
     if opt.method == "paper":
+
         def factor(chi2, dof):
             return chi2 / dof
     else:
+
         def factor(chi2, dof):
             return max(1.0, chi2 / dof)
 
     post = posterior(blocks, evaluate, x, unk, sig, free, factor, opt.min_information)
     converged = status in _GOOD_STATUS
-    results = [_sensor_result(sid, k, x, unk, by_sensor[k], post, opt, converged, sensor_sigma[k],
-                              down[k])
-               for k, sid in enumerate(ids)]
+    results = [
+        _sensor_result(
+            sid,
+            k,
+            x,
+            unk,
+            by_sensor[k],
+            post,
+            opt,
+            converged,
+            sensor_sigma[k],
+            down[k],
+            searched[sid][1:],
+        )
+        for k, sid in enumerate(ids)
+    ]
     results += _no_data(layout, ids)
     shared = _shared_report(unk, x, post, sig, free)
     return Solution(results, status, iterations, settings, shared, irls)
@@ -218,15 +252,16 @@ def _window(observations, starts, opt):
 
 
 def _start(obs_list, sid, settings, layout):
+    """Distinct starting poses, best first, with their delta chi-square: [(pose, dchi2), ...]."""
     if settings.start == "paper":
         p = np.array(settings.paper_start, float)
-        return np.concatenate([p[:3], np.radians(p[3:])])
+        return [(np.concatenate([p[:3], np.radians(p[3:])]), 0.0)]
     near = None
     if settings.start == "layout" and layout is not None and sid in layout.ids:
         row = layout.index()[sid]
         sh = layout.sigma_hz_m[row, 0]
         near = (*layout.pose[row, :2], 3 * sh if np.isfinite(sh) else 10.0)
-    return search_start(obs_list, near=near)
+    return search_minima(obs_list, near=near)
 
 
 def _priors(unk, by_sensor, blocks, opt, layout, x0):
@@ -248,9 +283,12 @@ def _priors(unk, by_sensor, blocks, opt, layout, x0):
     sig[unk.moment] = noise.moment_rel
     for j, name in enumerate(unk.pass_names):
         n = next(b.obs.noise for b in blocks if b.obs.pass_name == name)
-        sig[unk.passes(j)] = [np.radians(n.nav_heading_bias_deg),
-                              np.radians(n.nav_attitude_bias_deg),
-                              np.radians(n.nav_attitude_bias_deg), n.time_offset_s]
+        sig[unk.passes(j)] = [
+            np.radians(n.nav_heading_bias_deg),
+            np.radians(n.nav_attitude_bias_deg),
+            np.radians(n.nav_attitude_bias_deg),
+            n.time_offset_s,
+        ]
     return mu, sig
 
 
@@ -274,8 +312,9 @@ def _bounds(unk, by_sensor):
         xy_lo, xy_hi = cp[:, :2].min(axis=0) - 60.0, cp[:, :2].max(axis=0) + 60.0
         ztop = cp[:, 2].min() - 1.0
         idx = unk.sensor(k)
-        lo[idx] = [xy_lo[0], xy_lo[1], ztop - 300.0, -2 * np.pi, -np.pi / 2, -1.5 * np.pi]\
-            + [-0.05] * 6
+        lo[idx] = [xy_lo[0], xy_lo[1], ztop - 300.0, -2 * np.pi, -np.pi / 2, -1.5 * np.pi] + [
+            -0.05
+        ] * 6
         hi[idx] = [xy_hi[0], xy_hi[1], ztop, 4 * np.pi, np.pi / 2, 1.5 * np.pi] + [0.05] * 6
     lo[unk.moment], hi[unk.moment] = -0.2, 0.2
     for j in range(len(unk.pass_names)):
@@ -293,13 +332,17 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
     phys = x * ca.DM(unk.scale)
     objective, hessian, offset = 0, ca.MX(unk.n, unk.n), 0
     for b, size in zip(blocks, sizes):
-        z, w = phys[b.z_index.tolist()], p[offset:offset + size]
+        z, w = phys[b.z_index.tolist()], p[offset : offset + size]
         offset += size
         objective += 0.5 * ca.sumsqr(block_residual(b, z, w))
         d = ca.DM(np.diag(unk.scale[b.z_index]))
-        sel = ca.DM(ca.Sparsity.triplet(len(b.z_index), unk.n, list(range(len(b.z_index))),
-                                        [int(c) for c in b.z_index]), 1.0)
-        hessian += ca.mtimes([sel.T, d, block_normal(b, z, w)[0], d, sel])
+        sel = ca.DM(
+            ca.Sparsity.triplet(
+                len(b.z_index), unk.n, list(range(len(b.z_index))), [int(c) for c in b.z_index]
+            ),
+            1.0,
+        )
+        hessian += ca.mtimes([sel.T, d, block_normal(b, z, w), d, sel])
     has_prior = np.flatnonzero(np.isfinite(sig) & free)
     if has_prior.size:
         pr = (phys[has_prior.tolist()] - ca.DM(mu[has_prior])) / ca.DM(sig[has_prior])
@@ -310,12 +353,24 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
     # Gauss-Newton Hessian J^T J: positive semi-definite, exact at zero residual, and an order of
     # magnitude cheaper than the exact Hessian of the mapped residuals
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
-    hess = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [lam_f * ca.triu(hessian)],
-                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    opts = {"ipopt.print_level": 5 if opt.verbose else 0, "print_time": opt.verbose,
-            "ipopt.sb": "yes", "ipopt.max_iter": opt.max_iter, "ipopt.tol": opt.tol,
-            "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 2, "ipopt.mu_init": 1e-4,
-            "hess_lag": hess}
+    hess = ca.Function(
+        "nlp_hess_l",
+        [x, p, lam_f, lam_g],
+        [lam_f * ca.triu(hessian)],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x"],
+    )
+    opts = {
+        "ipopt.print_level": 5 if opt.verbose else 0,
+        "print_time": opt.verbose,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": opt.max_iter,
+        "ipopt.tol": opt.tol,
+        "ipopt.acceptable_tol": 1e-5,
+        "ipopt.acceptable_iter": 2,
+        "ipopt.mu_init": 1e-4,
+        "hess_lag": hess,
+    }
     return ca.nlpsol("arraycal", "ipopt", {"x": x, "p": p, "f": objective}, opts)
 
 
@@ -356,8 +411,11 @@ def _reweight(blocks, x, sensor_sigma, opt, robust):
         cov = nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)
         w0 = np.linalg.inv(np.linalg.cholesky(cov))
         e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw[i]), axis=1)
-        omega = np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else \
-            np.ones_like(e)
+        omega = (
+            np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300))
+            if robust
+            else np.ones_like(e)
+        )
         down[b.sensor] += int((omega < 1).sum())
         weights.append((np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9))
     return weights, sigma, down
@@ -376,7 +434,7 @@ def _robust_noise(r2, v, floor=0.01):
     return float(np.exp(hi))
 
 
-def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down):
+def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, others):
     idx = unk.sensor(k)
     pose = x[idx[:6]].copy()
     pose[3] = np.mod(pose[3], 2 * np.pi)
@@ -387,27 +445,67 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down):
         sq += float(np.sum(np.square(block_raw_residual(b, x[b.z_index]))))
         n += 3 * len(b.obs)
     cov12 = post.sensor_cov[k]
-    res = SensorResult(sid, pose, cov12[:6, :6], float(np.sqrt(sq / n)), n // 3, "ok", "",
-                       [b.obs.pass_name for b in blocks_k], x[idx[6:]].copy(),
-                       np.sqrt(np.diag(cov12))[6:], float(noise), int(down),
-                       float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)))
+    res = SensorResult(
+        sid,
+        pose,
+        cov12[:6, :6],
+        float(np.sqrt(sq / n)),
+        n // 3,
+        "ok",
+        "",
+        [b.obs.pass_name for b in blocks_k],
+        x[idx[6:]].copy(),
+        np.sqrt(np.diag(cov12))[6:],
+        float(noise),
+        int(down),
+        float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
+    )
+    # other minima of the search that fit almost as well, and lie away from the solution
+    res.alternatives = [
+        (p, d)
+        for p, d in others
+        if d < opt.ambiguity_chi2
+        and np.linalg.norm(p[:3] - pose[:3]) > 3 * max(res.sigma_position_m, 0.01)
+    ]
     nan6 = np.full((6, 6), np.nan)
     if not converged:
         return replace(res, cov=nan6, status="failed", note="the solver did not converge")
     if post.min_information[k] < opt.min_information or not np.all(np.isfinite(res.cov)):
-        return replace(res, cov=nan6, status="unobservable",
-                       note=f"information matrix is singular (normalised eigenvalue "
-                            f"{post.min_information[k]:.1e}): the data cannot determine it")
+        return replace(
+            res,
+            cov=nan6,
+            status="unobservable",
+            note=f"information matrix is singular (normalised eigenvalue "
+            f"{post.min_information[k]:.1e}): the data cannot determine it",
+        )
     sig_att = np.degrees(res.sigma[3:]).max()
-    if (res.sigma_position_m > opt.unobservable_position_m
-            or sig_att > opt.unobservable_attitude_deg):
-        return replace(res, cov=nan6, status="unobservable",
-                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
-                            "cannot determine this sensor")
+    if (
+        res.sigma_position_m > opt.unobservable_position_m
+        or sig_att > opt.unobservable_attitude_deg
+    ):
+        return replace(
+            res,
+            cov=nan6,
+            status="unobservable",
+            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg: the data "
+            "cannot determine this sensor",
+        )
+    if res.alternatives:
+        p, d = res.alternatives[0]
+        return replace(
+            res,
+            status="weak",
+            note=f"ambiguous: another minimum at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m "
+            f"fits within delta chi-square {d:.1f}; a pass closer over the sensor "
+            "would separate them",
+        )
     if res.sigma_position_m > opt.target_position_m or sig_att > opt.target_attitude_deg:
-        return replace(res, status="weak",
-                       note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
-                            f"{opt.target_position_m} m / {opt.target_attitude_deg} deg")
+        return replace(
+            res,
+            status="weak",
+            note=f"sigma {res.sigma_position_m:.3g} m / {sig_att:.3g} deg above target "
+            f"{opt.target_position_m} m / {opt.target_attitude_deg} deg",
+        )
     return res
 
 
@@ -423,20 +521,33 @@ def _shared_report(unk, x, post, sig, free):
         prior = sig[i] * to_unit
         s = sd[j] * to_unit
         determined = bool(np.isfinite(s) and s < 0.7 * prior)
-        return {"value": float(x[i] * to_unit), "sigma": float(s), "prior_sigma": float(prior),
-                "unit": unit, "estimated": True, "determined": determined,
-                **({} if determined else {"note": "not determined by the data: the estimate is "
-                                                  "the prior's"})}
+        return {
+            "value": float(x[i] * to_unit),
+            "sigma": float(s),
+            "prior_sigma": float(prior),
+            "unit": unit,
+            "estimated": True,
+            "determined": determined,
+            **(
+                {}
+                if determined
+                else {"note": "not determined by the data: the estimate is the prior's"}
+            ),
+        }
 
     out = {"moment_scale_error": entry(unk.moment, 1.0, "relative")}
     for j, name in enumerate(unk.pass_names):
         idx = unk.passes(j)
         out[f"pass {name}"] = {
             PASS_NAMES[m].replace("_bias", "_bias_deg"): entry(idx[m], 180 / np.pi, "deg")
-            for m in range(3)} | {"time_offset_s": entry(idx[3], 1.0, "s")}
+            for m in range(3)
+        } | {"time_offset_s": entry(idx[3], 1.0, "s")}
     if any(not v.get("determined", True) for v in _leaves(out)):
-        warnings.warn("some shared parameters are not determined by the data (see solution.json"
-                      " 'shared'); their estimates are their priors", stacklevel=3)
+        warnings.warn(
+            "some shared parameters are not determined by the data (see solution.json"
+            " 'shared'); their estimates are their priors",
+            stacklevel=3,
+        )
     return out
 
 
@@ -455,8 +566,17 @@ def _no_data(layout, ids):
     for sid in layout.ids:
         if sid not in ids:
             pose = layout.pose[layout.index()[sid]].copy()
-            out.append(SensorResult(sid, pose, np.full((6, 6), np.nan), np.nan, 0, "unobservable",
-                                    "no coil-on samples for this sensor in any pass"))
+            out.append(
+                SensorResult(
+                    sid,
+                    pose,
+                    np.full((6, 6), np.nan),
+                    np.nan,
+                    0,
+                    "unobservable",
+                    "no coil-on samples for this sensor in any pass",
+                )
+            )
     return out
 
 

@@ -25,8 +25,20 @@ import numpy as np
 
 from .model import coil_field_sensor, distort, world2sensor
 
-SENSOR_NAMES = ("x_m", "y_m", "z_m", "heading", "pitch", "roll", "scale_x", "scale_y", "scale_z",
-                "nonorth_yx", "nonorth_zx", "nonorth_zy")
+SENSOR_NAMES = (
+    "x_m",
+    "y_m",
+    "z_m",
+    "heading",
+    "pitch",
+    "roll",
+    "scale_x",
+    "scale_y",
+    "scale_z",
+    "nonorth_yx",
+    "nonorth_zx",
+    "nonorth_zy",
+)
 N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
@@ -49,19 +61,22 @@ def predicted(q, g, cp, cpr, at, dm, coil):
 
 @functools.lru_cache(maxsize=16)
 def sample_functions(coil):
-    """casadi Functions of one sample: the whitened residual; its Gauss-Newton normal matrix
-    J^T J (17 x 17) over (q, g) and r^T r; and d(model)/d(navigation pose) (3 x 6)."""
-    q, g, cp, cpr = ca.SX.sym("q", N_SENSOR), ca.SX.sym("g", 5), ca.SX.sym("cp", 6), ca.SX.sym(
-        "cpr", 6)
+    """casadi Functions of one sample: the whitened residual; the transpose of its Jacobian
+    over (q, g) (17 x 3); and d(model)/d(navigation pose) (3 x 6)."""
+    q, g, cp, cpr = (
+        ca.SX.sym("q", N_SENSOR),
+        ca.SX.sym("g", 5),
+        ca.SX.sym("cp", 6),
+        ca.SX.sym("cpr", 6),
+    )
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
     pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
     jac = ca.jacobian(r, ca.vertcat(q, g))
     residual = ca.Function("residual", [q, g, cp, cpr, at, dm, b, w], [r])
-    normal = ca.Function("normal", [q, g, cp, cpr, at, dm, b, w],
-                         [ca.mtimes(jac.T, jac), ca.sumsqr(r)])
+    jac_t = ca.Function("jac_t", [q, g, cp, cpr, at, dm, b, w], [jac.T])
     navjac = ca.Function("navjac", [q, g, cp, cpr, at, dm], [ca.jacobian(pred, cp)])
-    return residual, normal, navjac
+    return residual, jac_t, navjac
 
 
 @dataclass
@@ -74,9 +89,17 @@ class Block:
     z_index: np.ndarray  # (17,) indices into x: the sensor's 12, then dk and the pass's 4
 
     def data(self):
-        o = self.obs
-        return (ca.DM(o.coil_pose.T), ca.DM(o.coil_rate.T), ca.DM(o.ampere_turns[None, :]),
-                ca.DM(o.dmon_nT.T), ca.DM(o.b_nT.T))
+        """The block's samples as casadi matrices, one column per sample (made once)."""
+        if not hasattr(self, "_data"):
+            o = self.obs
+            self._data = (
+                ca.DM(o.coil_pose.T),
+                ca.DM(o.coil_rate.T),
+                ca.DM(o.ampere_turns[None, :]),
+                ca.DM(o.dmon_nT.T),
+                ca.DM(o.b_nT.T),
+            )
+        return self._data
 
 
 class Unknowns:
@@ -87,8 +110,9 @@ class Unknowns:
         k, p = len(self.sensor_ids), len(self.pass_names)
         self.moment = N_SENSOR * k
         self.n = self.moment + 1 + len(PASS_NAMES) * p
-        self.scale = np.concatenate([np.tile(SENSOR_SCALE, k), [MOMENT_SCALE],
-                                     np.tile(PASS_SCALE, p)])
+        self.scale = np.concatenate(
+            [np.tile(SENSOR_SCALE, k), [MOMENT_SCALE], np.tile(PASS_SCALE, p)]
+        )
 
     def sensor(self, k):
         return np.arange(N_SENSOR * k, N_SENSOR * (k + 1))
@@ -107,8 +131,15 @@ class Unknowns:
 def make_blocks(observations, unknowns):
     sid = {s: k for k, s in enumerate(unknowns.sensor_ids)}
     pid = {p: j for j, p in enumerate(unknowns.pass_names)}
-    return [Block(sid[o.sensor_id], pid[o.pass_name], o,
-                  unknowns.block_index(sid[o.sensor_id], pid[o.pass_name])) for o in observations]
+    return [
+        Block(
+            sid[o.sensor_id],
+            pid[o.pass_name],
+            o,
+            unknowns.block_index(sid[o.sensor_id], pid[o.pass_name]),
+        )
+        for o in observations
+    ]
 
 
 def block_residual(block, z, w):
@@ -116,19 +147,22 @@ def block_residual(block, z, w):
     n = len(block.obs)
     residual = sample_functions(block.obs.coil)[0]
     cp, cpr, at, dm, b = block.data()
-    r = residual.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b,
-                                   ca.reshape(w, 9, n))
+    r = residual.map(n, "serial")(
+        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n)
+    )
     return ca.vec(r)
 
 
 def block_normal(block, z, w):
-    """Gauss-Newton normal matrix J^T J (17, 17) and r^T r of a block, summed over its samples
-    inside casadi (no 3n x 17 Jacobian is formed)."""
+    """Gauss-Newton normal matrix J^T J (17, 17) of a block's whitened residuals.
+
+    The per-sample transposed Jacobians, side by side, form J^T (17 x 3n) directly; one dense
+    product then gives J^T J, half the work of summing per-sample 17 x 17 products."""
     n = len(block.obs)
-    normal = sample_functions(block.obs.coil)[1]
+    jac_t = sample_functions(block.obs.coil)[1]
     cp, cpr, at, dm, b = block.data()
-    summed = normal.map("normal_sum", "serial", n, [0, 1], [0, 1])
-    return summed(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n))
+    jt = jac_t.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n))
+    return ca.mtimes(jt, jt.T)
 
 
 def navigation_jacobian(block, z):

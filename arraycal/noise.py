@@ -57,11 +57,15 @@ class NoiseSpec:
         return cls(**{k: float(v) for k, v in table.items()})
 
     def to_table(self):
-        return {f.name: getattr(self, f.name) for f in fields(self)
-                if getattr(self, f.name) is not None}
+        return {
+            f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None
+        }
 
     def nav_variance(self):
         """Variance (6,) of the navigation noise, m^2 and rad^2 (x, y, z, heading, pitch, roll)."""
-        p, h, a = self.nav_position_m, np.radians(self.nav_heading_deg), np.radians(
-            self.nav_attitude_deg)
+        p, h, a = (
+            self.nav_position_m,
+            np.radians(self.nav_heading_deg),
+            np.radians(self.nav_attitude_deg),
+        )
         return np.array([p, p, p, h, a, a]) ** 2

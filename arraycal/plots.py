@@ -22,30 +22,51 @@ def monte_carlo_figure(results):
     methods = list(dict.fromkeys(r.method for r in results))
     x = np.arange(len(names))
     width = 0.8 / len(methods)
-    for ax, attr, k, unit in ((axes[0], "e_s", 0, "position error e_s (m)"),
-                              (axes[1], "e_o", 1, "attitude error e_o (deg)")):
+    for ax, attr, k, unit in (
+        (axes[0], "e_s", 0, "position error e_s (m)"),
+        (axes[1], "e_o", 1, "attitude error e_o (deg)"),
+    ):
         for i, m in enumerate(methods):
             rows = [next(r for r in results if r.name == n and r.method == m) for n in names]
             pos = x - 0.4 + width * (i + 0.5)
             data = [getattr(r, attr) for r in rows]
-            bp = ax.boxplot(data, positions=pos, whis=(5, 95), widths=width * 0.8,
-                            showfliers=False, patch_artist=True)
+            bp = ax.boxplot(
+                data,
+                positions=pos,
+                whis=(5, 95),
+                widths=width * 0.8,
+                showfliers=False,
+                patch_artist=True,
+            )
             for patch in bp["boxes"]:
                 patch.set_facecolor(f"C{i}")
                 patch.set_alpha(0.35)
-            ax.plot(pos, [d.mean() for d in data], "o", color=f"C{i}",
-                    label=f"arraycal, {m} method (mean)")
+            ax.plot(
+                pos,
+                [d.mean() for d in data],
+                "o",
+                color=f"C{i}",
+                label=f"arraycal, {m} method (mean)",
+            )
         paper = [next(r for r in results if r.name == n).paper for n in names]
-        ax.plot(x, [p[k] if p else np.nan for p in paper], "x", color="C3", ms=10, mew=2,
-                label="paper Table 4")
+        ax.plot(
+            x,
+            [p[k] if p else np.nan for p in paper],
+            "x",
+            color="C3",
+            ms=10,
+            mew=2,
+            label="paper Table 4",
+        )
         ax.set_xticks(x, names)
         ax.set_ylabel(unit)
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     n = len(results[0].e_s) if results else 0
-    fig.suptitle(f"Monte Carlo errors per configuration ({n} runs each, same data for every "
-                 "method)")
+    fig.suptitle(
+        f"Monte Carlo errors per configuration ({n} runs each, same data for every method)"
+    )
     return fig
 
 

@@ -49,8 +49,13 @@ class Observations:
 
     def subset(self, keep):
         """The same observations restricted to the samples where ``keep`` (n,) is true."""
-        return replace(self, **{k: getattr(self, k)[keep] for k in (
-            "time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")})
+        return replace(
+            self,
+            **{
+                k: getattr(self, k)[keep]
+                for k in ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
+            },
+        )
 
 
 def prepare(passes, sensor_ids=None, time_offsets=None):
@@ -160,6 +165,18 @@ def _prepare_one(p, sid, series, tau=0.0):
     h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
     rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
     current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
-    return Observations(sid, p.name, p.coil, t[on], pose, rate, p.coil.turns * current,
-                        series.b_nT[on] - background, dmon[on], background, int(off.sum()),
-                        p.monitor is not None, p.noise)
+    return Observations(
+        sid,
+        p.name,
+        p.coil,
+        t[on],
+        pose,
+        rate,
+        p.coil.turns * current,
+        series.b_nT[on] - background,
+        dmon[on],
+        background,
+        int(off.sum()),
+        p.monitor is not None,
+        p.noise,
+    )

@@ -52,8 +52,12 @@ def run_one(scenario, config, seed, methods):
     out = {}
     for name, settings in methods.items():
         s = solve_passes(passes, settings).by_id()[truth.ids[0]]
-        out[name] = (*pose_errors(s, truth.pose[0])[:2], s.sigma_position_m,
-                     pose_errors(s, truth.pose[0])[2], s.status != "failed")
+        out[name] = (
+            *pose_errors(s, truth.pose[0])[:2],
+            s.sigma_position_m,
+            pose_errors(s, truth.pose[0])[2],
+            s.status != "failed",
+        )
     return out
 
 
@@ -67,13 +71,15 @@ def _task(args):
 def default_methods(scenario):
     """The paper's estimator from the paper's start, and the full method from no prior."""
     start = scenario.solver.get("paper_start")
-    paper = SolveSettings(method="paper", start="paper", paper_start=tuple(start)) if start else \
-        SolveSettings(method="paper")
+    paper = (
+        SolveSettings(method="paper", start="paper", paper_start=tuple(start))
+        if start
+        else SolveSettings(method="paper")
+    )
     return {"paper": paper, "full": SolveSettings(method="full")}
 
 
-def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=None,
-              configs=None):
+def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=None, configs=None):
     """Run every configuration of the scenario ``runs`` times with each method (same data).
 
     Run k of every configuration uses seed ``seed * 100_000 + k``. ``progress(done, total)`` is
@@ -82,8 +88,11 @@ def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=
     scenario = load_scenario(scenario_path)
     methods = methods or default_methods(scenario)
     names = list(configs or scenario.configs)
-    tasks = [(str(scenario_path), name, seed * 100_000 + k, methods)
-             for name in names for k in range(runs)]
+    tasks = [
+        (str(scenario_path), name, seed * 100_000 + k, methods)
+        for name in names
+        for k in range(runs)
+    ]
     results = []
     if workers > 1:
         with ProcessPoolExecutor(workers) as pool:
@@ -100,10 +109,20 @@ def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=
     for i, name in enumerate(names):
         cfg = scenario.configs[name]
         for m in methods:
-            block = np.array([r[m] for r in results[i * runs:(i + 1) * runs]], float)
-            out.append(ConfigResult(name, m, cfg.paper_result, cfg.full_target, block[:, 0],
-                                    block[:, 1], block[:, 2], block[:, 3],
-                                    int(runs - block[:, 4].sum())))
+            block = np.array([r[m] for r in results[i * runs : (i + 1) * runs]], float)
+            out.append(
+                ConfigResult(
+                    name,
+                    m,
+                    cfg.paper_result,
+                    cfg.full_target,
+                    block[:, 0],
+                    block[:, 1],
+                    block[:, 2],
+                    block[:, 3],
+                    int(runs - block[:, 4].sum()),
+                )
+            )
     return out
 
 
@@ -130,8 +149,10 @@ def format_table(results):
         line = f"{name:<9} {ps:>5.2f} /{po:>5.2f}"
         for m in methods:
             r = by[m]
-            line += (f" | {r.e_s.mean():>10.3f} ({r.e_s.std():.3f}) {r.e_o.mean():>7.3f} "
-                     f"({r.e_o.std():.3f})")
+            line += (
+                f" | {r.e_s.mean():>10.3f} ({r.e_s.std():.3f}) {r.e_o.mean():>7.3f} "
+                f"({r.e_o.std():.3f})"
+            )
         ts, to = r0.target or (np.nan, np.nan)
         last = by[methods[-1]]
         line += f" | {ts:>5.3f} /{to:>5.3f} | {np.nanmean(last.nees):>5.2f}"
@@ -148,21 +169,38 @@ def write_table(results, out, meta):
 
     out = prepare_output_dir(out)
     nan = (np.nan, np.nan)
-    write_csv(out / "table4.csv", {
-        "config": np.array([r.name for r in results], dtype=object),
-        "method": np.array([r.method for r in results], dtype=object),
-        "paper_e_s_m": np.array([(r.paper or nan)[0] for r in results], float),
-        "paper_e_o_deg": np.array([(r.paper or nan)[1] for r in results], float),
-        "mean_e_s_m": np.array([r.e_s.mean() for r in results]),
-        "sd_e_s_m": np.array([r.e_s.std() for r in results]),
-        "mean_e_o_deg": np.array([r.e_o.mean() for r in results]),
-        "sd_e_o_deg": np.array([r.e_o.std() for r in results]),
-        "mean_nees": np.array([np.nanmean(r.nees) for r in results]),
-        "runs": np.array([len(r.e_s) for r in results], dtype=object),
-        "failures": np.array([r.failures for r in results], dtype=object)})
-    doc = dict(meta, results=[{"config": r.name, "method": r.method, "paper": r.paper,
-                               "target": r.target, "e_s_m": r.e_s, "e_o_deg": r.e_o,
-                               "sigma_position_m": r.sigma_position, "nees": r.nees,
-                               "failures": r.failures} for r in results])
+    write_csv(
+        out / "table4.csv",
+        {
+            "config": np.array([r.name for r in results], dtype=object),
+            "method": np.array([r.method for r in results], dtype=object),
+            "paper_e_s_m": np.array([(r.paper or nan)[0] for r in results], float),
+            "paper_e_o_deg": np.array([(r.paper or nan)[1] for r in results], float),
+            "mean_e_s_m": np.array([r.e_s.mean() for r in results]),
+            "sd_e_s_m": np.array([r.e_s.std() for r in results]),
+            "mean_e_o_deg": np.array([r.e_o.mean() for r in results]),
+            "sd_e_o_deg": np.array([r.e_o.std() for r in results]),
+            "mean_nees": np.array([np.nanmean(r.nees) for r in results]),
+            "runs": np.array([len(r.e_s) for r in results], dtype=object),
+            "failures": np.array([r.failures for r in results], dtype=object),
+        },
+    )
+    doc = dict(
+        meta,
+        results=[
+            {
+                "config": r.name,
+                "method": r.method,
+                "paper": r.paper,
+                "target": r.target,
+                "e_s_m": r.e_s,
+                "e_o_deg": r.e_o,
+                "sigma_position_m": r.sigma_position,
+                "nees": r.nees,
+                "failures": r.failures,
+            }
+            for r in results
+        ],
+    )
     write_text(out / "table4.json", json.dumps(_clean(doc), indent=1) + "\n")
     save_figure(monte_carlo_figure(results), out / "table4.png")

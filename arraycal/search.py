@@ -25,30 +25,38 @@ def wahba(w, v):
     return r, cost
 
 
-def search_start(observations, step_m=5.0, max_samples=200, depths_m=None, near=None):
-    """Best starting pose (6,) m/rad of one sensor from its observations (any passes).
+def search_start(observations, **kwargs):
+    """Best starting pose (6,) m/rad of one sensor (see ``search_minima``)."""
+    return search_minima(observations, **kwargs)[0][0]
+
+
+def search_minima(
+    observations, step_m=5.0, max_samples=200, depths_m=None, near=None, alternatives=2
+):
+    """Distinct minima of the closed-form fit, best first: a list of (pose (6,) m/rad, delta
+    chi-square from the best).
 
     Searches a horizontal grid at depths ``depths_m`` below the mean coil height, then finer
-    grids around the best point. The grid covers the coil positions of the strongest readings
-    (the field magnitude does not depend on the unknown attitude) plus 40 m, or, with
-    ``near = (x, y, radius)`` (a layout position and its uncertainty), that disc's square.
+    grids around the best ``1 + alternatives`` distinct grid points. The grid covers the coil
+    positions of the strongest readings (the field magnitude does not depend on the unknown
+    attitude) plus 40 m, or, with ``near = (x, y, radius)`` (a layout position and its
+    uncertainty), that square. Delta chi-square uses the noise variance implied by the best fit,
+    on the (up to ``max_samples``) samples searched.
     """
     coil_pose = np.concatenate([o.coil_pose for o in observations])
     at = np.concatenate([o.ampere_turns for o in observations])
     w = np.concatenate([o.b_nT for o in observations])
     dmon = np.concatenate([o.dmon_nT for o in observations])
     coil = observations[0].coil
-    strength = np.linalg.norm(w, axis=1)
-    order = np.argsort(strength)[::-1]
-    strong = order[: max_samples * 3 // 4]
-    rest = order[max_samples * 3 // 4:]
+    order = np.argsort(np.linalg.norm(w, axis=1))[::-1]
+    strong, rest = order[: max_samples * 3 // 4], order[max_samples * 3 // 4 :]
     pick = np.concatenate([strong, rest[:: max(1, len(rest) // (max_samples // 4 + 1))]])
-    coil_pose, at, w, dmon = coil_pose[pick], at[pick], w[pick], dmon[pick]
+    data = (coil_pose[pick], at[pick], w[pick], dmon[pick], coil)
     if depths_m is None:
         depths_m = np.geomspace(3.0, 150.0, 16)
     z0 = float(np.mean(coil_pose[:, 2]))
     if near is None:
-        top = coil_pose[: max(5, len(strong) // 10), :2]
+        top = coil_pose[strong[: max(5, len(strong) // 10)], :2]
         lo, hi = top.min(axis=0) - 40.0, top.max(axis=0) + 40.0
     else:
         lo, hi = np.array(near[:2]) - near[2], np.array(near[:2]) + near[2]
@@ -56,25 +64,38 @@ def search_start(observations, step_m=5.0, max_samples=200, depths_m=None, near=
     gx = np.arange(lo[0], hi[0] + step_m, step_m)
     gy = np.arange(lo[1], hi[1] + step_m, step_m)
     cand = np.array(np.meshgrid(gx, gy, z0 - np.asarray(depths_m), indexing="ij")).reshape(3, -1).T
-    best = _best(cand, coil_pose, at, w, dmon, coil)
-    for fine in (step_m / 4, step_m / 16):
-        off = np.arange(-3, 4) * fine
-        local = best[0] + np.array(np.meshgrid(off, off, off * 2, indexing="ij")).reshape(3, -1).T
-        local = local[local[:, 2] < z0 - 1.0]
-        best = _best(np.vstack([local, best[0][None]]), coil_pose, at, w, dmon, coil)
-    pos, rot = best
-    return np.concatenate([pos, matrix2angles(rot)])
+    cost, _ = _costs(cand, *data)
+    seeds = []
+    for j in np.argsort(cost):
+        if all(np.linalg.norm(cand[j] - cand[k]) > 3 * step_m for k in seeds):
+            seeds.append(j)
+        if len(seeds) > alternatives:
+            break
+    found = []
+    for j in seeds:
+        pos, c = cand[j], cost[j]
+        for fine in (step_m / 4, step_m / 16):
+            off = np.arange(-3, 4) * fine
+            local = pos + np.array(np.meshgrid(off, off, off * 2, indexing="ij")).reshape(3, -1).T
+            local = np.vstack([local[local[:, 2] < z0 - 1.0], pos[None]])
+            lc, rot = _costs(local, *data)
+            k = int(np.argmin(lc))
+            pos, c, r = local[k], lc[k], rot[k]
+        found.append((np.concatenate([pos, matrix2angles(r)]), c))
+    found.sort(key=lambda f: f[1])
+    s2 = max(found[0][1], 1e-30) / max(3 * len(pick) - 6, 1)
+    return [(p, (c - found[0][1]) / s2) for p, c in found]
 
 
-def _best(cand, coil_pose, at, w, dmon, coil, chunk=2000):
-    best_cost, best = np.inf, None
+def _costs(cand, coil_pose, at, w, dmon, coil, chunk=2000):
+    """Closed-form fit cost (M,) and best rotations (M, 3, 3) at candidate positions (M, 3)."""
+    costs, rots = [], []
     cp = as_components(coil_pose)
     for k in range(0, len(cand), chunk):
         c = cand[k : k + chunk]
         bg = coil_field_world([c[:, i : i + 1] for i in range(3)], cp, coil, at)
         v = np.stack(np.broadcast_arrays(*bg), axis=-1) + dmon[None]
         r, cost = wahba(w, v)
-        j = int(np.argmin(cost))
-        if cost[j] < best_cost:
-            best_cost, best = cost[j], (c[j].copy(), r[j])
-    return best
+        costs.append(cost)
+        rots.append(r)
+    return np.concatenate(costs), np.concatenate(rots)

@@ -213,12 +213,17 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
         monitor = Series(t_mon, b)
     lag = dt_s / 2 if s.sensor_averaging else 0.0
     noise = NoiseSpec(
-        nav_position_m=cfg.nav.position_noise_m, nav_heading_deg=cfg.nav.heading_noise_deg,
+        nav_position_m=cfg.nav.position_noise_m,
+        nav_heading_deg=cfg.nav.heading_noise_deg,
         nav_attitude_deg=cfg.nav.attitude_noise_deg,
         nav_heading_bias_deg=cfg.nav.heading_bias_deg,
-        nav_attitude_bias_deg=cfg.nav.attitude_bias_deg, sensor_nT=cfg.mag.noise_nT,
-        sensor_scale_rel=cfg.mag.scale_rel, sensor_orthogonality_deg=cfg.mag.orthogonality_deg,
-        moment_rel=s.moment_error_rel or 0.01, time_offset_s=1.0)
+        nav_attitude_bias_deg=cfg.nav.attitude_bias_deg,
+        sensor_nT=cfg.mag.noise_nT,
+        sensor_scale_rel=cfg.mag.scale_rel,
+        sensor_orthogonality_deg=cfg.mag.orthogonality_deg,
+        moment_rel=s.moment_error_rel or 0.01,
+        time_offset_s=1.0,
+    )
     return Pass(plan.name, s.coil, nav, sensors, monitor, sensor_lag_s=lag, noise=noise)
 
 

@@ -42,8 +42,9 @@ def test_full_method_beats_the_paper_on_the_same_data():
     for seed in range(8):
         passes, truth, _ = simulate(sc, "L-L(5)", seed=seed)
         obs = prepare(passes)
-        e_paper.append(pose_errors(solve(obs, SolveSettings(method="paper")).sensors[0],
-                                   truth.pose[0])[:2])
+        e_paper.append(
+            pose_errors(solve(obs, SolveSettings(method="paper")).sensors[0], truth.pose[0])[:2]
+        )
         e_full.append(pose_errors(solve(obs).sensors[0], truth.pose[0])[:2])
     assert np.mean(e_full, axis=0)[0] < 0.75 * np.mean(e_paper, axis=0)[0]
     assert np.mean(e_full, axis=0)[1] < 0.75 * np.mean(e_paper, axis=0)[1]
@@ -67,13 +68,21 @@ def test_converges_from_no_prior_for_any_attitude():
         s = rng.uniform(-35, 35)
         diag = 1 if k % 2 else -1
         tilt, az = rng.uniform(0, 30), rng.uniform(0, 2 * np.pi)
-        sensors.append({"id": f"R{k}", "x_m": s + rng.uniform(-8, 8),
-                        "y_m": diag * s + rng.uniform(-8, 8), "z_m": -rng.uniform(15, 45),
-                        "heading_deg": rng.uniform(0, 360), "pitch_deg": tilt * np.cos(az),
-                        "roll_deg": tilt * np.sin(az)})
+        sensors.append(
+            {
+                "id": f"R{k}",
+                "x_m": s + rng.uniform(-8, 8),
+                "y_m": diag * s + rng.uniform(-8, 8),
+                "z_m": -rng.uniform(15, 45),
+                "heading_deg": rng.uniform(0, 360),
+                "pitch_deg": tilt * np.cos(az),
+                "roll_deg": tilt * np.sin(az),
+            }
+        )
     for k, sensor in enumerate(sensors):
-        passes, truth, _ = simulate(scenario(lambda d, s=sensor: d.update(sensors=[s])), "H-H(5)",
-                                    seed=k)
+        passes, truth, _ = simulate(
+            scenario(lambda d, s=sensor: d.update(sensors=[s])), "H-H(5)", seed=k
+        )
         sol = solve(prepare(passes))
         e_s, e_o, nees = pose_errors(sol.sensors[0], truth.pose[0])
         assert sol.converged and e_s < 0.1 and e_o < 0.5, (sensor, e_s, e_o)
@@ -131,7 +140,8 @@ def test_array_determines_the_shared_errors_better_than_any_single_sensor(array2
     assert all(v["determined"] for v in joint.values())
     for key in ("pitch_bias_deg", "roll_bias_deg", "heading_bias_deg"):
         true = np.degrees(truth.nav_bias_rad["pass1"])[
-            ["heading_bias_deg", "pitch_bias_deg", "roll_bias_deg"].index(key)]
+            ["heading_bias_deg", "pitch_bias_deg", "roll_bias_deg"].index(key)
+        ]
         assert abs(joint[key]["value"] - true) < 3 * joint[key]["sigma"]
     for sid in truth.ids[::3]:
         with warnings.catch_warnings():

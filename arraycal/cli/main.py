@@ -112,8 +112,19 @@ def simulate(scenario, out, config, seed):
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @_guard
-def solve(passes, out, layout, method, no_self_calibration, no_moment_scale, no_nav_bias,
-          no_time_offset, no_robust, start, verbose):
+def solve(
+    passes,
+    out,
+    layout,
+    method,
+    no_self_calibration,
+    no_moment_scale,
+    no_nav_bias,
+    no_time_offset,
+    no_robust,
+    start,
+    verbose,
+):
     """Solve every sensor found in PASSES (one or more pass directories) in one NLP."""
     from ..api import solve_dirs
 
@@ -121,10 +132,16 @@ def solve(passes, out, layout, method, no_self_calibration, no_moment_scale, no_
         [Path(p) for p in passes],
         out,
         layout,
-        SolveSettings(method=method, start=start, verbose=verbose,
-                      self_calibration=not no_self_calibration, moment_scale=not no_moment_scale,
-                      nav_bias=not no_nav_bias, time_offset=not no_time_offset,
-                      robust=not no_robust),
+        SolveSettings(
+            method=method,
+            start=start,
+            verbose=verbose,
+            self_calibration=not no_self_calibration,
+            moment_scale=not no_moment_scale,
+            nav_bias=not no_nav_bias,
+            time_offset=not no_time_offset,
+            robust=not no_robust,
+        ),
     )
     click.echo(_solution_table(sol))
     click.echo(

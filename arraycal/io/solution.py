@@ -97,6 +97,10 @@ def _sensor_doc(s):
                 "order_nonorth": ["yx", "zx", "zy"],
             },
             "covariance": {"order": list(POSE), "matrix": cov.tolist()},
+            "alternative_minima": [
+                {"pose": dict(zip(POSE, pose_to_file_units(p), strict=True)), "delta_chi2": d}
+                for p, d in s.alternatives
+            ],
         }
     )
     return doc
