@@ -460,13 +460,7 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
         int(down),
         float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
     )
-    # other minima of the search that fit almost as well, and lie away from the solution
-    res.alternatives = [
-        (p, d)
-        for p, d in others
-        if d < opt.ambiguity_chi2
-        and np.linalg.norm(p[:3] - pose[:3]) > 3 * max(res.sigma_position_m, 0.01)
-    ]
+    res.alternatives = _distinct_minima([b.obs for b in blocks_k], pose, others, opt)
     nan6 = np.full((6, 6), np.nan)
     if not converged:
         return replace(res, cov=nan6, status="failed", note="the solver did not converge")
@@ -507,6 +501,40 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
             f"{opt.target_position_m} m / {opt.target_attitude_deg} deg",
         )
     return res
+
+
+def _distinct_minima(obs, pose, others, opt):
+    """Other minima that fit almost as well as ``pose``: each promising minimum of the search is
+    refined by the paper's estimator, and kept if it stays away from the solution and its
+    residual sum of squares is within ``ambiguity_chi2`` (in units of the noise variance)."""
+    candidates = [
+        p
+        for p, d in others
+        if d < 4 * opt.ambiguity_chi2 and np.linalg.norm(p[:3] - pose[:3]) > 1.0
+    ]
+    if not candidates:
+        return []
+
+    def refine(start):
+        st = replace(
+            opt,
+            method="paper",
+            start="paper",
+            ambiguity_chi2=0.0,
+            paper_start=tuple(np.concatenate([start[:3], np.degrees(start[3:])])),
+        )
+        s = solve(obs, st).sensors[0]
+        return s.pose, s.rms_nT**2 * 3 * s.samples
+
+    here, rss = refine(pose)
+    s2 = rss / max(3 * sum(len(o) for o in obs) - 6, 1)
+    out = []
+    for c in candidates:
+        p, rss_c = refine(c)
+        d = (rss_c - rss) / s2
+        if np.linalg.norm(p[:3] - here[:3]) > 1.0 and d < opt.ambiguity_chi2:
+            out.append((p, float(d)))
+    return out
 
 
 def _shared_report(unk, x, post, sig, free):
