@@ -259,8 +259,9 @@ def _start(obs_list, sid, settings, layout):
     near = None
     if settings.start == "layout" and layout is not None and sid in layout.ids:
         row = layout.index()[sid]
-        sh = layout.sigma_hz_m[row, 0]
-        near = (*layout.pose[row, :2], 3 * sh if np.isfinite(sh) else 10.0)
+        sh, sz = layout.sigma_hz_m[row]
+        near = (*layout.pose[row, :3], 3 * sh if np.isfinite(sh) else 10.0,
+                3 * sz if np.isfinite(sz) else 10.0)
     return search_minima(obs_list, near=near)
 
 
@@ -330,19 +331,19 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
     sizes = [9 * len(b.obs) for b in blocks]
     p = ca.MX.sym("p", int(sum(sizes)))
     phys = x * ca.DM(unk.scale)
-    objective, hessian, offset = 0, ca.MX(unk.n, unk.n), 0
+    objective, normals, offset = 0, [], 0
     for b, size in zip(blocks, sizes):
         z, w = phys[b.z_index.tolist()], p[offset : offset + size]
         offset += size
         objective += 0.5 * ca.sumsqr(block_residual(b, z, w))
-        d = ca.DM(np.diag(unk.scale[b.z_index]))
-        sel = ca.DM(
-            ca.Sparsity.triplet(
-                len(b.z_index), unk.n, list(range(len(b.z_index))), [int(c) for c in b.z_index]
-            ),
-            1.0,
-        )
-        hessian += ca.mtimes([sel.T, d, block_normal(b, z, w), d, sel])
+        normals.append(block_normal(b, z, w))
+    # H = S^T blockdiag(D N_b D) S with S stacking each block's selection of x: one sparse
+    # product, where a running sum of scattered blocks would cost O(blocks x nonzeros)
+    cols = np.concatenate([b.z_index for b in blocks])
+    scale = ca.DM(unk.scale[cols])
+    select = ca.DM(ca.Sparsity.triplet(cols.size, unk.n, list(range(cols.size)),
+                                       [int(c) for c in cols]), 1.0)
+    hessian = ca.mtimes([select.T, ca.diag(scale), ca.diagcat(*normals), ca.diag(scale), select])
     has_prior = np.flatnonzero(np.isfinite(sig) & free)
     if has_prior.size:
         pr = (phys[has_prior.tolist()] - ca.DM(mu[has_prior])) / ca.DM(sig[has_prior])

@@ -39,8 +39,8 @@ def search_minima(
     Searches a horizontal grid at depths ``depths_m`` below the mean coil height, then finer
     grids around the best ``1 + alternatives`` distinct grid points. The grid covers the coil
     positions of the strongest readings (the field magnitude does not depend on the unknown
-    attitude) plus 40 m, or, with ``near = (x, y, radius)`` (a layout position and its
-    uncertainty), that square. Delta chi-square uses the noise variance implied by the best fit,
+    attitude) plus 40 m, or, with ``near = (x, y, z, radius, z_radius)`` (a layout position and
+    its uncertainty), that box. Delta chi-square uses the noise variance implied by the best fit,
     on the (up to ``max_samples``) samples searched.
     """
     coil_pose = np.concatenate([o.coil_pose for o in observations])
@@ -59,8 +59,10 @@ def search_minima(
         top = coil_pose[strong[: max(5, len(strong) // 10)], :2]
         lo, hi = top.min(axis=0) - 40.0, top.max(axis=0) + 40.0
     else:
-        lo, hi = np.array(near[:2]) - near[2], np.array(near[:2]) + near[2]
-        step_m = min(step_m, max(near[2] / 3, 0.5))
+        x, y, z, radius, z_radius = near
+        lo, hi = np.array([x, y]) - radius, np.array([x, y]) + radius
+        step_m = min(step_m, max(radius / 3, 0.5))
+        depths_m = z0 - np.linspace(z - z_radius, min(z + z_radius, z0 - 1.0), 7)
     gx = np.arange(lo[0], hi[0] + step_m, step_m)
     gy = np.arange(lo[1], hi[1] + step_m, step_m)
     cand = np.array(np.meshgrid(gx, gy, z0 - np.asarray(depths_m), indexing="ij")).reshape(3, -1).T
