@@ -2,12 +2,13 @@
 
 import dataclasses
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
-from .estimate import SolveSettings, solve
+from .estimate import SensorResult, SolveSettings, solve
 from .frames import angle_diff_deg
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
@@ -124,6 +125,24 @@ def solve_passes(passes, settings=None, layout=None, rounds=3):
         if t.get("estimated"):
             t["value"] += offsets[n]
             t["applied_by_reinterpolation_s"] = offsets[n]
+    return _with_dead_sensors(sol, passes)
+
+
+def _with_dead_sensors(sol, passes):
+    """Sensors left out as dead channels in every pass become ``failed`` rows that say why."""
+    found = {s.sensor_id for s in sol.sensors if s.samples > 0}
+    dead = {}
+    for p in passes:
+        for sid, why in p.dead.items():
+            if sid not in found:
+                dead.setdefault(sid, why)
+    if dead:
+        warnings.warn(f"dead sensor(s) left out: {'; '.join(dead.values())}", stacklevel=3)
+    keep = [s for s in sol.sensors if s.sensor_id not in dead]
+    nan6 = np.full((6, 6), np.nan)
+    for sid, why in dead.items():
+        keep.append(SensorResult(sid, np.full(6, np.nan), nan6, np.nan, 0, "failed", why))
+    sol.sensors = keep
     return sol
 
 

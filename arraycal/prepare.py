@@ -122,14 +122,38 @@ def _not_spike(b, off, k=6.0):
     return np.all(np.abs(b - med) <= k * mad, axis=1)
 
 
+def in_gap(times, stream, factor=5.0):
+    """True (n,) where ``times`` fall outside ``stream``'s record or inside one of its gaps
+    longer than ``factor`` times its median interval; and the gaps as (start, end) pairs."""
+    dt = np.diff(stream)
+    big = np.flatnonzero(dt > factor * np.median(dt)) if dt.size else np.array([], int)
+    gaps = [(stream[k], stream[k + 1]) for k in big]
+    out = (times < stream[0]) | (times > stream[-1])
+    for a, b in gaps:
+        out |= (times > a) & (times < b)
+    return out, gaps
+
+
 def _prepare_one(p, sid, series, tau=0.0):
     t = series.time_s - p.sensor_lag_s + tau
+    where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
+    nav_where = p.path / "nav.csv" if p.path else f"pass {p.name}"
+    if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
+        raise InputError(f"sensor '{sid}' samples {t[0]:.3f}-{t[-1]:.3f} s and the navigation "
+                         f"{p.nav.time_s[0]:.3f}-{p.nav.time_s[-1]:.3f} s do not overlap in time "
+                         "(clocks or lag wrong?)", nav_where)
     interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     state = classify_coil(p.nav, t, interval)
+    nav_gap, gaps = in_gap(t, p.nav.time_s)
+    lost = int(((state == 1) & nav_gap & (t > p.nav.time_s[0]) & (t < p.nav.time_s[-1])).sum())
+    if lost:
+        warnings.warn(f"pass {p.name}, sensor {sid}: {lost} coil-on samples fall in navigation "
+                      f"gaps ({', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)}) and were left "
+                      "out", stacklevel=3)
+    state[nav_gap] = -1
     on, off = state == 1, state == 0
     if not on.any():
         return None
-    where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     if off.sum() < MIN_BACKGROUND_SAMPLES:
         raise InputError(
             f"sensor '{sid}' has {int(off.sum())} coil-off samples in this pass; "
@@ -138,7 +162,8 @@ def _prepare_one(p, sid, series, tau=0.0):
         )
     if p.monitor is not None:
         mt = p.monitor.time_s
-        cover = (t >= mt[0]) & (t <= mt[-1])
+        outside, gaps = in_gap(t, mt)
+        cover = ~outside
         if not cover[on].any():
             raise InputError(
                 f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
@@ -147,11 +172,9 @@ def _prepare_one(p, sid, series, tau=0.0):
             )
         dropped = int((on & ~cover).sum())
         if dropped:
-            warnings.warn(
-                f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
-                "monitor record were left out",
-                stacklevel=2,
-            )
+            said = f" (gaps {', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)})" if gaps else ""
+            warnings.warn(f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
+                          f"monitor record{said} were left out", stacklevel=3)
         on &= cover
         off &= cover
         off &= _not_spike(series.b_nT, off)

@@ -50,6 +50,7 @@ class Pass:
     sensor_lag_s: float = 0.0
     site: dict | None = None
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    dead: dict = field(default_factory=dict)  # sensor id -> why its data was left out
     path: Path | None = None
     meta: dict = field(default_factory=dict)
 
@@ -84,11 +85,13 @@ def read_pass(directory):
         raise InputError(
             f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}", d / "pass.toml"
         )
+    dead = {}
     return Pass(
         name=d.name,
         coil=coil,
         nav=read_nav(d / "nav.csv"),
-        sensors=read_sensors(d / "sensors.csv"),
+        sensors=read_sensors(d / "sensors.csv", dead),
+        dead=dead,
         monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
         sensor_lag_s=float(lag),
         site=meta.get("site"),
@@ -148,20 +151,45 @@ def read_nav(path):
     time = t.number("time_s")
     _increasing(time, t, "")
     pose = t.numbers(POSE_COLUMNS)
+    # a boat at sea rolls and pitches by degrees: attitudes that never leave +-0.5 with headings
+    # inside +-2 pi are radians written where degrees are due
+    if (len(time) > 20 and np.abs(pose[:, 3]).max() <= 2 * np.pi + 1e-6
+            and np.abs(pose[:, 4:]).max() < 0.5 and np.ptp(pose[:, 3]) > 0.05):
+        raise InputError("heading, pitch and roll look like radians (headings within +-2 pi, "
+                         "pitch and roll within +-0.5): the contract wants degrees", path,
+                         column="heading_deg")
     pose[:, 3:] = np.radians(pose[:, 3:])
-    return Nav(time, pose, t.number("current_A"))
+    current = t.number("current_A")
+    if not np.any(current != 0):
+        raise InputError("current_A is 0 throughout: the coil was never on", path,
+                         column="current_A")
+    return Nav(time, pose, current)
 
 
-def read_sensors(path):
+def read_sensors(path, dead=None):
+    """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
+    (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
+    implausibly, the file's unit is wrong and it is refused."""
     t = read_table(path, SENSOR_COLUMNS)
     ids, time, b = t.text("sensor_id"), t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
-    sensors = {}
+    sensors, problems = {}, {}
     for sid in dict.fromkeys(ids):
         rows = np.flatnonzero(ids == sid)
         sub = type(t)(t.path, {}, t.lines[rows])
         _increasing(time[rows], sub, f" for sensor '{sid}'")
-        _plausible_field(b[rows], sub)
+        try:
+            _plausible_field(b[rows], sub)
+        except InputError as err:
+            problems[str(sid)] = str(err)
+            continue
+        if len(rows) > 2 and np.all(np.ptp(b[rows], axis=0) == 0):
+            problems[str(sid)] = f"{path}: sensor '{sid}' output is constant: a dead channel"
+            continue
         sensors[str(sid)] = Series(time[rows], b[rows])
+    if not sensors:
+        raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
+    if dead is not None:
+        dead.update(problems)
     return sensors
 
 
