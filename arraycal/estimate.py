@@ -260,8 +260,11 @@ def _start(obs_list, sid, settings, layout):
     if settings.start == "layout" and layout is not None and sid in layout.ids:
         row = layout.index()[sid]
         sh, sz = layout.sigma_hz_m[row]
-        near = (*layout.pose[row, :3], 3 * sh if np.isfinite(sh) else 10.0,
-                3 * sz if np.isfinite(sz) else 10.0)
+        near = (
+            *layout.pose[row, :3],
+            3 * sh if np.isfinite(sh) else 10.0,
+            3 * sz if np.isfinite(sz) else 10.0,
+        )
     return search_minima(obs_list, near=near)
 
 
@@ -341,8 +344,9 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
     # product, where a running sum of scattered blocks would cost O(blocks x nonzeros)
     cols = np.concatenate([b.z_index for b in blocks])
     scale = ca.DM(unk.scale[cols])
-    select = ca.DM(ca.Sparsity.triplet(cols.size, unk.n, list(range(cols.size)),
-                                       [int(c) for c in cols]), 1.0)
+    select = ca.DM(
+        ca.Sparsity.triplet(cols.size, unk.n, list(range(cols.size)), [int(c) for c in cols]), 1.0
+    )
     hessian = ca.mtimes([select.T, ca.diag(scale), ca.diagcat(*normals), ca.diag(scale), select])
     has_prior = np.flatnonzero(np.isfinite(sig) & free)
     if has_prior.size:

@@ -41,6 +41,7 @@ SENSOR_NAMES = (
 )
 N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
+THREADS = 2  # each block's samples are evaluated on this many threads (the machine has 2 cores)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
 PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
@@ -147,7 +148,7 @@ def block_residual(block, z, w):
     n = len(block.obs)
     residual = sample_functions(block.obs.coil)[0]
     cp, cpr, at, dm, b = block.data()
-    r = residual.map(n, "serial")(
+    r = residual.map(n, "thread", THREADS)(
         z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n)
     )
     return ca.vec(r)
@@ -161,7 +162,9 @@ def block_normal(block, z, w):
     n = len(block.obs)
     jac_t = sample_functions(block.obs.coil)[1]
     cp, cpr, at, dm, b = block.data()
-    jt = jac_t.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n))
+    jt = jac_t.map(n, "thread", THREADS)(
+        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n)
+    )
     return ca.mtimes(jt, jt.T)
 
 

@@ -139,17 +139,23 @@ def _prepare_one(p, sid, series, tau=0.0):
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     nav_where = p.path / "nav.csv" if p.path else f"pass {p.name}"
     if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
-        raise InputError(f"sensor '{sid}' samples {t[0]:.3f}-{t[-1]:.3f} s and the navigation "
-                         f"{p.nav.time_s[0]:.3f}-{p.nav.time_s[-1]:.3f} s do not overlap in time "
-                         "(clocks or lag wrong?)", nav_where)
+        raise InputError(
+            f"sensor '{sid}' samples {t[0]:.3f}-{t[-1]:.3f} s and the navigation "
+            f"{p.nav.time_s[0]:.3f}-{p.nav.time_s[-1]:.3f} s do not overlap in time "
+            "(clocks or lag wrong?)",
+            nav_where,
+        )
     interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     state = classify_coil(p.nav, t, interval)
     nav_gap, gaps = in_gap(t, p.nav.time_s)
     lost = int(((state == 1) & nav_gap & (t > p.nav.time_s[0]) & (t < p.nav.time_s[-1])).sum())
     if lost:
-        warnings.warn(f"pass {p.name}, sensor {sid}: {lost} coil-on samples fall in navigation "
-                      f"gaps ({', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)}) and were left "
-                      "out", stacklevel=3)
+        warnings.warn(
+            f"pass {p.name}, sensor {sid}: {lost} coil-on samples fall in navigation "
+            f"gaps ({', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)}) and were left "
+            "out",
+            stacklevel=3,
+        )
     state[nav_gap] = -1
     on, off = state == 1, state == 0
     if not on.any():
@@ -173,8 +179,11 @@ def _prepare_one(p, sid, series, tau=0.0):
         dropped = int((on & ~cover).sum())
         if dropped:
             said = f" (gaps {', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)})" if gaps else ""
-            warnings.warn(f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
-                          f"monitor record{said} were left out", stacklevel=3)
+            warnings.warn(
+                f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
+                f"monitor record{said} were left out",
+                stacklevel=3,
+            )
         on &= cover
         off &= cover
         off &= _not_spike(series.b_nT, off)

@@ -153,16 +153,24 @@ def read_nav(path):
     pose = t.numbers(POSE_COLUMNS)
     # a boat at sea rolls and pitches by degrees: attitudes that never leave +-0.5 with headings
     # inside +-2 pi are radians written where degrees are due
-    if (len(time) > 20 and np.abs(pose[:, 3]).max() <= 2 * np.pi + 1e-6
-            and np.abs(pose[:, 4:]).max() < 0.5 and np.ptp(pose[:, 3]) > 0.05):
-        raise InputError("heading, pitch and roll look like radians (headings within +-2 pi, "
-                         "pitch and roll within +-0.5): the contract wants degrees", path,
-                         column="heading_deg")
+    if (
+        len(time) > 20
+        and np.abs(pose[:, 3]).max() <= 2 * np.pi + 1e-6
+        and np.abs(pose[:, 4:]).max() < 0.5
+        and np.ptp(pose[:, 3]) > 0.05
+    ):
+        raise InputError(
+            "heading, pitch and roll look like radians (headings within +-2 pi, "
+            "pitch and roll within +-0.5): the contract wants degrees",
+            path,
+            column="heading_deg",
+        )
     pose[:, 3:] = np.radians(pose[:, 3:])
     current = t.number("current_A")
     if not np.any(current != 0):
-        raise InputError("current_A is 0 throughout: the coil was never on", path,
-                         column="current_A")
+        raise InputError(
+            "current_A is 0 throughout: the coil was never on", path, column="current_A"
+        )
     return Nav(time, pose, current)
 
 
