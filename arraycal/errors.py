@@ -7,7 +7,7 @@ Exit codes (documented in the README and ``arraycal --help``):
 1     internal error (a bug: please report it)
 2     usage error (bad command-line options)
 3     bad input (a file is missing, malformed or implausible)
-4     the solver did not converge for at least one sensor
+4     at least one sensor failed: the solver did not converge, or its channel is dead
 5     at least one sensor is unobservable from the data given
 ====  ============================================================
 """

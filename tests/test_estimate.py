@@ -33,12 +33,13 @@ def test_noise_free_twin_recovers_the_truth(start):
     assert sol.sensors[0].rms_nT < 1e-6
 
 
-def test_noisy_run_is_within_3_sigma_and_sigma_matches_the_monte_carlo_spread():
+@pytest.mark.parametrize("method", ["paper", "full"])
+def test_noisy_run_is_within_3_sigma_and_sigma_matches_the_monte_carlo_spread(method):
     sc = scenario(noise_only)
     errs, sigmas = [], []
     for seed in range(30):
         passes, truth, _ = simulate(sc, "L-L(5)", seed=seed)
-        sol = solve(prepare(passes))
+        sol = solve(prepare(passes), SolveSettings(method=method))
         ((dp, da),) = errors(sol, truth)
         s = sol.sensors[0]
         e = np.concatenate([dp, np.radians(da)])

@@ -16,8 +16,8 @@ from .progress import Progress
 REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad input (the message
-names the file, line or column); 4 the solver did not converge for some sensor; 5 some sensor is
-unobservable from the data (its row says so)."""
+names the file, line or column); 4 some sensor failed (the solver did not converge, or its
+channel is dead); 5 some sensor is unobservable from the data (its row says so)."""
 
 
 def _guard(func):
