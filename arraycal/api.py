@@ -9,10 +9,9 @@ import numpy as np
 
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
-from .frames import angle_diff_deg
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
-from .io.solution import _clean, file_digest, write_solution
+from .io.solution import file_digest, json_safe, write_solution
 from .prepare import prepare
 from .scenario import load_scenario
 from .simulate import simulate
@@ -56,7 +55,7 @@ def simulate_to_dir(scenario_path, out, config=None, seed=0):
             for sid, p, e in zip(truth.ids, truth.pose, truth.sensor_errors.values())
         },
     }
-    write_text(out / "truth.json", json.dumps(_clean(doc), indent=1) + "\n")
+    write_text(out / "truth.json", json.dumps(json_safe(doc), indent=1) + "\n")
     return dirs
 
 
@@ -144,19 +143,3 @@ def _with_dead_sensors(sol, passes):
         keep.append(SensorResult(sid, np.full(6, np.nan), nan6, np.nan, 0, "failed", why))
     sol.sensors = keep
     return sol
-
-
-def compare_to_truth(solution, truth_ids, truth_pose):
-    """Per sensor (in solution order): position error (m) and the three angle errors (deg)."""
-    index = {sid: k for k, sid in enumerate(truth_ids)}
-    rows = []
-    for s in solution.sensors:
-        t = truth_pose[index[s.sensor_id]]
-        rows.append(
-            (
-                s.sensor_id,
-                float(np.linalg.norm(s.pose[:3] - t[:3])),
-                angle_diff_deg(np.degrees(s.pose[3:]), np.degrees(t[3:])),
-            )
-        )
-    return rows

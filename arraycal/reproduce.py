@@ -164,7 +164,7 @@ def write_table(results, out, meta):
     """Write table4.csv, table4.json (every run's errors) and table4.png into ``out``."""
     from .io.atomic import prepare_output_dir, write_text
     from .io.csvfile import write_csv
-    from .io.solution import _clean
+    from .io.solution import json_safe
     from .plots import monte_carlo_figure, save_figure
 
     out = prepare_output_dir(out)
@@ -202,5 +202,5 @@ def write_table(results, out, meta):
             for r in results
         ],
     )
-    write_text(out / "table4.json", json.dumps(_clean(doc), indent=1) + "\n")
+    write_text(out / "table4.json", json.dumps(json_safe(doc), indent=1) + "\n")
     save_figure(monte_carlo_figure(results), out / "table4.png")

@@ -21,6 +21,7 @@ from scipy.optimize import least_squares
 
 from arraycal.arrays import grid_array, grid_lines, line_pass
 from arraycal.estimate import SolveSettings, solve
+from arraycal.frames import world2body_matrix
 from arraycal.model import CoilGeometry, predict_coil_field
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
@@ -45,8 +46,6 @@ def residual_numpy(pose, obs):
     out = []
     for o in obs:
         b = predict_coil_field(pose, o.coil_pose, o.ampere_turns, CoilGeometry())
-        from arraycal.frames import world2body_matrix
-
         out.append((b + o.dmon_nT @ world2body_matrix(*pose[3:]).T - o.b_nT).ravel())
     return np.concatenate(out)
 

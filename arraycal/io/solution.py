@@ -68,7 +68,7 @@ def write_solution(solution, out, inputs):
         "shared": solution.shared,
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
-    write_text(out / "solution.json", json.dumps(_clean(doc), indent=1) + "\n")
+    write_text(out / "solution.json", json.dumps(json_safe(doc), indent=1) + "\n")
 
 
 def _sensor_doc(s):
@@ -106,14 +106,14 @@ def _sensor_doc(s):
     return doc
 
 
-def _clean(obj):
+def json_safe(obj):
     """JSON-safe copy: numpy scalars to Python, NaN/inf to null, tuples to lists."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_safe(obj.tolist())
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
