@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from arraycal.api import solve_passes
 from arraycal.errors import InputError
-from arraycal.io.passdir import Series, read_layout, read_pass, write_pass
+from arraycal.io.passdir import Series, read_layout, read_nav, read_pass, write_pass
 from arraycal.reproduce import pose_errors
 from arraycal.simulate import simulate
 
@@ -182,3 +182,81 @@ def test_layout_reader_refuses_junk_with_an_input_error(tmp_path_factory, junk, 
         assert str(err).startswith(str(f))
     else:  # the junk happened to be a valid negative depth (or more fields were dropped)
         assert np.all(lay.pose[:, 2] < 0)
+
+
+nav_row = st.tuples(
+    st.floats(-1e3, 1e3),
+    st.floats(-1e3, 1e3),
+    st.floats(-5, 5),
+    st.floats(0, 359.9),
+    st.floats(-30, 30),
+    st.floats(-40, 40),
+    st.sampled_from([0.0, 25.0, -25.0]),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    rows=st.lists(nav_row, min_size=2, max_size=30),
+    extra=st.booleans(),
+    order=st.permutations(
+        ["time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A"]
+    ),
+)
+def test_nav_reader_round_trips_any_valid_file(tmp_path_factory, rows, extra, order):
+    rows[0] = rows[0][:6] + (25.0,)  # the coil is on at least once
+    f = tmp_path_factory.mktemp("nav") / "nav.csv"
+    names = ["x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A"]
+    header = list(order) + (["quality"] if extra else [])
+    text = ",".join(header) + "\n"
+    for k, r in enumerate(rows):
+        values = dict(zip(names, r, strict=True), time_s=0.5 * k)
+        text += ",".join(repr(values[c]) for c in order) + (",fix" if extra else "") + "\n"
+    f.write_text(text)
+    try:
+        nav = read_nav(f)
+    except InputError as err:  # only the radians heuristic may refuse a valid-looking file
+        assert "radians" in str(err)
+        return
+    np.testing.assert_array_equal(nav.time_s, 0.5 * np.arange(len(rows)))
+    np.testing.assert_allclose(np.degrees(nav.pose[:, 3]), [r[3] for r in rows], atol=1e-9)
+    np.testing.assert_array_equal(nav.current_A, [r[6] for r in rows])
+
+
+@settings(max_examples=60, deadline=None)
+@given(junk=st.text(min_size=1, max_size=20), row=st.integers(1, 4), col=st.integers(0, 7))
+def test_nav_reader_refuses_junk_with_an_input_error(tmp_path_factory, junk, row, col):
+    f = tmp_path_factory.mktemp("nav") / "nav.csv"
+    lines = ["time_s,x_m,y_m,z_m,heading_deg,pitch_deg,roll_deg,current_A"] + [
+        f"{k},1,2,0,{40 + k},1,2,25" for k in range(5)
+    ]
+    cells = lines[row].split(",")
+    cells[col] = junk
+    lines[row] = ",".join(cells)
+    f.write_text("\n".join(lines) + "\n")
+    try:
+        read_nav(f)
+    except InputError as err:
+        assert str(err).startswith(str(f))
+
+
+def test_an_interrupted_solve_leaves_no_finished_solution(tmp_path, monkeypatch):
+    import arraycal.io.solution as solution
+
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=8)
+    write_pass(passes[0], tmp_path / "p")
+    real = solution.write_text
+
+    def interrupted(path, text):
+        if path.name == "solution.json":
+            raise KeyboardInterrupt
+        real(path, text)
+
+    monkeypatch.setattr(solution, "write_text", interrupted)
+    from arraycal.api import solve_dirs
+
+    with pytest.raises(KeyboardInterrupt):
+        solve_dirs([tmp_path / "p"], tmp_path / "out")
+    assert not (tmp_path / "out" / "solution.json").exists()
+    assert not list((tmp_path / "out").glob(".*tmp"))  # no temporary left behind
+    assert not list((tmp_path / "p").glob("solution*"))  # nothing written into the input
