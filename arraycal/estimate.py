@@ -33,6 +33,7 @@ from .nlp import (
     block_residual,
     make_blocks,
     navigation_jacobian,
+    padded,
 )
 from .search import search_minima
 
@@ -177,7 +178,7 @@ def solve(observations, settings=None, layout=None):
     for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
         out = nlp(
             x0=x / unk.scale,
-            p=np.concatenate([w.ravel() for w in weights]),
+            p=np.concatenate([padded(b, w) for b, w in zip(blocks, weights)]),
             lbx=lbx / unk.scale,
             ubx=ubx / unk.scale,
         )
@@ -196,7 +197,7 @@ def solve(observations, settings=None, layout=None):
             break
 
     def evaluate(i, z):
-        w = ca.DM(weights[i].ravel())
+        w = ca.DM(padded(blocks[i], weights[i]))
         r = np.asarray(block_residual(blocks[i], ca.DM(z), w)).ravel()
         return np.asarray(block_normal(blocks[i], ca.DM(z), w)), float(r @ r)
 
@@ -331,7 +332,7 @@ def _bounds(unk, by_sensor):
 def _build_nlp(unk, blocks, mu, sig, free, opt):
     """One NLP: data term (whitening matrices as parameters) plus priors; Gauss-Newton Hessian."""
     x = ca.MX.sym("x", unk.n)
-    sizes = [9 * len(b.obs) for b in blocks]
+    sizes = [9 * b.n_pad for b in blocks]
     p = ca.MX.sym("p", int(sum(sizes)))
     phys = x * ca.DM(unk.scale)
     objective, normals, offset = 0, [], 0
@@ -371,8 +372,11 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
         "ipopt.sb": "yes",
         "ipopt.max_iter": opt.max_iter,
         "ipopt.tol": opt.tol,
-        "ipopt.acceptable_tol": 1e-5,
-        "ipopt.acceptable_iter": 2,
+        # near the solution the objective, a sum over 10^5 samples, stops changing before its
+        # gradient reaches tol in floating point; stop there instead of backtracking for ever
+        "ipopt.acceptable_tol": 1e-3,
+        "ipopt.acceptable_obj_change_tol": 1e-11,
+        "ipopt.acceptable_iter": 1,
         "ipopt.mu_init": 1e-4,
         "hess_lag": hess,
     }

@@ -41,6 +41,7 @@ SENSOR_NAMES = (
 )
 N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
+PAD = 256  # samples per block are padded to a multiple of this
 THREADS = 2  # each block's samples are evaluated on this many threads (the machine has 2 cores)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
@@ -89,16 +90,33 @@ class Block:
     obs: object
     z_index: np.ndarray  # (17,) indices into x: the sensor's 12, then dk and the pass's 4
 
+    @property
+    def n(self):
+        return len(self.obs)
+
+    @property
+    def n_pad(self):
+        """Samples rounded up to a multiple of PAD: blocks of one padded length share one mapped
+        casadi Function (and its derivatives), which keeps building the NLP fast."""
+        return -(-self.n // PAD) * PAD
+
     def data(self):
-        """The block's samples as casadi matrices, one column per sample (made once)."""
+        """The block's samples as casadi matrices, one column per sample, padded by repeating
+        the last sample (made once)."""
         if not hasattr(self, "_data"):
             o = self.obs
+            extra = self.n_pad - self.n
+
+            def cols(a):
+                a = np.atleast_2d(a.T) if a.ndim > 1 else a[None, :]
+                return ca.DM(np.pad(a, ((0, 0), (0, extra)), mode="edge"))
+
             self._data = (
-                ca.DM(o.coil_pose.T),
-                ca.DM(o.coil_rate.T),
-                ca.DM(o.ampere_turns[None, :]),
-                ca.DM(o.dmon_nT.T),
-                ca.DM(o.b_nT.T),
+                cols(o.coil_pose),
+                cols(o.coil_rate),
+                cols(o.ampere_turns),
+                cols(o.dmon_nT),
+                cols(o.b_nT),
             )
         return self._data
 
@@ -143,13 +161,20 @@ def make_blocks(observations, unknowns):
     ]
 
 
+@functools.lru_cache(maxsize=64)
+def _mapped(coil, kind, n):
+    """A sample function mapped over n samples (cached: casadi's derivatives of a mapped
+    Function are built once per Function, so blocks of one padded length share them)."""
+    f = sample_functions(coil)[kind]
+    return f.map(n, "thread", THREADS) if kind < 2 else f.map(n, "serial")
+
+
 def block_residual(block, z, w):
-    """Whitened residual (3 n,) of a block as a casadi expression of z (17,) and w (9 n,)."""
-    n = len(block.obs)
-    residual = sample_functions(block.obs.coil)[0]
+    """Whitened residual (3 n_pad,) of a block as a casadi expression of z (17,) and w (9 n_pad,)
+    (padding samples have zero weight, so their residual is zero)."""
     cp, cpr, at, dm, b = block.data()
-    r = residual.map(n, "thread", THREADS)(
-        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n)
+    r = _mapped(block.obs.coil, 0, block.n_pad)(
+        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
     )
     return ca.vec(r)
 
@@ -159,26 +184,28 @@ def block_normal(block, z, w):
 
     The per-sample transposed Jacobians, side by side, form J^T (17 x 3n) directly; one dense
     product then gives J^T J, half the work of summing per-sample 17 x 17 products."""
-    n = len(block.obs)
-    jac_t = sample_functions(block.obs.coil)[1]
     cp, cpr, at, dm, b = block.data()
-    jt = jac_t.map(n, "thread", THREADS)(
-        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, n)
+    jt = _mapped(block.obs.coil, 1, block.n_pad)(
+        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
     )
     return ca.mtimes(jt, jt.T)
 
 
 def navigation_jacobian(block, z):
     """d(model)/d(navigation pose) at z, numpy (n, 3, 6)."""
-    n = len(block.obs)
-    navjac = sample_functions(block.obs.coil)[2]
     cp, cpr, at, dm, _ = block.data()
-    j = navjac.map(n, "serial")(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm)
-    return np.asarray(j).reshape(3, n, 6).transpose(1, 0, 2)
+    j = _mapped(block.obs.coil, 2, block.n_pad)(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm)
+    return np.asarray(j).reshape(3, block.n_pad, 6).transpose(1, 0, 2)[: block.n]
 
 
 def block_raw_residual(block, z):
     """Unwhitened residual (n, 3) in nT of a block at numeric z."""
-    n = len(block.obs)
-    r = block_residual(block, ca.DM(z), ca.DM(np.tile(np.eye(3).ravel(), n)))
-    return np.asarray(ca.evalf(r)).reshape(n, 3)
+    r = block_residual(block, ca.DM(z), ca.DM(np.tile(np.eye(3).ravel(), block.n_pad)))
+    return np.asarray(r).reshape(block.n_pad, 3)[: block.n]
+
+
+def padded(block, weights):
+    """A block's whitening matrices (n, 9) padded with zeros to (n_pad, 9), flattened."""
+    out = np.zeros((block.n_pad, 9))
+    out[: block.n] = weights
+    return out.ravel()
