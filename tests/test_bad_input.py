@@ -44,43 +44,32 @@ def set_cell(column, row, value):
     return f
 
 
-def scale_columns(columns, factor):
+def map_columns(columns, func):
+    """Apply ``func`` to every data cell of the named columns."""
+
     def f(lines):
         idx = [lines[0].split(",").index(c) for c in columns]
         out = [lines[0]]
         for line in lines[1:]:
             cells = line.split(",")
             for k in idx:
-                cells[k] = repr(float(cells[k]) * factor)
+                cells[k] = func(cells[k])
             out.append(",".join(cells))
         return out
 
     return f
+
+
+def scale_columns(columns, factor):
+    return map_columns(columns, lambda c: repr(float(c) * factor))
 
 
 def shift_time(delta):
-    def f(lines):
-        out = [lines[0]]
-        for line in lines[1:]:
-            cells = line.split(",")
-            cells[0] = repr(float(cells[0]) + delta)
-            out.append(",".join(cells))
-        return out
-
-    return f
+    return map_columns(["time_s"], lambda c: repr(float(c) + delta))
 
 
 def set_column(column, value):
-    def f(lines):
-        k = lines[0].split(",").index(column)
-        out = [lines[0]]
-        for line in lines[1:]:
-            cells = line.split(",")
-            cells[k] = value
-            out.append(",".join(cells))
-        return out
-
-    return f
+    return map_columns([column], lambda c: value)
 
 
 def drop_column(column):
