@@ -160,7 +160,7 @@ def solve(observations, settings=None, layout=None):
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
         x0[unk.sensor(k)[:6]] = starts[sid]
-    mu, sig = _priors(unk, by_sensor, blocks, opt, layout, x0)
+    mu, sig = _priors(unk, by_sensor, blocks, opt, layout)
     lbx, ubx = _bounds(unk, by_sensor)
     free = _free(unk, opt, sig)
     lbx = np.where(free, lbx, mu)
@@ -183,8 +183,6 @@ def solve(observations, settings=None, layout=None):
             ubx=ubx / unk.scale,
         )
         stats = nlp.stats()
-        if opt.verbose:
-            print({k: round(v, 3) for k, v in stats.items() if k.startswith("t_wall")})
         status = stats.get("return_status", "unknown")
         iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel() * unk.scale
@@ -269,7 +267,7 @@ def _start(obs_list, sid, settings, layout):
     return search_minima(obs_list, near=near)
 
 
-def _priors(unk, by_sensor, blocks, opt, layout, x0):
+def _priors(unk, by_sensor, blocks, opt, layout):
     """Prior means (zero for every error) and 1-sigma (inf where there is no prior)."""
     mu, sig = np.zeros(unk.n), np.full(unk.n, np.inf)
     for k, bs in enumerate(by_sensor):
