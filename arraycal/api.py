@@ -97,6 +97,9 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
     }
     if layout_path:
         inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
+    from .plots import save_figure, survey_map
+
+    save_figure(survey_map(passes, solution, layout), out / "survey_map.png")
     write_solution(solution, out, inputs)
     return solution
 

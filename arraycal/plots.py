@@ -81,3 +81,46 @@ def save_figure(fig, path):
     finally:
         Path(tmp).unlink(missing_ok=True)
         plt.close(fig)
+
+
+STATUS_COLOURS = {"ok": "C2", "weak": "C1", "unobservable": "C3", "failed": "k"}
+
+
+def survey_map(passes, solution, layout=None, ellipse_scale=None):
+    """Plan view: coil-on tracks, nominal and solved sensor positions, 2-sigma horizontal error
+    ellipses (magnified, the factor stated), coloured by status. Returns a Figure."""
+    fig, ax = plt.subplots(figsize=(8, 7), layout="constrained")
+    for p in passes:
+        on = p.nav.current_A != 0
+        xy = np.where(on[:, None], p.nav.pose[:, :2], np.nan)
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="0.6", lw=0.8)
+    ax.plot([], [], "-", color="0.6", label="coil-on track")
+    ok = [s for s in solution.sensors if np.all(np.isfinite(s.cov[:2, :2]))]
+    if ellipse_scale is None:
+        worst = max((np.sqrt(np.linalg.eigvalsh(s.cov[:2, :2]).max()) for s in ok), default=1.0)
+        span = np.ptp(np.concatenate([p.nav.pose[:, :2] for p in passes]), axis=0).max()
+        ellipse_scale = float(10 ** np.floor(np.log10(max(0.02 * span / max(worst, 1e-9), 1))))
+    t = np.linspace(0, 2 * np.pi, 60)
+    for s in solution.sensors:
+        colour = STATUS_COLOURS.get(s.status, "k")
+        if np.all(np.isfinite(s.pose[:2])):
+            ax.plot(*s.pose[:2], "o", color=colour, ms=5)
+            ax.annotate(s.sensor_id, s.pose[:2], fontsize=7, xytext=(3, 3),
+                        textcoords="offset points")
+        if s in ok:
+            vals, vecs = np.linalg.eigh(s.cov[:2, :2])
+            ring = vecs @ (2 * np.sqrt(vals)[:, None] * np.vstack([np.cos(t), np.sin(t)]))
+            ax.plot(s.pose[0] + ellipse_scale * ring[0], s.pose[1] + ellipse_scale * ring[1],
+                    color=colour, lw=1)
+    if layout is not None:
+        ax.plot(layout.pose[:, 0], layout.pose[:, 1], "+", color="C0", ms=8, label="nominal")
+    for status, colour in STATUS_COLOURS.items():
+        if any(s.status == status for s in solution.sensors):
+            ax.plot([], [], "o", color=colour, label=status)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
+    return fig

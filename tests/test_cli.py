@@ -46,6 +46,7 @@ def test_solve_end_to_end(simulated, tmp_path):
     assert s["sensor_id"] == "S1" and s["status"] in ("ok", "weak")
     assert abs(s["x_m"] + 5) < 0.2 and abs(s["z_m"] + 30) < 0.2
     assert len(s["covariance"]["matrix"]) == 6
+    assert (tmp_path / "sol" / "survey_map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     header = (tmp_path / "sol" / "solution.csv").read_text().splitlines()[0].split(",")
     assert header == [
         "sensor_id",
