@@ -204,10 +204,9 @@ def scenario_from_dict(data, path=None, text=""):
         if sid in ids:
             raise InputError(f"[[sensors]] #{k + 1}: duplicate id {sid!r}", path)
         ids.append(sid)
-        p = [
-            r.num(f"sensors.{k}.{c}", 0.0 if c not in "x_m y_m z_m" else None)
-            for c in ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
-        ]
+        # position required, attitude 0 unless given
+        p = [r.num(f"sensors.{k}.{c}", None) for c in ("x_m", "y_m", "z_m")]
+        p += [r.num(f"sensors.{k}.{c}", 0.0) for c in ("heading_deg", "pitch_deg", "roll_deg")]
         if p[2] >= 0:
             raise InputError(f"[[sensors]] {sid}: z_m = {p[2]} is not below the surface", path)
         pose.append(p[:3] + list(np.radians(p[3:])))
