@@ -66,6 +66,12 @@ def sensor_by_sensor(obs_by_sensor, starts):
     return poses
 
 
+def pose_errors_of(p, t):
+    """(position error m, largest angle error deg) of a pose (6,) m/rad against the truth."""
+    d = (np.degrees(p[3:] - t[3:]) + 180) % 360 - 180
+    return np.linalg.norm(p[:3] - t[:3]), np.abs(d).max()
+
+
 def timed(label, func, *args):
     t = time.perf_counter()
     out = func(*args)
@@ -112,25 +118,40 @@ def main(sizes=(25, 50, 100, 200)):
     poses, t_ls = timed(
         "sensor by sensor, least_squares + finite differences", sensor_by_sensor, win, starts
     )
+    nominal = {
+        sid: np.concatenate([layout.pose[layout.index()[sid], :3], np.zeros(3)])
+        for sid in by_sensor
+    }
+    poses_all, t_all = timed(
+        "the same on all samples, from the layout (what a user of the paper writes)",
+        sensor_by_sensor,
+        by_sensor,
+        nominal,
+    )
+    e_all = np.array(
+        [pose_errors_of(poses_all[s], truth.pose[truth.ids.index(s)]) for s in truth.ids]
+    )
+    print(
+        f"  mean error, least_squares on all samples: {e_all[:, 0].mean():.4f} m, "
+        f"{e_all[:, 1].mean():.4f} deg"
+    )
     for name, get in (
         ("full", lambda s: sol_full.by_id()[s]),
         ("paper", lambda s: sol_paper.by_id()[s]),
     ):
         e = np.array([pose_errors(get(s), truth.pose[truth.ids.index(s)])[:2] for s in truth.ids])
         print(f"  mean error, joint {name:<5}: {e[:, 0].mean():.4f} m, {e[:, 1].mean():.4f} deg")
-    e = []
-    for s in truth.ids:
-        p = poses[s]
-        t = truth.pose[truth.ids.index(s)]
-        d = (np.degrees(p[3:] - t[3:]) + 180) % 360 - 180
-        e.append((np.linalg.norm(p[:3] - t[:3]), np.abs(d).max()))
-    e = np.array(e)
+    e = np.array([pose_errors_of(poses[s], truth.pose[truth.ids.index(s)]) for s in truth.ids])
     print(f"  mean error, least_squares: {e[:, 0].mean():.4f} m, {e[:, 1].mean():.4f} deg")
     print(
         f"  ratio least_squares / joint paper: {t_ls / (t_paper - t_start):.2f} "
         f"(search time {t_start:.1f} s taken out of the joint time)"
     )
     print(f"  ratio least_squares / joint full:  {t_ls / (t_full - t_start):.2f}")
+    print(
+        f"  ratio least_squares on all samples / joint paper: {t_all / t_paper:.2f}, "
+        f"/ joint full: {t_all / t_full:.2f}"
+    )
 
     print("2. joint solve (method full) against array size, two passes at 5 Hz")
     base = None
