@@ -121,3 +121,23 @@ def test_layout_sensor_without_data_is_reported_unobservable():
     assert sol.by_id()["GHOST"].status == "unobservable"
     assert sol.by_id()["GHOST"].samples == 0
     assert sol.by_id()["S1"].status == "ok"
+
+
+def test_two_passes_combine_each_with_its_own_background():
+    def split(d):  # the paper's two tracks as two passes, hours apart, with their own biases
+        legs = d["passes"][0]["legs"]
+        d["passes"] = [
+            {"name": "a", "start_time_s": 0.0, "legs": legs[:2] + [legs[2]]},
+            {"name": "b", "start_time_s": 7200.0, "legs": [legs[2]] + legs[3:] + [legs[2]]},
+        ]
+
+    passes, truth, _ = simulate(scenario(split), "H-H(5)", seed=9)
+    assert [p.name for p in passes] == ["a", "b"]
+    both = solve(prepare(passes))
+    one = solve(prepare(passes[:1]))
+    s = both.sensors[0]
+    assert s.passes == ["a", "b"] and s.samples > one.sensors[0].samples
+    assert {"pass a", "pass b"} <= set(both.shared)
+    ((dp, da),) = errors(both, truth)
+    assert np.linalg.norm(dp) < 0.05 and np.abs(da).max() < 0.15
+    assert s.sigma_position_m < one.sensors[0].sigma_position_m
