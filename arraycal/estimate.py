@@ -333,15 +333,18 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
     sizes = [9 * b.n_pad for b in blocks]
     p = ca.MX.sym("p", int(sum(sizes)))
     phys = x * ca.DM(unk.scale)
-    objective, normals, offset = 0, [], 0
-    for b, size in zip(blocks, sizes):
-        z, w = phys[b.z_index.tolist()], p[offset : offset + size]
-        offset += size
-        objective += 0.5 * ca.sumsqr(block_residual(b, z, w))
+    # one split of p (and of x) into the blocks' pieces: slicing a long vector once per block
+    # makes casadi's derivatives cost O(blocks x length), quadratic in the array size
+    pieces = ca.vertsplit(p, np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist())
+    cols = np.concatenate([b.z_index for b in blocks])
+    zs = ca.vertsplit(phys[cols.tolist()], list(range(0, cols.size + 1, len(blocks[0].z_index))))
+    terms, normals = [], []
+    for b, z, w in zip(blocks, zs, pieces):
+        terms.append(ca.sumsqr(block_residual(b, z, w)))
         normals.append(block_normal(b, z, w))
+    objective = 0.5 * ca.sum1(ca.vertcat(*terms))
     # H = S^T blockdiag(D N_b D) S with S stacking each block's selection of x: one sparse
     # product, where a running sum of scattered blocks would cost O(blocks x nonzeros)
-    cols = np.concatenate([b.z_index for b in blocks])
     scale = ca.DM(unk.scale[cols])
     select = ca.DM(
         ca.Sparsity.triplet(cols.size, unk.n, list(range(cols.size)), [int(c) for c in cols]), 1.0

@@ -31,7 +31,7 @@ def search_start(observations, **kwargs):
 
 
 def search_minima(
-    observations, step_m=5.0, max_samples=200, depths_m=None, near=None, alternatives=2
+    observations, step_m=5.0, max_samples=100, depths_m=None, near=None, alternatives=2
 ):
     """Distinct minima of the closed-form fit, best first: a list of (pose (6,) m/rad, delta
     chi-square from the best).
