@@ -27,10 +27,6 @@ class CoilGeometry:
     side_y_m: float = 1.8
     turns: int = 200
 
-    def moment_Am2(self, current_A):
-        """Dipole moment magnitude in A m^2 for a coil current in amperes."""
-        return self.turns * np.asarray(current_A, float) * self.side_x_m * self.side_y_m
-
 
 def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns):
     """Coil field (3 components, nT) in geographic axes at the sensor position."""

@@ -1,14 +1,12 @@
 """Figures: library functions that take data and return a matplotlib Figure (Agg, no screen)."""
 
-import os
-import tempfile
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from .io.atomic import write_atomic  # noqa: E402
 
 
 def monte_carlo_figure(results):
@@ -72,14 +70,9 @@ def monte_carlo_figure(results):
 
 def save_figure(fig, path):
     """Save a figure as PNG atomically and close it."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     finally:
-        Path(tmp).unlink(missing_ok=True)
         plt.close(fig)
 
 
@@ -105,13 +98,18 @@ def survey_map(passes, solution, layout=None, ellipse_scale=None):
         colour = STATUS_COLOURS.get(s.status, "k")
         if np.all(np.isfinite(s.pose[:2])):
             ax.plot(*s.pose[:2], "o", color=colour, ms=5)
-            ax.annotate(s.sensor_id, s.pose[:2], fontsize=7, xytext=(3, 3),
-                        textcoords="offset points")
+            ax.annotate(
+                s.sensor_id, s.pose[:2], fontsize=7, xytext=(3, 3), textcoords="offset points"
+            )
         if s in ok:
             vals, vecs = np.linalg.eigh(s.cov[:2, :2])
             ring = vecs @ (2 * np.sqrt(vals)[:, None] * np.vstack([np.cos(t), np.sin(t)]))
-            ax.plot(s.pose[0] + ellipse_scale * ring[0], s.pose[1] + ellipse_scale * ring[1],
-                    color=colour, lw=1)
+            ax.plot(
+                s.pose[0] + ellipse_scale * ring[0],
+                s.pose[1] + ellipse_scale * ring[1],
+                color=colour,
+                lw=1,
+            )
     if layout is not None:
         ax.plot(layout.pose[:, 0], layout.pose[:, 1], "+", color="C0", ms=8, label="nominal")
     for status, colour in STATUS_COLOURS.items():

@@ -166,6 +166,7 @@ def _prepare_one(p, sid, series, tau=0.0):
             f"its background needs at least {MIN_BACKGROUND_SAMPLES}",
             where,
         )
+    off &= _not_spike(series.b_nT, off)
     if p.monitor is not None:
         mt = p.monitor.time_s
         outside, gaps = in_gap(t, mt)
@@ -186,11 +187,9 @@ def _prepare_one(p, sid, series, tau=0.0):
             )
         on &= cover
         off &= cover
-        off &= _not_spike(series.b_nT, off)
         mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
         dmon = mon - mon[off].mean(axis=0)
     else:
-        off &= _not_spike(series.b_nT, off)
         dmon = np.zeros((t.size, 3))
     background = series.b_nT[off].mean(axis=0)
     pose = interpolate_nav(p.nav, t[on])

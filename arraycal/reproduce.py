@@ -52,12 +52,8 @@ def run_one(scenario, config, seed, methods):
     out = {}
     for name, settings in methods.items():
         s = solve_passes(passes, settings).by_id()[truth.ids[0]]
-        out[name] = (
-            *pose_errors(s, truth.pose[0])[:2],
-            s.sigma_position_m,
-            pose_errors(s, truth.pose[0])[2],
-            s.status != "failed",
-        )
+        e_s, e_o, nees = pose_errors(s, truth.pose[0])
+        out[name] = (e_s, e_o, s.sigma_position_m, nees, s.status != "failed")
     return out
 
 

@@ -21,7 +21,7 @@ from scipy.optimize import least_squares
 
 from arraycal.arrays import grid_array, grid_lines, line_pass
 from arraycal.estimate import SolveSettings, solve
-from arraycal.frames import world2body_matrix
+from arraycal.frames import angle_diff_deg, world2body_matrix
 from arraycal.model import CoilGeometry, predict_coil_field
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
@@ -68,7 +68,7 @@ def sensor_by_sensor(obs_by_sensor, starts):
 
 def pose_errors_of(p, t):
     """(position error m, largest angle error deg) of a pose (6,) m/rad against the truth."""
-    d = (np.degrees(p[3:] - t[3:]) + 180) % 360 - 180
+    d = angle_diff_deg(np.degrees(p[3:]), np.degrees(t[3:]))
     return np.linalg.norm(p[:3] - t[:3]), np.abs(d).max()
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from .. import __version__
 from ..errors import EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNOBSERVABLE, ArraycalError
 from ..estimate import SolveSettings
+from ..frames import angle_diff_deg
 from .progress import Progress
 
 REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -237,7 +238,7 @@ def _solution_table(sol, truth=None):
             t = truth.pose[index[s.sensor_id]]
             t = np.concatenate([t[:3], np.degrees(t[3:])])
             err = p - t
-            err[3:] = (err[3:] + 180) % 360 - 180
+            err[3:] = angle_diff_deg(p[3:], t[3:])
             lines.append(f"{'':<8} {'truth':<6} " + " ".join(f"{v:9.3f}" for v in t))
             lines.append(
                 f"{'':<8} {'error':<6} "

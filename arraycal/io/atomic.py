@@ -7,17 +7,23 @@ from pathlib import Path
 from ..errors import InputError
 
 
-def write_text(path, text):
-    """Write ``text`` to ``path`` via a temporary file in the same directory and ``os.replace``."""
+def write_atomic(path, write):
+    """Call ``write(tmp_path)`` for a temporary file beside ``path``, then rename it into place;
+    on any failure the temporary is removed and ``path`` is left as it was."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_text(path, text):
+    """Write ``text`` to ``path`` atomically (UTF-8, newlines as given)."""
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8", newline=""))
 
 
 def prepare_output_dir(out, inputs=()):
