@@ -26,13 +26,24 @@ class Posterior:
     n_residuals: np.ndarray  # (K,)
 
 
-def posterior(blocks, evaluate, x, unknowns, prior_sigma, free, variance_factor, min_information):
-    """Covariances at the solution ``x``.
+def posterior(
+    blocks,
+    normals,
+    unknowns,
+    prior_sigma,
+    free,
+    variance_factor,
+    min_information,
+    pose_prior_info=None,
+):
+    """Covariances from the blocks' information.
 
-    ``evaluate(i, z)`` returns block i's Gauss-Newton normal matrix J^T J (17, 17) of its
-    whitened residuals and their sum of squares;
-    ``prior_sigma`` (n,) is inf where there is no prior; ``free`` (n,) marks estimated unknowns;
-    ``variance_factor(chi2, dof)`` gives the factor by which a sensor's data variance is scaled.
+    ``normals[i]`` is block i's Gauss-Newton normal matrix J^T J (17, 17) of its whitened
+    residuals and their sum of squares; ``prior_sigma`` (n,) is inf where there is no prior;
+    ``free`` (n,) marks estimated unknowns; ``variance_factor(chi2, dof)`` gives the factor by
+    which a sensor's data variance is scaled; ``pose_prior_info`` (optional, K x (6, 6)) is prior
+    information on each sensor's pose (the inverse of an earlier solve's covariance, zeros where
+    there is none), added to the diagonal priors.
     """
     k_n = len(unknowns.sensor_ids)
     shared = unknowns.shared()
@@ -41,8 +52,7 @@ def posterior(blocks, evaluate, x, unknowns, prior_sigma, free, variance_factor,
     b = np.zeros((k_n, N_SENSOR, n_s))
     c_blocks = np.zeros((k_n, n_s, n_s))
     chi2, nres = np.zeros(k_n), np.zeros(k_n, int)
-    for i, blk in enumerate(blocks):
-        normal, sq = evaluate(i, x[blk.z_index])
+    for blk, (normal, sq) in zip(blocks, normals):
         gi = blk.z_index[N_SENSOR:] - unknowns.moment
         k = blk.sensor
         a[k] += normal[:N_SENSOR, :N_SENSOR]
@@ -65,6 +75,8 @@ def posterior(blocks, evaluate, x, unknowns, prior_sigma, free, variance_factor,
         a[k] /= s2
         b[k] /= s2
         ak = a[k] + np.diag(prior_info[idx])
+        if pose_prior_info is not None:
+            ak[:6, :6] += pose_prior_info[k]
         sub = ak[np.ix_(f, f)]
         d = np.sqrt(np.diag(sub))
         if np.any(d == 0) or not np.all(np.isfinite(sub)):

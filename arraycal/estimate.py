@@ -32,8 +32,9 @@ from .nlp import (
     block_raw_residual,
     block_residual,
     make_blocks,
-    navigation_jacobian,
+    navigation_covariance,
     padded,
+    whitening,
 )
 from .search import search_minima
 
@@ -160,9 +161,9 @@ def solve(observations, settings=None, layout=None):
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
         x0[unk.sensor(k)[:6]] = starts[sid]
-    mu, sig = _priors(unk, by_sensor, blocks, opt, layout)
+    mu, sig = prior_model(unk, by_sensor, blocks, opt, layout)
     lbx, ubx = _bounds(unk, by_sensor)
-    free = _free(unk, opt, sig)
+    free = free_unknowns(unk, opt, sig)
     lbx = np.where(free, lbx, mu)
     ubx = np.where(free, ubx, mu)
     x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
@@ -208,7 +209,8 @@ def solve(observations, settings=None, layout=None):
         def factor(chi2, dof):
             return max(1.0, chi2 / dof)
 
-    post = posterior(blocks, evaluate, x, unk, sig, free, factor, opt.min_information)
+    normals = [evaluate(i, x[b.z_index]) for i, b in enumerate(blocks)]
+    post = posterior(blocks, normals, unk, sig, free, factor, opt.min_information)
     converged = status in _GOOD_STATUS
     results = [
         _sensor_result(
@@ -240,14 +242,18 @@ def _window(observations, starts, opt):
     out = []
     for o in observations:
         p = starts[o.sensor_id]
-        depth = float(np.mean(o.coil_pose[:, 2]) - p[2])
-        radius = max(40.0, opt.window_depths * depth)
+        radius = window_radius_m(float(np.mean(o.coil_pose[:, 2]) - p[2]), opt)
         keep = np.hypot(o.coil_pose[:, 0] - p[0], o.coil_pose[:, 1] - p[1]) <= radius
         if keep.sum() >= 10:
             out.append(o.subset(keep))
     kept = {o.sensor_id for o in out}
     # a sensor whose start lies away from every sample keeps its data: the NLP decides
     return out + [o for o in observations if o.sensor_id not in kept]
+
+
+def window_radius_m(depth_m, opt):
+    """Horizontal reach (m) of the samples a sensor ``depth_m`` below the coil is fitted to."""
+    return max(40.0, opt.window_depths * depth_m) if opt.window_depths else np.inf
 
 
 def _start(obs_list, sid, settings, layout):
@@ -267,14 +273,12 @@ def _start(obs_list, sid, settings, layout):
     return search_minima(obs_list, near=near)
 
 
-def _priors(unk, by_sensor, blocks, opt, layout):
+def prior_model(unk, by_sensor, blocks, opt, layout):
     """Prior means (zero for every error) and 1-sigma (inf where there is no prior)."""
     mu, sig = np.zeros(unk.n), np.full(unk.n, np.inf)
     for k, bs in enumerate(by_sensor):
-        noise = bs[0].obs.noise
         idx = unk.sensor(k)
-        sig[idx[6:9]] = noise.sensor_scale_rel
-        sig[idx[9:12]] = np.radians(noise.sensor_orthogonality_deg)
+        sig[idx[6:]] = calibration_sigma(bs[0].obs.noise)
         sid = unk.sensor_ids[k]
         if opt.layout_prior and layout is not None and sid in layout.ids:
             row = layout.index()[sid]
@@ -285,17 +289,24 @@ def _priors(unk, by_sensor, blocks, opt, layout):
     noise = blocks[0].obs.noise
     sig[unk.moment] = noise.moment_rel
     for j, name in enumerate(unk.pass_names):
-        n = next(b.obs.noise for b in blocks if b.obs.pass_name == name)
-        sig[unk.passes(j)] = [
-            np.radians(n.nav_heading_bias_deg),
-            np.radians(n.nav_attitude_bias_deg),
-            np.radians(n.nav_attitude_bias_deg),
-            n.time_offset_s,
-        ]
+        sig[unk.passes(j)] = pass_sigma(
+            next(b.obs.noise for b in blocks if b.obs.pass_name == name)
+        )
     return mu, sig
 
 
-def _free(unk, opt, sig):
+def calibration_sigma(noise):
+    """Prior 1-sigma (6,) of a sensor's scale errors (relative) and non-orthogonality (rad)."""
+    return np.array([noise.sensor_scale_rel] * 3 + [np.radians(noise.sensor_orthogonality_deg)] * 3)
+
+
+def pass_sigma(noise):
+    """Prior 1-sigma (4,) of a pass's heading, pitch, roll biases (rad) and clock offset (s)."""
+    h, a = np.radians(noise.nav_heading_bias_deg), np.radians(noise.nav_attitude_bias_deg)
+    return np.array([h, a, a, noise.time_offset_s])
+
+
+def free_unknowns(unk, opt, sig):
     free = np.ones(unk.n, bool)
     for k in range(len(unk.sensor_ids)):
         free[unk.sensor(k)[6:]] = opt.self_calibration
@@ -407,8 +418,7 @@ def _reweight(blocks, x, sensor_sigma, opt, robust):
         z = x[b.z_index]
         n = len(b.obs)
         raw.append(block_raw_residual(b, z))
-        jn = navigation_jacobian(b, z) if opt.nav_weighting else np.zeros((n, 3, 6))
-        nav_cov.append(np.einsum("nij,j,nkj->nik", jn, b.obs.noise.nav_variance(), jn))
+        nav_cov.append(navigation_covariance(b, z) if opt.nav_weighting else np.zeros((n, 3, 3)))
     sigma = list(sensor_sigma)
     for k in range(k_n):
         mine = [i for i, b in enumerate(blocks) if b.sensor == k]
@@ -418,8 +428,7 @@ def _reweight(blocks, x, sensor_sigma, opt, robust):
             sigma[k] = _robust_noise(r2, v)
     weights, down = [], np.zeros(k_n, int)
     for i, b in enumerate(blocks):
-        cov = nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)
-        w0 = np.linalg.inv(np.linalg.cholesky(cov))
+        w0 = whitening(nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)).reshape(-1, 3, 3)
         e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw[i]), axis=1)
         omega = (
             np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300))

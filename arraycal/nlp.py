@@ -198,6 +198,18 @@ def navigation_jacobian(block, z):
     return np.asarray(j).reshape(3, block.n_pad, 6).transpose(1, 0, 2)[: block.n]
 
 
+def navigation_covariance(block, z):
+    """Covariance (n, 3, 3) nT^2 of the model reading from the navigation noise of the block's
+    pass (``NoiseSpec.nav_variance``), propagated to first order at z."""
+    jn = navigation_jacobian(block, z)
+    return np.einsum("nij,j,nkj->nik", jn, block.obs.noise.nav_variance(), jn)
+
+
+def whitening(cov):
+    """Whitening matrices (n, 9): W with W cov W^T = I, flattened row by row, for (n, 3, 3)."""
+    return np.linalg.inv(np.linalg.cholesky(cov)).reshape(-1, 9)
+
+
 def block_raw_residual(block, z):
     """Unwhitened residual (n, 3) in nT of a block at numeric z."""
     r = block_residual(block, ca.DM(z), ca.DM(np.tile(np.eye(3).ravel(), block.n_pad)))

@@ -1,0 +1,301 @@
+"""Fisher information and the Cramer-Rao bound of a survey, before it is sailed.
+
+The information comes from the estimator's own pieces: the same forward model and residual
+(``arraycal.nlp``), the same whitening (sensor noise plus navigation noise propagated through the
+model, at the nominal track), the same priors and the same marginalisation of the self-calibration
+and shared parameters (``arraycal.covariance``). For planned lines the coil is taken level, on the
+line at the planned speed, heading along it; sensors at their nominal pose, level with heading 0
+where the attitude is unknown (with isotropic sensor noise the position information hardly
+depends on it).
+
+The predicted covariance is the inverse of the information: a lower bound on the estimator's
+covariance, reached when the errors are those of the noise model. Unmodelled systematic errors
+(sensor non-linearity, an imperfect monitor) make the real spread larger.
+"""
+
+import functools
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .covariance import posterior
+from .estimate import (
+    SolveSettings,
+    calibration_sigma,
+    free_unknowns,
+    pass_sigma,
+    prior_model,
+    window_radius_m,
+)
+from .model import CoilGeometry
+from .nlp import N_SENSOR, THREADS, Block, Unknowns, predicted, whitening
+from .noise import NoiseSpec
+from .prepare import Observations
+
+CHUNK = 4096  # samples per mapped call
+STEPS_PER_DEPTH = 15  # information sums are evaluated on this many samples per depth
+# The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.
+GRADES = {
+    "low": NoiseSpec(sensor_nT=0.5),
+    "high": NoiseSpec(
+        nav_position_m=0.05,
+        nav_heading_deg=0.1,
+        nav_attitude_deg=0.1,
+        nav_heading_bias_deg=0.1,
+        nav_attitude_bias_deg=0.02,
+        sensor_nT=0.1,
+        sensor_scale_rel=0.001,
+        sensor_orthogonality_deg=0.1,
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Survey:
+    """How lines are sailed and what the equipment is: coil, current, noise, speed, rates."""
+
+    coil: CoilGeometry = field(default_factory=CoilGeometry)
+    current_A: float = 25.0
+    noise: NoiseSpec = GRADES["low"]
+    speed_mps: float = 2.0
+    sample_hz: float = 5.0
+    coil_z_m: float = 0.0
+
+    @property
+    def step_m(self):
+        """Distance between samples along a line."""
+        return self.speed_mps / self.sample_hz
+
+    @property
+    def ampere_turns(self):
+        return self.coil.turns * self.current_A
+
+
+def line_observations(line, sensor_id, pose, survey, pass_name="plan", settings=None, step_m=None):
+    """Noise-free ``Observations`` of one sensor (nominal ``pose`` (6,) m/rad) along a straight
+    coil-on ``line`` ((x0, y0), (x1, y1)) m, only the samples the solver would fit (within its
+    window); None when the line does not come within reach. ``step_m`` spaces the samples (the
+    default is the survey's: speed / sample rate)."""
+    settings = settings or SolveSettings()
+    (x0, y0), (x1, y1) = line
+    length = float(np.hypot(x1 - x0, y1 - y0))
+    d = np.array([x1 - x0, y1 - y0]) / length
+    step = step_m or survey.step_m
+    s = np.arange(0.0, length, step)
+    xy = np.array([x0, y0]) + s[:, None] * d
+    reach = window_radius_m(survey.coil_z_m - pose[2], settings)
+    keep = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1]) <= reach
+    if keep.sum() * step < 10 * survey.step_m:  # the solver's minimum of 10 samples
+        return None
+    n = int(keep.sum())
+    coil_pose = np.zeros((n, 6))
+    coil_pose[:, :2] = xy[keep]
+    coil_pose[:, 2] = survey.coil_z_m
+    coil_pose[:, 3] = np.arctan2(d[0], d[1])  # heading clockwise from north
+    rate = np.zeros((n, 6))
+    rate[:, :2] = survey.speed_mps * d
+    zeros = np.zeros((n, 3))
+    return Observations(
+        sensor_id,
+        pass_name,
+        survey.coil,
+        s[keep] / survey.speed_mps,
+        coil_pose,
+        rate,
+        np.full(n, survey.ampere_turns),
+        zeros,
+        zeros,
+        np.zeros(3),
+        0,
+        True,
+        survey.noise,
+    )
+
+
+def nominal_pose(layout_pose):
+    """Poses (K, 6) for prediction: the layout's, level with heading 0 where attitude is NaN."""
+    pose = np.array(layout_pose, float)
+    pose[:, 3:] = np.where(np.isfinite(pose[:, 3:]), pose[:, 3:], 0.0)
+    return pose
+
+
+def line_information(lines, ids, poses, survey, pass_name="plan", settings=None):
+    """Information each line gives each sensor it reaches: a list (one per line) of
+    {k: (Observations, (17, 17))}, the Gauss-Newton normal matrix over (sensor k's 12 unknowns,
+    moment scale, the pass's 4).
+
+    The sum over samples is evaluated on every ``1 / STEPS_PER_DEPTH`` of the sensor's depth (or
+    every sample, if they are farther apart) and scaled by the number of samples each stands
+    for: the summand varies on the scale of the depth, so this changes the information by well
+    under 1 % (``tests/test_fisher.py``) at a fraction of the cost."""
+    pairs = []
+    for j, line in enumerate(lines):
+        for k, (sid, pose) in enumerate(zip(ids, poses)):
+            step = max(survey.step_m, (survey.coil_z_m - pose[2]) / STEPS_PER_DEPTH)
+            obs = line_observations(line, sid, pose, survey, pass_name, settings, step)
+            if obs is not None:
+                pairs.append((j, k, obs, step / survey.step_m))
+    out = [{} for _ in lines]
+    normals = observation_information([(obs, poses[k]) for _, k, obs, _ in pairs])
+    for (j, k, obs, weight), normal in zip(pairs, normals):
+        out[j][k] = (obs, weight * normal)
+    return out
+
+
+def observation_information(pairs):
+    """Normal matrices (17, 17) of noise-free observations, one per (Observations, pose (6,)),
+    at the pose with zero errors: J^T C^-1 J with C the sensor noise plus the navigation noise
+    propagated through the model, as the estimator weights them."""
+    if not pairs:
+        return []
+    coil = pairs[0][0].coil
+    n = np.array([len(o) for o, _ in pairs])
+    total = int(n.sum())
+    width = -(-total // CHUNK) * CHUNK
+
+    def cat(name):
+        a = np.concatenate([getattr(o, name) for o, _ in pairs]).reshape(total, -1)
+        return np.pad(a, ((0, width - total), (0, 0)), mode="edge").T
+
+    q = np.zeros((N_SENSOR, total))
+    q[:6] = np.repeat(np.array([p for _, p in pairs]), n, axis=0).T
+    q = np.pad(q, ((0, 0), (0, width - total)), mode="edge")
+    cp, cpr, at, dm = cat("coil_pose"), cat("coil_rate"), cat("ampere_turns"), cat("dmon_nT")
+    jac = _chunk_functions(coil)
+    jt, jn = [], []
+    for c in range(0, width, CHUNK):
+        sl = slice(c, c + CHUNK)
+        a, b = jac(q[:, sl], cp[:, sl], cpr[:, sl], at[:, sl], dm[:, sl])
+        jt.append(np.asarray(a))
+        jn.append(np.asarray(b))
+    # columns are vec(J) (column-major): element (i, j) of sample n at row i + 3 j
+    jt = np.concatenate(jt, axis=1)[:, :total].reshape(N_SENSOR + 5, 3, total).transpose(2, 1, 0)
+    jn = np.concatenate(jn, axis=1)[:, :total].reshape(6, 3, total).transpose(2, 1, 0)
+    out, start = [], 0
+    for (obs, _), m in zip(pairs, n):
+        sl = slice(start, start + m)
+        start += m
+        cov = np.einsum("nij,j,nkj->nik", jn[sl], obs.noise.nav_variance(), jn[sl])
+        w = whitening(cov + obs.noise.sensor_nT**2 * np.eye(3)).reshape(-1, 3, 3)
+        jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_SENSOR + 5)
+        out.append(jw.T @ jw)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _chunk_functions(coil):
+    """d(model)/d(sensor unknowns, shared) (3 x 17) and d(model)/d(navigation) (3 x 6) at zero
+    shared errors, as columns vec(J), mapped over CHUNK samples with per-sample sensor unknowns."""
+    q, cp, cpr = ca.SX.sym("q", N_SENSOR), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
+    at, dm, g = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("g", 5)
+    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil))
+    jac = ca.substitute(ca.vec(ca.jacobian(pred, ca.vertcat(q, g))), g, ca.DM.zeros(5))
+    nav = ca.substitute(ca.vec(ca.jacobian(pred, cp)), g, ca.DM.zeros(5))
+    f = ca.Function("fisher_jac", [q, cp, cpr, at, dm], [jac, nav])
+    return f.map(CHUNK, "thread", THREADS)
+
+
+@dataclass
+class Prediction:
+    """Predicted 1-sigma per sensor: ``cov`` (K, 6, 6) m/rad (NaN where nothing is predicted)."""
+
+    sensor_ids: list
+    cov: np.ndarray
+
+    @property
+    def sigma(self):
+        """(K, 6) m and rad."""
+        return np.sqrt(np.einsum("kii->ki", self.cov))
+
+    @property
+    def sigma_position_m(self):
+        return np.sqrt(np.einsum("kii->k", self.cov[:, :3, :3]))
+
+    @property
+    def sigma_attitude_deg(self):
+        return np.degrees(self.sigma[:, 3:].max(axis=1))
+
+    def meets(self, target_position_m, target_attitude_deg):
+        """(K,) bool: predicted sigma within both targets (False where nothing is predicted)."""
+        with np.errstate(invalid="ignore"):
+            return (self.sigma_position_m <= target_position_m) & (
+                self.sigma_attitude_deg <= target_attitude_deg
+            )
+
+
+def predict(information, layout, settings=None, pose_prior_info=None):
+    """Cramer-Rao bound of every layout sensor from the information of sailed or planned lines.
+
+    ``information``: ``line_information`` results (their observations name the pass each line
+    belongs to); ``layout`` the nominal ``Layout`` (its sigmas are the position prior, as in
+    ``solve``); ``pose_prior_info`` (K, 6, 6) optional prior information on each pose (an
+    earlier solve's inverse covariance). Self-calibration and shared parameters are estimated
+    with the equipment's priors and marginalised, exactly as ``solve`` reports its covariance.
+    A sensor that no line reaches keeps its prior (NaN without one).
+    """
+    settings = (settings or SolveSettings()).effective()
+    ids = list(layout.ids)
+    pairs = [(k, obs, normal) for info in information for k, (obs, normal) in info.items()]
+    seen = sorted({k for k, _, _ in pairs})
+    cov = np.full((len(ids), 6, 6), np.nan)
+    if pose_prior_info is not None:
+        for k in set(range(len(ids))) - set(seen):
+            if np.all(np.isfinite(pose_prior_info[k])) and np.linalg.det(pose_prior_info[k]) > 0:
+                cov[k] = np.linalg.inv(pose_prior_info[k])
+    if not seen:
+        return Prediction(ids, cov)
+    row = {k: i for i, k in enumerate(seen)}
+    unk = Unknowns([ids[k] for k in seen], dict.fromkeys(obs.pass_name for _, obs, _ in pairs))
+    pid = {name: j for j, name in enumerate(unk.pass_names)}
+    blocks = [
+        Block(row[k], pid[obs.pass_name], obs, unk.block_index(row[k], pid[obs.pass_name]))
+        for k, obs, _ in pairs
+    ]
+    by_sensor = [[b for b in blocks if b.sensor == i] for i in range(len(seen))]
+    mu, sig = prior_model(unk, by_sensor, blocks, settings, layout)
+    free = free_unknowns(unk, settings, sig)
+    prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]
+    post = posterior(
+        blocks,
+        [(normal, 0.0) for _, _, normal in pairs],
+        unk,
+        sig,
+        free,
+        lambda chi2, dof: 1.0,
+        settings.min_information,
+        prior,
+    )
+    for i, k in enumerate(seen):
+        cov[k] = post.sensor_cov[i][:6, :6]
+    return Prediction(ids, cov)
+
+
+def sensor_prior_information(noise, sigma_hz_m=(np.nan, np.nan), pose_prior_info=None):
+    """Prior information (17, 17) of one sensor's block, for ``quick_cov``: the equipment's
+    priors on self-calibration and shared parameters, the layout's on position, and an earlier
+    solve's pose information."""
+    sig = np.full(N_SENSOR + 5, np.inf)
+    sh, sz = sigma_hz_m
+    if np.isfinite(sh) and np.isfinite(sz):
+        sig[:3] = [sh, sh, sz]
+    sig[6:N_SENSOR] = calibration_sigma(noise)
+    sig[N_SENSOR] = noise.moment_rel
+    sig[N_SENSOR + 1 :] = pass_sigma(noise)
+    info = np.diag(np.where(np.isfinite(sig) & (sig > 0), 1.0 / np.square(sig), 0.0))
+    if pose_prior_info is not None and np.all(np.isfinite(pose_prior_info)):
+        info[:6, :6] += pose_prior_info
+    return info
+
+
+def quick_cov(information):
+    """Pose covariance (6, 6) of one sensor from its block information (17, 17) alone: the
+    shared parameters marginalised with that sensor's data and their priors only, so a little
+    larger than the joint bound of ``predict`` (which pools every sensor). NaN if singular."""
+    d = np.sqrt(np.diag(information))
+    if np.any(d == 0):
+        return np.full((6, 6), np.nan)
+    scaled = information / np.outer(d, d)
+    if np.linalg.eigvalsh(scaled)[0] < 1e-10:
+        return np.full((6, 6), np.nan)
+    return (np.linalg.inv(scaled) / np.outer(d, d))[:6, :6]
