@@ -7,32 +7,49 @@ from pathlib import Path
 
 import numpy as np
 
+from .arrays import line_pass
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
+from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
+from .plan import followup_plan, initial_plan
 from .prepare import prepare
-from .scenario import load_scenario
+from .scenario import load_scenario, pass_plan
 from .simulate import simulate
 
 
-def simulate_to_dir(scenario_path, out, config=None, seed=0):
+def simulate_to_dir(
+    scenario_path, out, config=None, seed=0, plan_path=None, pass_name=None, noise_seed=None
+):
     """Simulate a scenario and write its passes, the nominal layout and the truth into ``out``.
 
     Writes ``out/<pass>/`` (contract pass directories), ``out/layout.csv`` (what the crew
     believes), ``out/truth.csv`` (true poses, layout format) and ``out/truth.json`` (every drawn
-    error). Returns the list of pass directories.
+    error). With ``plan_path`` (a plan.csv) the scenario's passes are replaced by one pass
+    ``pass_name`` sailing the plan's lines with the scenario's motion disturbances. With
+    ``noise_seed`` the array (truth, layout) comes from ``seed`` alone and the pass noise from
+    both (see ``simulate``). Returns the list of pass directories.
     """
     scenario = load_scenario(scenario_path)
     cfg = scenario.config(config)
-    out = prepare_output_dir(out, [scenario_path])
-    passes, truth, layout = simulate(scenario, cfg, seed)
+    inputs = [scenario_path] + ([plan_path] if plan_path else [])
+    if plan_path is not None:
+        lines, speeds, background = read_plan(plan_path)
+        table = line_pass(pass_name or "pass1", [ln.xy for ln in lines], speeds, background)
+        scenario = dataclasses.replace(scenario, passes=[pass_plan(table, plan_path)])
+    out = prepare_output_dir(out, inputs)
+    passes, truth, layout = simulate(scenario, cfg, seed, noise_seed)
     dirs = []
     for p in passes:
         write_pass(p, out / p.name)
         dirs.append(out / p.name)
-    note = [f"arraycal simulate {Path(scenario_path).name} --config {cfg.name} --seed {seed}"]
+    note = [
+        f"arraycal simulate {Path(scenario_path).name} --config {cfg.name} --seed {seed}"
+        + (f" --noise-seed {noise_seed}" if noise_seed is not None else "")
+        + (f" --plan {plan_path}" if plan_path else "")
+    ]
     write_layout(layout, out / "layout.csv", note + ["nominal layout: truth plus layout errors"])
     write_layout(
         Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan)),
@@ -43,6 +60,8 @@ def simulate_to_dir(scenario_path, out, config=None, seed=0):
         "scenario": str(scenario_path),
         "config": cfg.name,
         "seed": seed,
+        "noise_seed": noise_seed,
+        "plan": str(plan_path) if plan_path else None,
         "moment_scale": truth.moment_scale,
         "nav_bias_deg": {k: np.degrees(v) for k, v in truth.nav_bias_rad.items()},
         "sensors": {
@@ -146,3 +165,35 @@ def _with_dead_sensors(sol, passes):
         keep.append(SensorResult(sid, np.full(6, np.nan), nan6, np.nan, 0, "failed", why))
     sol.sensors = keep
     return sol
+
+
+def plan_to_dir(
+    layout_path, out, config_path=None, solution_path=None, grade=None, progress=None, **overrides
+):
+    """Plan a survey of the array in ``layout_path`` and write it into ``out``.
+
+    Without ``solution_path`` the initial survey; with it (an earlier solution.json) the
+    follow-up lines for the sensors it left short of the target. ``config_path`` is a plan.toml
+    (area, keep-outs, equipment, target, overheads, site); ``grade`` and ``overrides`` (field
+    names of ``PlanSettings`` or ``fisher.Survey``) take precedence. Returns ``(plan, summary)``.
+    """
+    inputs = [layout_path] + [p for p in (config_path, solution_path) if p]
+    config = read_plan_config(config_path, grade, **overrides)
+    layout = read_layout(layout_path)
+    out = prepare_output_dir(out, inputs)
+    if solution_path is None:
+        plan = initial_plan(layout, config.survey, config.area, config.settings, progress)
+    else:
+        solved = read_solution_poses(solution_path)
+        plan = followup_plan(layout, solved, config.survey, config.area, config.settings, progress)
+    from .plots import plan_map, save_figure
+
+    save_figure(plan_map(plan, layout, config.area), out / "plan_map.png")
+    summary = write_plan(
+        plan,
+        out,
+        layout,
+        config,
+        {str(p): file_digest(p) for p in inputs},
+    )
+    return plan, summary

@@ -44,9 +44,11 @@ def grid_array(
 
 def line_pass(name, lines, speed_mps=2.0, off_s=20.0, start_time_s=0.0):
     """A ``[[passes]]`` table: coil-off background before and after each straight line
-    ``(start, end)`` (x, y in m), sailed at ``speed_mps`` with the paper's disturbances."""
+    ``(start, end)`` (x, y in m), sailed at ``speed_mps`` (one speed, or one per line) with the
+    paper's disturbances."""
     legs = []
-    for (x0, y0), (x1, y1) in lines:
+    speeds = np.broadcast_to(np.asarray(speed_mps, float), (len(lines),))
+    for ((x0, y0), (x1, y1)), speed in zip(lines, speeds):
         sway_axis = 0 if abs(y1 - y0) > abs(x1 - x0) else 1
         legs += [
             {"coil": "off", "duration_s": off_s},
@@ -54,7 +56,7 @@ def line_pass(name, lines, speed_mps=2.0, off_s=20.0, start_time_s=0.0):
                 "coil": "on",
                 "start_m": [float(x0), float(y0), 0.0],
                 "end_m": [float(x1), float(y1), 0.0],
-                "duration_s": float(np.hypot(x1 - x0, y1 - y0) / speed_mps),
+                "duration_s": float(np.hypot(x1 - x0, y1 - y0) / speed),
                 "speed_jitter_mps": 0.1,
                 "speed_jitter_interval_s": 0.2,
                 "offset_sines": [[sway_axis, 2.0, 72.0], [2, 0.3, 6.0]],

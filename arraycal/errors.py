@@ -41,4 +41,4 @@ class InputError(ArraycalError, ValueError):
         if column is not None:
             where += f", column '{column}'"
         super().__init__(f"{where}: {what}" if where else what)
-        self.path, self.line, self.column = path, line, column
+        self.what, self.path, self.line, self.column = what, path, line, column

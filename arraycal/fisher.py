@@ -33,8 +33,8 @@ from .nlp import N_SENSOR, THREADS, Block, Unknowns, predicted, whitening
 from .noise import NoiseSpec
 from .prepare import Observations
 
-CHUNK = 4096  # samples per mapped call
-STEPS_PER_DEPTH = 15  # information sums are evaluated on this many samples per depth
+CHUNK = 1024  # samples per mapped call
+STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
 # The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.
 GRADES = {
     "low": NoiseSpec(sensor_nT=0.5),
@@ -130,8 +130,12 @@ def line_information(lines, ids, poses, survey, pass_name="plan", settings=None)
     for: the summand varies on the scale of the depth, so this changes the information by well
     under 1 % (``tests/test_fisher.py``) at a fraction of the cost."""
     pairs = []
+    settings = settings or SolveSettings()
+    reach = np.array([window_radius_m(survey.coil_z_m - p[2], settings) for p in poses])
     for j, line in enumerate(lines):
-        for k, (sid, pose) in enumerate(zip(ids, poses)):
+        near = segment_distance(line, np.asarray(poses)[:, :2]) <= reach
+        for k in np.flatnonzero(near):
+            sid, pose = ids[k], poses[k]
             step = max(survey.step_m, (survey.coil_z_m - pose[2]) / STEPS_PER_DEPTH)
             obs = line_observations(line, sid, pose, survey, pass_name, settings, step)
             if obs is not None:
@@ -141,6 +145,15 @@ def line_information(lines, ids, poses, survey, pass_name="plan", settings=None)
     for (j, k, obs, weight), normal in zip(pairs, normals):
         out[j][k] = (obs, weight * normal)
     return out
+
+
+def segment_distance(line, xy):
+    """Horizontal distance (m) from points ``xy`` (N, 2) to the segment ``line`` ((x0, y0),
+    (x1, y1)), as (N,)."""
+    a, b = np.asarray(line[0], float), np.asarray(line[1], float)
+    ab = b - a
+    t = np.clip((np.asarray(xy, float) - a) @ ab / max(ab @ ab, 1e-12), 0.0, 1.0)
+    return np.linalg.norm(a + t[:, None] * ab - xy, axis=1)
 
 
 def observation_information(pairs):
@@ -291,11 +304,22 @@ def sensor_prior_information(noise, sigma_hz_m=(np.nan, np.nan), pose_prior_info
 def quick_cov(information):
     """Pose covariance (6, 6) of one sensor from its block information (17, 17) alone: the
     shared parameters marginalised with that sensor's data and their priors only, so a little
-    larger than the joint bound of ``predict`` (which pools every sensor). NaN if singular."""
-    d = np.sqrt(np.diag(information))
-    if np.any(d == 0):
-        return np.full((6, 6), np.nan)
-    scaled = information / np.outer(d, d)
-    if np.linalg.eigvalsh(scaled)[0] < 1e-10:
-        return np.full((6, 6), np.nan)
-    return (np.linalg.inv(scaled) / np.outer(d, d))[:6, :6]
+    larger than the joint bound of ``predict`` (which pools every sensor). NaN if singular.
+    Also takes a stack (N, 17, 17) and returns (N, 6, 6)."""
+    m = np.asarray(information, float)
+    stack = m.reshape(-1, *m.shape[-2:])
+    d = np.sqrt(np.maximum(np.einsum("nii->ni", stack), 0.0))
+    out = np.full((len(stack), 6, 6), np.nan)
+    ok = np.flatnonzero(np.all(d > 0, axis=1))
+    if ok.size:
+        dd = d[ok][:, :, None] * d[ok][:, None, :]
+        scaled = stack[ok] / dd
+        # Cholesky: the smallest pivot squared bounds the smallest eigenvalue from above, so a
+        # pivot below 1e-5 (eigenvalue below 1e-10 of the normalised matrix) is singular
+        try:
+            chol = np.linalg.cholesky(scaled)
+            good = np.einsum("nii->ni", chol).min(axis=1) >= 1e-5
+        except np.linalg.LinAlgError:
+            good = np.array([np.linalg.eigvalsh(a)[0] >= 1e-10 for a in scaled])
+        out[ok[good]] = (np.linalg.inv(scaled[good]) / dd[good])[:, :6, :6]
+    return out.reshape(*m.shape[:-2], 6, 6)

@@ -122,3 +122,59 @@ def survey_map(passes, solution, layout=None, ellipse_scale=None):
     ax.legend(fontsize=8, loc="best")
     ax.set_title(f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
     return fig
+
+
+def plan_map(plan, layout, area=None):
+    """Plan view of a survey plan: area, keep-out zones, lines in sailing order with their
+    transits, and the sensors coloured by predicted 3-D position sigma; a follow-up plan shows
+    the sigma before (the data already gathered) and after its lines side by side."""
+    panels = [("before the follow-up", plan.before)] if plan.before is not None else []
+    panels.append((f"after the {plan.kind} lines", plan.prediction))
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(7.5 * len(panels), 7), layout="constrained", squeeze=False
+    )
+    target = plan.settings.target_position_m
+    values = np.concatenate([p.sigma_position_m for _, p in panels])
+    finite = values[np.isfinite(values)]
+    vmax = max(float(finite.max()) if finite.size else target, 2 * target)
+    norm = matplotlib.colors.LogNorm(vmin=min(target / 4, vmax / 10), vmax=vmax)
+    for ax, (title, pred) in zip(axes[0], panels):
+        if area is not None and area.boundary is not None:
+            ax.plot(*area.boundary.exterior.xy, "-", color="k", lw=1, label="survey area")
+        for i, k in enumerate(area.keep_outs if area is not None else []):
+            ax.fill(*k.exterior.xy, color="C3", alpha=0.25, label="keep-out" if i == 0 else None)
+        for i, w in enumerate(plan.transits):
+            ax.plot(w[:, 0], w[:, 1], ":", color="0.5", lw=0.8, label="transit" if i == 0 else None)
+        for ln in plan.lines:
+            (x0, y0), (x1, y1) = ln.start, ln.end
+            ax.annotate(
+                "", (x1, y1), (x0, y0), arrowprops={"arrowstyle": "->", "color": "C0", "lw": 1.2}
+            )
+            ax.annotate(ln.track_id, (x0, y0), fontsize=7, color="C0")
+        ax.plot([], [], "-", color="C0", label="coil-on line")
+        sp = pred.sigma_position_m
+        miss = ~pred.meets(plan.settings.target_position_m, plan.settings.target_attitude_deg)
+        sc = ax.scatter(
+            layout.pose[:, 0],
+            layout.pose[:, 1],
+            c=np.where(np.isfinite(sp), sp, vmax),
+            cmap="viridis",
+            norm=norm,
+            s=40,
+            edgecolors=np.where(miss, "C3", "none"),
+            linewidths=1.5,
+            zorder=3,
+        )
+        ax.scatter([], [], s=40, facecolors="none", edgecolors="C3", label="misses the target")
+        ax.set_aspect("equal")
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        ax.set_title(f"predicted 3-D position sigma, {title}: {int(miss.sum())} miss")
+    fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
+    fig.suptitle(
+        f"{plan.kind} plan: {len(plan.lines)} lines, {plan.coil_on_length_m:.0f} m coil-on, "
+        f"{plan.sailing_time_s / 60:.0f} min sailing"
+    )
+    return fig

@@ -210,16 +210,7 @@ def scenario_from_dict(data, path=None, text=""):
         if p[2] >= 0:
             raise InputError(f"[[sensors]] {sid}: z_m = {p[2]} is not below the surface", path)
         pose.append(p[:3] + list(np.radians(p[3:])))
-    passes = []
-    for k, p in enumerate(r.get("passes", None) or []):
-        legs = tuple(_leg(r, f"passes.{k}.legs.{j}") for j in range(len(p.get("legs", []))))
-        if not any(leg.coil_on for leg in legs):
-            raise InputError(f"pass {k + 1} has no coil-on leg", path)
-        passes.append(
-            PassPlan(
-                str(p.get("name", f"pass{k + 1}")), r.num(f"passes.{k}.start_time_s", 0.0), legs
-            )
-        )
+    passes = [_pass(r, k) for k in range(len(r.get("passes", None) or []))]
     if not passes:
         raise InputError("no [[passes]] in the scenario", path)
     default = data.get("default_config", next(iter(configs)))
@@ -256,6 +247,21 @@ def scenario_from_dict(data, path=None, text=""):
     )
     scen.config(default)
     return scen
+
+
+def _pass(r, k):
+    p = r.get(f"passes.{k}", None)
+    legs = tuple(_leg(r, f"passes.{k}.legs.{j}") for j in range(len(p.get("legs", []))))
+    if not any(leg.coil_on for leg in legs):
+        raise InputError(f"pass {k + 1} has no coil-on leg", r.path)
+    return PassPlan(
+        str(p.get("name", f"pass{k + 1}")), r.num(f"passes.{k}.start_time_s", 0.0), legs
+    )
+
+
+def pass_plan(table, path=None):
+    """A ``PassPlan`` from one ``[[passes]]`` table (for example ``arrays.line_pass``)."""
+    return _pass(_Reader({"passes": [table]}, path), 0)
 
 
 def _leg(r, key):

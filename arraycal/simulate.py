@@ -25,26 +25,32 @@ class Truth:
     moment_scale: float
 
 
-def simulate(scenario, config=None, seed=0):
+def simulate(scenario, config=None, seed=0, noise_seed=None):
     """Simulate every pass of ``scenario`` in configuration ``config`` (name or Config).
 
     Returns ``(passes, truth, layout)``: a list of ``Pass``, the ``Truth`` and the nominal
     ``Layout`` (truth plus the scenario's layout errors). Deterministic for a given seed.
+
+    ``seed`` draws everything. With ``noise_seed``, ``seed`` draws only what belongs to the
+    array (sensor errors, coil moment, nominal layout) and ``(seed, noise_seed)`` the passes:
+    surveys of one array sailed on different days, such as a first pass and its follow-up.
     """
     cfg = scenario.config(config) if not hasattr(config, "nav") else config
     rng = np.random.default_rng(seed)
     s = scenario
     errors = {sid: _draw_sensor_errors(rng, cfg.mag, s) for sid in s.sensor_ids}
     moment_scale = 1.0 + s.moment_error_rel * rng.standard_normal()
+    layout = None if noise_seed is None else _nominal_layout(rng, s)
+    pass_rng = rng if noise_seed is None else np.random.default_rng([seed, noise_seed])
     passes, biases = [], {}
     for plan in s.passes:
         bias = np.radians(
             [cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg, cfg.nav.attitude_bias_deg]
-        ) * _unit_draw(rng, s.bias_distribution, 3)
+        ) * _unit_draw(pass_rng, s.bias_distribution, 3)
         biases[plan.name] = bias
-        passes.append(_simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale))
+        passes.append(_simulate_pass(pass_rng, s, cfg, plan, errors, bias, moment_scale))
     truth = Truth(list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale)
-    return passes, truth, _nominal_layout(rng, s)
+    return passes, truth, layout if layout is not None else _nominal_layout(rng, s)
 
 
 def _unit_draw(rng, kind, n):

@@ -63,18 +63,33 @@ def main():
 
 @main.command(
     epilog="Example:\n\n  arraycal simulate scenarios/paper.toml --out sim --config L-L5 "
-    "--seed 3\n\n" + EXIT_CODES
+    "--seed 3\n\n  arraycal simulate scenarios/array24.toml --plan plan1/plan.csv --seed 3 "
+    "--noise-seed 1 --out day1\n\n" + EXIT_CODES
 )
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
 @click.option("--config", default=None, help="Equipment configuration, e.g. 'H-H(5)' or H-H5.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Random seed.")
+@click.option(
+    "--plan",
+    "plan_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Sail this plan.csv (from arraycal plan) instead of the scenario's passes.",
+)
+@click.option("--pass-name", default="pass1", show_default=True, help="Name of the --plan pass.")
+@click.option(
+    "--noise-seed",
+    type=int,
+    default=None,
+    help="Draw the pass noise from (seed, noise-seed): the same array surveyed again.",
+)
 @_guard
-def simulate(scenario, out, config, seed):
+def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
     """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out."""
     from ..api import simulate_to_dir
 
-    dirs = simulate_to_dir(scenario, out, config, seed)
+    dirs = simulate_to_dir(scenario, out, config, seed, plan_path, pass_name, noise_seed)
     click.echo(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
 
 
@@ -150,6 +165,86 @@ def solve(
         f"{Path(out) / 'solution.csv'} and solution.json"
     )
     return _exit_code(sol)
+
+
+@main.command(
+    epilog="Examples:\n\n  arraycal plan --array layout.csv --config site.toml --out plan1\n\n"
+    "  arraycal plan --array layout.csv --solution sol1/solution.json --out plan2\n\n" + EXIT_CODES
+)
+@click.option(
+    "--array", "layout", required=True, type=click.Path(dir_okay=False), help="Nominal layout.csv."
+)
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="plan.toml: area, keep-out zones, equipment, target, overheads, site origin.",
+)
+@click.option(
+    "--solution",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="An earlier solution.json: plan follow-up lines for the sensors it left short.",
+)
+@click.option("--grade", type=click.Choice(["low", "high"]), default=None, help="Equipment grade.")
+@click.option("--target-position-m", type=float, default=None, help="1-sigma 3-D target (0.05).")
+@click.option("--target-attitude-deg", type=float, default=None, help="1-sigma target (0.2).")
+@click.option("--speed-mps", type=float, default=None, help="Survey speed (2.0).")
+@click.option("--budget-s", type=float, default=None, help="Sailing time the plan may take (s).")
+@_guard
+def plan(
+    layout,
+    out,
+    config_path,
+    solution,
+    grade,
+    target_position_m,
+    target_attitude_deg,
+    speed_mps,
+    budget_s,
+):
+    """Plan a survey of the array: the initial lines, or (with --solution) the follow-up.
+
+    Writes plan.csv (lines in sailing order), predicted.csv (predicted 1-sigma per sensor),
+    route.csv (with transits), plan_map.png, plan.json, and with a [site] plan.geojson and
+    plan.gpx."""
+    from ..api import plan_to_dir
+
+    progress = Progress("planning")
+    result, summary = plan_to_dir(
+        layout,
+        out,
+        config_path,
+        solution,
+        grade,
+        progress,
+        target_position_m=target_position_m,
+        target_attitude_deg=target_attitude_deg,
+        speed_mps=speed_mps,
+        budget_s=budget_s,
+    )
+    progress.close()
+    click.echo(format_plan_summary(summary))
+    click.echo(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png, plan.json")
+    return EXIT_OK
+
+
+def format_plan_summary(summary):
+    miss = summary["missing_target"]
+    lines = [
+        f"{summary['kind']} plan: {summary['lines']} lines, "
+        f"{summary['coil_on_length_m']:.0f} m coil-on, {summary['transit_length_m']:.0f} m "
+        f"transit, {summary['sailing_time_s'] / 60:.1f} min sailing",
+        f"predicted worst sensor {summary['worst_position']['sensor_id']}: "
+        f"{summary['worst_position']['sigma_m']:.3f} m; worst attitude "
+        f"{summary['worst_attitude_deg']:.3f} deg; {len(miss)} of {summary['sensors']} sensors "
+        f"miss the target {summary['target']['position_m']} m / "
+        f"{summary['target']['attitude_deg']} deg",
+    ]
+    lines += [f"  {sid}: {why}" for sid, why in miss.items()]
+    return "\n".join(lines)
 
 
 @main.command(

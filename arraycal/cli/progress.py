@@ -11,9 +11,14 @@ class Progress:
         self.t0 = time.monotonic()
 
     def __call__(self, done, total):
+        """Report ``done`` of ``total`` steps (``total`` None: open-ended)."""
         if not self.enabled:
             return
         elapsed = time.monotonic() - self.t0
+        if total is None:  # open-ended work: a count
+            sys.stderr.write(f"\r{self.label}: {done} {elapsed:5.0f} s")
+            sys.stderr.flush()
+            return
         eta = elapsed / done * (total - done) if done else 0.0
         width = 30
         bar = "#" * int(width * done / total)
@@ -23,3 +28,9 @@ class Progress:
         if done == total:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+    def close(self):
+        """End an open-ended progress line."""
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()

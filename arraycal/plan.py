@@ -1,0 +1,519 @@
+"""Survey design before going to sea, and the follow-up planner.
+
+Both rank lines by the Fisher information of ``arraycal.fisher`` (the estimator's model, noise
+and priors), per sensor, against the accuracy target on 1-sigma: the 3-D position sigma and the
+largest attitude sigma.
+
+Initial survey: families of parallel lines, along the array's principal axis, across it, or
+both crossing. In a family, lines are placed as few as possible such that every sensor lies
+within ``f`` of its depth of one (interval stabbing, exact by the greedy rule), for offsets ``f``
+from a quarter to two depths; each line runs ``run_in_depths`` past the sensors it serves. Each
+design is clipped to the area and its keep-out zones, timed (lines, turns, routed transits) and
+scored; the design that leaves the fewest sensors missing the target, then the shortest, wins
+(with a sailing-time budget, such as a weather window: the best design within it).
+
+Follow-up: candidate lines over every sensor that misses the target (four headings, centred
+and offset), and lines through pairs of such sensors, clipped to the area. Lines are taken
+greedily by the fall of the summed target deficit per second of sailing, where a sensor's deficit
+is ``max(0, ln(sigma_pos / target)) + max(0, ln(sigma_att / target))``. This is a worst-sensor
+criterion on purpose: D-optimal gain keeps rewarding sensors already inside the target, while
+the job of a follow-up is to bring each sensor to it, and a sensor inside the target counts
+nothing more. Lines stop when every sensor meets the target, no line helps, or the budget runs
+out; then they are ordered for short transits.
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import InputError
+from .fisher import (
+    Prediction,
+    Survey,
+    line_information,
+    nominal_pose,
+    predict,
+    quick_cov,
+    segment_distance,
+    sensor_prior_information,
+)
+from .geometry import SurveyArea
+from .io.passdir import Layout
+
+UNOBSERVABLE_DEFICIT = 20.0  # deficit of a sensor with no usable information
+TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
+CLOSE_DEFICIT = 0.1  # deficit of a sensor that meets the target but was ambiguous or failed
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """Targets (1-sigma), overheads and the planners' search space."""
+
+    target_position_m: float = 0.05
+    target_attitude_deg: float = 0.2
+    turn_s: float = 60.0  # per line: turning and settling, with the coil-off background
+    background_s: float = 20.0  # coil-off record before and after each line
+    transit_speed_mps: float | None = None  # None: the survey speed
+    min_line_m: float = 20.0  # shorter pieces left by clipping are dropped
+    offsets_depths: tuple = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0)  # 'stab' families
+    spacings_depths: tuple = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25, 1.5, 2.0)  # 'uniform' families
+    run_in_depths: float = 1.5
+    followup_offset_depths: float = 0.4
+    followup_reach_depths: float = (
+        0.6  # a follow-up line passes this close to each sensor it serves
+    )
+    budget_s: float | None = None  # sailing time (s) a plan may take (a weather window)
+    max_followup_lines: int = 60
+
+
+@dataclass
+class PlanLine:
+    """One straight coil-on line, start to end (x, y) m, and what it is for."""
+
+    track_id: str
+    start: tuple
+    end: tuple
+    purpose: str = "initial"
+
+    @property
+    def length_m(self):
+        return float(np.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]))
+
+    @property
+    def xy(self):
+        return (tuple(self.start), tuple(self.end))
+
+
+@dataclass
+class Plan:
+    """Lines in sailing order, the transits between them and the predicted accuracy."""
+
+    kind: str  # 'initial' or 'follow-up'
+    lines: list
+    transits: list  # waypoints (M, 2) from each line's end to the next line's start
+    prediction: Prediction
+    survey: Survey
+    settings: PlanSettings
+    before: Prediction | None = None  # follow-up: the accuracy of the data already gathered
+    notes: dict = field(default_factory=dict)  # sensor id -> why it misses the target
+
+    @property
+    def coil_on_length_m(self):
+        return float(sum(line.length_m for line in self.lines))
+
+    @property
+    def transit_length_m(self):
+        return float(sum(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in self.transits))
+
+    @property
+    def sailing_time_s(self):
+        return sailing_time_s(self.lines, self.transit_length_m, self.survey, self.settings)
+
+    @property
+    def missing(self):
+        """Ids of the sensors whose predicted sigma misses the target."""
+        ok = self.prediction.meets(
+            self.settings.target_position_m, self.settings.target_attitude_deg
+        )
+        return [sid for sid, m in zip(self.prediction.sensor_ids, ok) if not m]
+
+
+def sailing_time_s(lines, transit_m, survey, settings):
+    """Coil-on lines at the survey speed, a turn per line, transits at the transit speed."""
+    v_t = settings.transit_speed_mps or survey.speed_mps
+    on = sum(line.length_m for line in lines) / survey.speed_mps
+    return float(on + settings.turn_s * len(lines) + transit_m / v_t)
+
+
+def principal_heading_deg(xy):
+    """Heading (deg, clockwise from north, in [0, 180)) of the points' long axis; 0 for fewer
+    than three points."""
+    xy = np.asarray(xy, float)
+    if len(xy) < 3:
+        return 0.0
+    c = np.cov((xy - xy.mean(axis=0)).T)
+    w, v = np.linalg.eigh(c)
+    e, n = v[:, -1]
+    return float(np.degrees(np.arctan2(e, n)) % 180.0)
+
+
+def initial_plan(layout, survey, area=None, settings=None, progress=None):
+    """Design the first survey of ``layout`` (a ``Layout``): see the module docstring."""
+    settings = settings or PlanSettings()
+    area = area or SurveyArea()
+    poses = nominal_pose(layout.pose)
+    depth = survey.coil_z_m - poses[:, 2]
+    t0 = principal_heading_deg(poses[:, :2])
+    priors = [sensor_prior_information(survey.noise, s) for s in layout.sigma_hz_m]
+    designs = [
+        (fams, kind, f)
+        for fams in ((t0,), (t0 + 90,), (t0, t0 + 90))
+        for kind, values in (
+            ("stab", settings.offsets_depths),
+            ("uniform", settings.spacings_depths),
+        )
+        for f in values
+    ]
+    scored = []
+    for i, (fams, kind, f) in enumerate(designs):
+        raw = [ln for th in fams for ln in family_lines(poses[:, :2], depth, th, kind, f, settings)]
+        lines = _clipped(raw, area, settings)
+        if progress:
+            progress(i + 1, len(designs) + TOP_UPS)
+        if lines:
+            scored.append(_score(lines, [], layout, poses, priors, survey, area, settings))
+    if not scored:
+        raise InputError("no survey line fits inside the survey area outside its keep-out zones")
+    # the cheapest designs that leave a few sensors short, topped up with lines over those
+    few = max(2, len(layout.ids) // 4)
+    short = sorted((d for d in scored if 0 < d[1] <= few and not d[0]), key=lambda d: d[2])
+    short = short[:TOP_UPS]
+    for j, d in enumerate(short):
+        lines, info = d[3], d[5]
+        state = _sensor_information(info, priors)
+        need = list(np.flatnonzero(_deficit(quick_cov(np.array(state)), settings) > 0))
+        left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
+        extra, extra_info = top_up(
+            need, set(), state, layout.ids, poses, survey, area, left, "initial"
+        )
+        if extra:
+            scored.append(
+                _score(
+                    lines, extra, layout, poses, priors, survey, area, settings, info, extra_info
+                )
+            )
+        if progress:
+            progress(len(designs) + j + 1, len(designs) + TOP_UPS)
+    _, _, _, lines, transits, info = min(scored, key=lambda d: d[:3])
+    for k, line in enumerate(lines):
+        line.track_id = f"L{k + 1:02d}"
+    plan = Plan("initial", lines, transits, predict(info, layout), survey, settings)
+    plan.notes = _missing_notes(plan, layout, area)
+    return plan
+
+
+def _score(lines, extra, layout, poses, priors, survey, area, settings, info=None, extra_info=()):
+    """(over budget, sensors missing, sailing time, lines in order, transits, information)."""
+    if info is None:
+        info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, "initial")
+    every = lines + [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
+    infos = info + list(extra_info)
+    order = _sailing_order(every)
+    every, infos = [every[j] for j in order], [infos[j] for j in order]
+    missing = int(np.sum(~_quick_meets(infos, priors, settings)))
+    transits = _transits(every, area)
+    t = sailing_time_s(every, _length(transits), survey, settings)
+    return (bool(settings.budget_s and t > settings.budget_s), missing, t, every, transits, infos)
+
+
+def stabbing_offsets(across, half):
+    """Fewest cross-track positions with every sensor k within ``half[k]`` of one (interval
+    stabbing: the greedy rule on right ends is optimal)."""
+    out, covered = [], np.zeros(len(across), bool)
+    for k in np.argsort(across + half):
+        if not covered[k]:
+            c = across[k] + half[k]
+            covered |= np.abs(across - c) <= half + 1e-9
+            out.append(c)
+    return np.array(out)
+
+
+def uniform_offsets(across, spacing_m):
+    """Cross-track positions ``spacing_m`` apart over the sensors' extent, centred on it."""
+    n = int(np.floor((across.max() - across.min()) / spacing_m)) + 1
+    mid = 0.5 * (across.max() + across.min())
+    return mid + (np.arange(n) - (n - 1) / 2) * spacing_m
+
+
+def family_lines(xy, depth, heading_deg, kind, value, settings):
+    """Parallel lines at ``heading_deg`` in alternating directions (boustrophedon): ``kind``
+    'stab' puts as few as possible with every sensor within ``value`` x its depth of one,
+    'uniform' spaces them ``value`` x the median depth apart. Each line runs ``run_in_depths``
+    past the sensors within a depth of it (lines with none are dropped)."""
+    th = np.radians(heading_deg)
+    u = np.array([np.sin(th), np.cos(th)])  # along the line
+    v = np.array([np.cos(th), -np.sin(th)])  # across
+    along, across = xy @ u, xy @ v
+    if kind == "stab":
+        offsets = stabbing_offsets(across, value * depth)
+    else:
+        offsets = uniform_offsets(across, value * float(np.median(depth)))
+    lines = []
+    for c in offsets:
+        near = np.abs(across - c) <= np.maximum(depth, value * depth)
+        if not near.any():
+            continue
+        run = settings.run_in_depths * depth[near]
+        a0, a1 = (along[near] - run).min(), (along[near] + run).max()
+        p0, p1 = a0 * u + c * v, a1 * u + c * v
+        if len(lines) % 2:
+            p0, p1 = p1, p0
+        lines.append(PlanLine("", tuple(p0), tuple(p1)))
+    return lines
+
+
+def _clipped(lines, area, settings):
+    out = []
+    for line in lines:
+        for a, b in area.clip(line.xy, settings.min_line_m):
+            out.append(PlanLine(line.track_id, a, b, line.purpose))
+    return out
+
+
+def _transits(lines, area):
+    return [area.route(a.end, b.start) for a, b in zip(lines[:-1], lines[1:])]
+
+
+def _length(transits):
+    return float(sum(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in transits))
+
+
+def _sensor_information(info, priors):
+    """Per sensor: prior plus the information of every line (17, 17)."""
+    total = [p.copy() for p in priors]
+    for line in info:
+        for k, (_, normal) in line.items():
+            total[k] += normal
+    return total
+
+
+def _quick_meets(info, priors, settings):
+    return np.array(_deficit(quick_cov(np.array(_sensor_information(info, priors))), settings) == 0)
+
+
+def _deficit(cov, settings):
+    """Target deficit of a pose covariance (6, 6), or of a stack (N, 6, 6) elementwise."""
+    cov = np.asarray(cov, float)
+    sp = np.sqrt(np.einsum("...ii->...", cov[..., :3, :3]))
+    sa = np.degrees(np.sqrt(np.einsum("...ii->...i", cov[..., 3:, 3:])).max(axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.maximum(0.0, np.log(sp / settings.target_position_m)) + np.maximum(
+            0.0, np.log(sa / settings.target_attitude_deg)
+        )
+    return np.where(np.isfinite(d), d, UNOBSERVABLE_DEFICIT)
+
+
+def followup_plan(layout, solved, survey, area=None, settings=None, progress=None):
+    """Lines close over the sensors an earlier solve left short of the target.
+
+    ``solved``: {sensor id: (pose (6,) m/rad, cov (6, 6) or NaN, status)} from solution.json.
+    The solve's covariance is the prior (its poses the planning positions); sensors it could not
+    determine keep the layout. Returns a ``Plan`` whose prediction combines both.
+    """
+    settings = settings or PlanSettings()
+    area = area or SurveyArea()
+    ids = list(layout.ids)
+    poses = nominal_pose(layout.pose)
+    prior_info = np.zeros((len(ids), 6, 6))
+    sigma_hz = layout.sigma_hz_m.copy()
+    for k, sid in enumerate(ids):
+        pose, cov, status = solved.get(sid, (None, None, "missing"))
+        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak"):
+            poses[k] = pose
+        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak"):
+            prior_info[k] = np.linalg.inv(cov)
+            sigma_hz[k] = np.nan  # the solve already holds the layout's prior
+    plan_layout = Layout(ids, poses, sigma_hz)
+    priors = [sensor_prior_information(survey.noise, s, p) for s, p in zip(sigma_hz, prior_info)]
+    before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
+    status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
+    depth = survey.coil_z_m - poses[:, 2]
+    meets = before.meets(settings.target_position_m, settings.target_attitude_deg)
+    need = [k for k, sid in enumerate(ids) if not meets[k] or status[sid] != "ok"]
+    # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
+    close = {k for k in need if meets[k]}
+    state = _sensor_information([], priors)
+    chosen, infos = top_up(
+        need, close, state, ids, poses, survey, area, settings, "follow-up", progress
+    )
+    order = _sailing_order(chosen)
+    lines = [chosen[i] for i in order]
+    infos = [infos[i] for i in order]
+    for k, line in enumerate(lines):
+        line.track_id = f"F{k + 1:02d}"
+        line.purpose = " ".join(ids[s] for s in _served(line, need, poses, depth, settings))
+    prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
+    plan = Plan("follow-up", lines, _transits(lines, area), prediction, survey, settings, before)
+    plan.notes = _missing_notes(plan, layout, area)
+    return plan
+
+
+def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, progress=None):
+    """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (17 x 17
+    each, not changed): candidates over them, taken by the fall of the summed target deficit per
+    second, until none is left, no line helps, or the budget or line count runs out. A sensor in
+    ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
+    Returns the lines taken and their ``line_information``."""
+    depth = survey.coil_z_m - poses[:, 2]
+    cands = _candidates(need, poses, depth, area, settings)
+    info = line_information([c.xy for c in cands], ids, poses, survey, pass_name)
+    served = [set(_served(c, need, poses, depth, settings)) for c in cands]
+    state = np.array(state, float)
+    deficit = _deficit(quick_cov(state), settings)
+    deficit[list(close)] = CLOSE_DEFICIT
+    cost = np.array([c.length_m / survey.speed_mps + settings.turn_s for c in cands])
+    keys = [np.array(list(i), int) for i in info]
+    normals = [np.array([n for _, n in i.values()]).reshape(-1, 17, 17) for i in info]
+    near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
+    gain = np.full(len(cands), np.nan)  # NaN: to be (re)computed
+
+    def after(idx):
+        """Per candidate in ``idx``: the deficits of its sensors if it were sailed (one batch)."""
+        ks = [keys[i] for i in idx]
+        if not idx or not sum(k.size for k in ks):
+            return [np.zeros(0) for _ in idx]
+        flat = np.concatenate(ks)
+        d = _deficit(quick_cov(state[flat] + np.concatenate([normals[i] for i in idx])), settings)
+        pending = np.array([kk in close for kk in flat], bool)
+        d = np.where(
+            pending, np.where(np.concatenate([near[i] for i in idx]), 0.0, deficit[flat]), d
+        )
+        return np.split(d, np.cumsum([k.size for k in ks])[:-1])
+
+    chosen, spent = [], 0.0
+    while deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
+        stale = list(np.flatnonzero(np.isnan(gain)))
+        for i, d in zip(stale, after(stale)):
+            gain[i] = (deficit[keys[i]] - d).sum() / cost[i]
+        rate = np.where((settings.budget_s or np.inf) >= spent + cost, gain, -np.inf)
+        rate[chosen] = -np.inf
+        best = int(np.argmax(rate))
+        if not rate[best] > 0:
+            break
+        chosen.append(best)
+        spent += cost[best]
+        k = keys[best]
+        deficit[k] = after([best])[0]
+        state[k] += normals[best]
+        close -= {int(kk) for kk in k if deficit[kk] == 0}
+        touched = np.zeros(len(state), bool)
+        touched[k] = True
+        gain[[i for i in range(len(cands)) if touched[keys[i]].any()]] = np.nan
+        if progress:
+            progress(len(chosen), None)
+    return [cands[i] for i in chosen], [info[i] for i in chosen]
+
+
+def _inv_or_nan(info):
+    if np.any(np.diag(info) <= 0):
+        return np.full((6, 6), np.nan)
+    return np.linalg.inv(info)
+
+
+def _candidates(need, poses, depth, area, settings):
+    """Lines over each sensor in need at four headings, centred and offset to either side, and
+    through each close pair of them; clipped, and kept where they still pass close."""
+    raw = []
+    for k in need:
+        d = depth[k]
+        half = max(settings.run_in_depths * d, settings.min_line_m)
+        for th in np.radians([0.0, 45.0, 90.0, 135.0]):
+            u, v = np.array([np.sin(th), np.cos(th)]), np.array([np.cos(th), -np.sin(th)])
+            for off in (0.0, settings.followup_offset_depths, -settings.followup_offset_depths):
+                c = poses[k, :2] + off * d * v
+                raw.append((k, (tuple(c - half * u), tuple(c + half * u))))
+    for a in need:  # through each sensor in need and its nearest two others
+        others = [b for b in need if b != a]
+        gaps = np.linalg.norm(poses[others, :2] - poses[a, :2], axis=1) if others else []
+        for j in np.argsort(gaps)[:2]:
+            b = others[j]
+            pa, pb = poses[a, :2], poses[b, :2]
+            if a < b and 1.0 < gaps[j] < 3.0 * max(depth[a], depth[b]):
+                u = (pb - pa) / gaps[j]
+                raw.append(
+                    (
+                        a,
+                        (
+                            tuple(pa - settings.run_in_depths * depth[a] * u),
+                            tuple(pb + settings.run_in_depths * depth[b] * u),
+                        ),
+                    )
+                )
+    out = []
+    for k, line in raw:
+        for a, b in area.clip(line, settings.min_line_m):
+            cand = PlanLine("", a, b, "follow-up")
+            if (
+                segment_distance(cand.xy, poses[k : k + 1, :2])[0]
+                <= settings.followup_reach_depths * depth[k]
+            ):
+                out.append(cand)
+    return out
+
+
+def _served(line, need, poses, depth, settings):
+    """Those of the sensors ``need`` that ``line`` passes within reach of."""
+    need = np.asarray(need, int)
+    if not need.size:
+        return []
+    dist = segment_distance(line.xy, poses[need, :2])
+    return [int(k) for k in need[dist <= settings.followup_reach_depths * depth[need]]]
+
+
+def _sailing_order(lines):
+    """Nearest neighbour from the line whose end is farthest west-south, each line sailed in
+    whichever direction starts nearer; indices, and lines reversed in place where needed."""
+    if not lines:
+        return []
+    left = list(range(len(lines)))
+    first = min(
+        left,
+        key=lambda i: min(lines[i].start[0] + lines[i].start[1], lines[i].end[0] + lines[i].end[1]),
+    )
+    line = lines[first]
+    if line.end[0] + line.end[1] < line.start[0] + line.start[1]:
+        line.start, line.end = line.end, line.start
+    order = [first]
+    left.remove(first)
+    here = np.asarray(line.end)
+    while left:
+
+        def gap(i, here=here):
+            return min(np.linalg.norm(here - lines[i].start), np.linalg.norm(here - lines[i].end))
+
+        nxt = min(left, key=gap)
+        line = lines[nxt]
+        if np.linalg.norm(here - line.end) < np.linalg.norm(here - line.start):
+            line.start, line.end = line.end, line.start
+        order.append(nxt)
+        left.remove(nxt)
+        here = np.asarray(line.end)
+    return order
+
+
+def _missing_notes(plan, layout, area):
+    notes = {}
+    sp, sa = plan.prediction.sigma_position_m, plan.prediction.sigma_attitude_deg
+    for sid in plan.missing:
+        k = plan.prediction.sensor_ids.index(sid)
+        where = area.keep_out_of(layout.pose[k, :2])
+        why = f"under keep-out zone '{where}'; " if where else ""
+        if np.isfinite(sp[k]):
+            notes[sid] = (
+                f"{why}best predicted sigma {sp[k]:.3g} m / {sa[k]:.3g} deg misses the target "
+                f"{plan.settings.target_position_m} m / {plan.settings.target_attitude_deg} deg"
+            )
+        else:
+            notes[sid] = f"{why}no line inside the area reaches it: no prediction"
+    return notes
+
+
+def lawnmower(layout, survey, area, spacing_m, heading_deg=0.0, settings=None):
+    """A plain lawnmower over the layout's extent (plus run-in): parallel lines ``spacing_m``
+    apart at ``heading_deg``, alternating, clipped to the area. For comparison."""
+    settings = settings or PlanSettings()
+    poses = nominal_pose(layout.pose)
+    depth = survey.coil_z_m - poses[:, 2]
+    th = np.radians(heading_deg)
+    u, v = np.array([np.sin(th), np.cos(th)]), np.array([np.cos(th), -np.sin(th)])
+    along, across = poses[:, :2] @ u, poses[:, :2] @ v
+    run = settings.run_in_depths * depth.max()
+    cs = np.arange(across.min(), across.max() + spacing_m / 2, spacing_m)
+    cs += (across.max() - cs[-1]) / 2
+    lines = []
+    for i, c in enumerate(cs):
+        p0, p1 = (along.min() - run) * u + c * v, (along.max() + run) * u + c * v
+        lines.append(PlanLine(f"M{i + 1:02d}", *((p1, p0) if i % 2 else (p0, p1))))
+    lines = _clipped(lines, area, settings)
+    info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, "initial")
+    return Plan("lawnmower", lines, _transits(lines, area), predict(info, layout), survey, settings)
