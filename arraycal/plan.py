@@ -13,13 +13,13 @@ scored; the design that leaves the fewest sensors missing the target, then the s
 (with a sailing-time budget, such as a weather window: the best design within it).
 
 Follow-up: candidate lines over every sensor that misses the target (four headings, centred
-and offset), and lines through pairs of such sensors, clipped to the area. Lines are taken
-greedily by the fall of the summed target deficit per second of sailing, where a sensor's deficit
-is ``max(0, ln(sigma_pos / target)) + max(0, ln(sigma_att / target))``. This is a worst-sensor
-criterion on purpose: D-optimal gain keeps rewarding sensors already inside the target, while
-the job of a follow-up is to bring each sensor to it, and a sensor inside the target counts
-nothing more. Lines stop when every sensor meets the target, no line helps, or the budget runs
-out; then they are ordered for short transits.
+and offset, two lengths), and lines through pairs of such sensors, clipped to the area. Lines
+are taken greedily by the fall of the summed target deficit per second of sailing, where a
+sensor's deficit is ``max(0, ln(sigma_pos / target)) + max(0, ln(sigma_att / target))``. This
+is a worst-sensor criterion on purpose: D-optimal gain keeps rewarding sensors already inside
+the target, while the job of a follow-up is to bring each sensor to it, and a sensor inside the
+target counts nothing more. Lines stop when every sensor meets the target, no line helps, or the
+budget runs out; then they are ordered for short transits.
 """
 
 from dataclasses import dataclass, field, replace
@@ -94,6 +94,7 @@ class Plan:
     prediction: Prediction
     survey: Survey
     settings: PlanSettings
+    poses: np.ndarray | None = None  # (K, 6) the sensor poses planned for (layout or solve)
     before: Prediction | None = None  # follow-up: the accuracy of the data already gathered
     notes: dict = field(default_factory=dict)  # sensor id -> why it misses the target
 
@@ -187,7 +188,7 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     _, _, _, lines, transits, info = min(scored, key=lambda d: d[:3])
     for k, line in enumerate(lines):
         line.track_id = f"L{k + 1:02d}"
-    plan = Plan("initial", lines, transits, predict(info, layout), survey, settings)
+    plan = Plan("initial", lines, transits, predict(info, layout), survey, settings, poses)
     plan.notes = _missing_notes(plan, layout, area)
     return plan
 
@@ -333,7 +334,9 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
         line.track_id = f"F{k + 1:02d}"
         line.purpose = " ".join(ids[s] for s in _served(line, need, poses, depth, settings))
     prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
-    plan = Plan("follow-up", lines, _transits(lines, area), prediction, survey, settings, before)
+    plan = Plan(
+        "follow-up", lines, _transits(lines, area), prediction, survey, settings, poses, before
+    )
     plan.notes = _missing_notes(plan, layout, area)
     return plan
 
@@ -406,12 +409,12 @@ def _candidates(need, poses, depth, area, settings):
     raw = []
     for k in need:
         d = depth[k]
-        half = max(settings.run_in_depths * d, settings.min_line_m)
         for th in np.radians([0.0, 45.0, 90.0, 135.0]):
             u, v = np.array([np.sin(th), np.cos(th)]), np.array([np.cos(th), -np.sin(th)])
             for off in (0.0, settings.followup_offset_depths, -settings.followup_offset_depths):
-                c = poses[k, :2] + off * d * v
-                raw.append((k, (tuple(c - half * u), tuple(c + half * u))))
+                for run in (1.0, settings.run_in_depths):
+                    c, half = poses[k, :2] + off * d * v, max(run * d, settings.min_line_m)
+                    raw.append((k, (tuple(c - half * u), tuple(c + half * u))))
     for a in need:  # through each sensor in need and its nearest two others
         others = [b for b in need if b != a]
         gaps = np.linalg.norm(poses[others, :2] - poses[a, :2], axis=1) if others else []
@@ -516,4 +519,5 @@ def lawnmower(layout, survey, area, spacing_m, heading_deg=0.0, settings=None):
         lines.append(PlanLine(f"M{i + 1:02d}", *((p1, p0) if i % 2 else (p0, p1))))
     lines = _clipped(lines, area, settings)
     info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, "initial")
-    return Plan("lawnmower", lines, _transits(lines, area), predict(info, layout), survey, settings)
+    prediction = predict(info, layout)
+    return Plan("lawnmower", lines, _transits(lines, area), prediction, survey, settings, poses)

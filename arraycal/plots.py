@@ -154,9 +154,10 @@ def plan_map(plan, layout, area=None):
         ax.plot([], [], "-", color="C0", label="coil-on line")
         sp = pred.sigma_position_m
         miss = ~pred.meets(plan.settings.target_position_m, plan.settings.target_attitude_deg)
+        xy = plan.poses if plan.poses is not None else layout.pose
         sc = ax.scatter(
-            layout.pose[:, 0],
-            layout.pose[:, 1],
+            xy[:, 0],
+            xy[:, 1],
             c=np.where(np.isfinite(sp), sp, vmax),
             cmap="viridis",
             norm=norm,

@@ -53,6 +53,17 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
     return passes, truth, layout if layout is not None else _nominal_layout(rng, s)
 
 
+def nominal_layout(scenario, config=None, seed=0):
+    """The nominal ``Layout`` that ``simulate(scenario, config, seed, noise_seed=...)`` writes,
+    without simulating a pass: what the crew believes before the first survey."""
+    cfg = scenario.config(config) if not hasattr(config, "nav") else config
+    rng = np.random.default_rng(seed)
+    for _ in scenario.sensor_ids:  # the same draws as simulate, in the same order
+        _draw_sensor_errors(rng, cfg.mag, scenario)
+    rng.standard_normal()
+    return _nominal_layout(rng, scenario)
+
+
 def _unit_draw(rng, kind, n):
     """n draws of unit scale: 'gaussian' N(0, 1), 'uniform' in [-1, 1], 'sign' +-1."""
     if kind == "gaussian":

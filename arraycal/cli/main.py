@@ -275,33 +275,52 @@ def reproduce(scenario, runs, seed, workers, out):
         click.echo(f"wrote {Path(out) / 'table4.csv'}, table4.json and table4.png")
 
 
+@main.command(
+    epilog="Example:\n\n  arraycal loop scenarios/array24.toml scenarios/array24-site.toml "
+    "--out loop --seed 3\n\n" + EXIT_CODES
+)
+@click.argument("scenario", type=click.Path(dir_okay=False))
+@click.argument("plan_config", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the array.")
+@_guard
+def loop(scenario, plan_config, out, config, seed):
+    """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
+    both; then the result against the truth."""
+    return _run_loop(scenario, plan_config, out, config, seed)
+
+
 @main.command(epilog=EXIT_CODES)
 @click.option(
     "--out",
     type=click.Path(file_okay=False),
     default="arraycal-demo",
     show_default=True,
-    help="Where the simulated passes and the solution go.",
+    help="Where the plans, simulated passes and solutions go.",
 )
-@click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
-@click.option("--seed", default=1, show_default=True, type=int)
+@click.option("--seed", default=3, show_default=True, type=int)
 @_guard
-def demo(out, config, seed):
-    """Simulate the paper's scenario, solve it with no prior, print the result beside the truth."""
-    from ..api import simulate_to_dir, solve_dirs
-    from ..io.passdir import read_layout
-
-    out = Path(out)
-    scenario = REPO_SCENARIOS / "paper.toml"
-    dirs = simulate_to_dir(scenario, out / "data", config, seed)
-    sol = solve_dirs(dirs, out / "solution")
-    truth = read_layout(out / "data" / "truth.csv")
-    click.echo(
-        f"arraycal demo: {scenario.name}, seed {seed}; data in {out / 'data'}, "
-        f"solution in {out / 'solution'}"
+def demo(out, seed):
+    """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
+    of scenarios/array24-site.toml): plan the first pass, sail it, solve, plan the follow-up
+    over the sensors it left short, sail that, solve both; print the result beside the truth."""
+    return _run_loop(
+        REPO_SCENARIOS / "array24.toml", REPO_SCENARIOS / "array24-site.toml", out, None, seed
     )
-    click.echo(_solution_table(sol, truth))
-    return _exit_code(sol)
+
+
+def _run_loop(scenario, plan_config, out, config, seed):
+    from ..loop import closed_loop, format_loop
+
+    progress = Progress("closed loop")
+    result = closed_loop(scenario, plan_config, out, config, seed, progress)
+    click.echo(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
+    click.echo(format_loop(result))
+    final = result.summary["final"]
+    if final["status"].get("failed"):
+        return EXIT_NOT_CONVERGED
+    return EXIT_UNOBSERVABLE if final["status"].get("unobservable") else EXIT_OK
 
 
 def _exit_code(sol):
