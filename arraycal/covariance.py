@@ -1,8 +1,10 @@
 """Posterior covariance of the joint estimate: undamped J^T W J plus priors, shared parameters
 marginalised by a Schur complement, per-sensor marginals, and rank and conditioning checks.
 
-The information matrix has arrow structure: a 12 x 12 block per sensor (A_k), its coupling to the
-shared parameters (B_k) and the shared block (C). With S = C - sum_k B_k^T A_k^-1 B_k,
+Each block's background error (``arraycal.nlp``) touches that block alone: it is marginalised
+first, block by block. The information matrix then has arrow structure: a 12 x 12 block per
+sensor (A_k), its coupling to the shared parameters (B_k) and the shared block (C). With
+S = C - sum_k B_k^T A_k^-1 B_k,
 
     cov(shared)   = S^-1
     cov(sensor k) = A_k^-1 + A_k^-1 B_k S^-1 B_k^T A_k^-1
@@ -14,7 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .nlp import N_SENSOR
+from .nlp import N_BLOCK_SHARED, N_SENSOR
+
+N_KEPT = N_SENSOR + N_BLOCK_SHARED  # a block's unknowns other than its background error
 
 
 @dataclass
@@ -52,17 +56,18 @@ def posterior(
     b = np.zeros((k_n, N_SENSOR, n_s))
     c_blocks = np.zeros((k_n, n_s, n_s))
     chi2, nres = np.zeros(k_n), np.zeros(k_n, int)
+    has_prior = np.isfinite(prior_sigma) & (prior_sigma > 0)
+    prior_info = np.zeros(prior_sigma.size)
+    prior_info[has_prior] = 1.0 / np.square(prior_sigma[has_prior])
     for blk, (normal, sq) in zip(blocks, normals):
-        gi = blk.z_index[N_SENSOR:] - unknowns.moment
+        normal = _offset_marginalised(normal, blk.z_index[N_KEPT:], prior_info, free)
+        gi = blk.z_index[N_SENSOR:N_KEPT] - unknowns.moment
         k = blk.sensor
         a[k] += normal[:N_SENSOR, :N_SENSOR]
         b[k][:, gi] += normal[:N_SENSOR, N_SENSOR:]
         c_blocks[k][np.ix_(gi, gi)] += normal[N_SENSOR:, N_SENSOR:]
         chi2[k] += sq
         nres[k] += 3 * len(blk.obs)
-    has_prior = np.isfinite(prior_sigma) & (prior_sigma > 0)
-    prior_info = np.zeros(prior_sigma.size)
-    prior_info[has_prior] = 1.0 / np.square(prior_sigma[has_prior])
     fs = free[shared]
     c = np.diag(prior_info[shared])
     sensor_cov, min_info = [], np.zeros(k_n)
@@ -107,3 +112,14 @@ def posterior(
             cov[np.ix_(f, f)] += g @ shared_cov[np.ix_(fs, fs)] @ g.T
         sensor_cov.append(cov)
     return Posterior(sensor_cov, shared_cov, min_info, chi2, nres)
+
+
+def _offset_marginalised(normal, offset_index, prior_info, free):
+    """A block's normal matrix (20, 20) reduced to (17, 17) by marginalising its background
+    error (with its prior) by a Schur complement; the error is dropped where it is held fixed."""
+    f = free[offset_index]
+    if not f.any():
+        return normal[:N_KEPT, :N_KEPT]
+    oo = normal[N_KEPT:, N_KEPT:][np.ix_(f, f)] + np.diag(prior_info[offset_index][f])
+    ko = normal[:N_KEPT, N_KEPT:][:, f]
+    return normal[:N_KEPT, :N_KEPT] - ko @ np.linalg.solve(oo, ko.T)

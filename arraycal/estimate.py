@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .covariance import posterior
+from .covariance import N_KEPT, posterior
 from .errors import InputError
 from .nlp import (
     N_SENSOR,
@@ -54,6 +54,7 @@ class SolveSettings:
     nav_bias: bool = True
     time_offset: bool = True
     nav_weighting: bool = True
+    background_offset: bool = True  # estimate each block's background error (nlp docstring)
     robust: bool = True
     huber_threshold: float = 3.5  # on the norm of a sample's whitened 3-vector
     layout_prior: bool = True
@@ -79,6 +80,7 @@ class SolveSettings:
                 nav_bias=False,
                 time_offset=False,
                 nav_weighting=False,
+                background_offset=False,
                 robust=False,
                 layout_prior=False,
             )
@@ -154,7 +156,7 @@ def solve(observations, settings=None, layout=None):
     }
     starts = {sid: found[0][0] for sid, found in searched.items()}
     observations = _window(observations, starts, opt)
-    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations))
+    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations), len(observations))
     blocks = make_blocks(observations, unk)
     by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
 
@@ -276,6 +278,8 @@ def _start(obs_list, sid, settings, layout):
 def prior_model(unk, by_sensor, blocks, opt, layout):
     """Prior means (zero for every error) and 1-sigma (inf where there is no prior)."""
     mu, sig = np.zeros(unk.n), np.full(unk.n, np.inf)
+    for b in blocks:
+        sig[b.z_index[N_KEPT:]] = background_sigma(b.obs, opt)
     for k, bs in enumerate(by_sensor):
         idx = unk.sensor(k)
         sig[idx[6:]] = calibration_sigma(bs[0].obs.noise)
@@ -295,6 +299,12 @@ def prior_model(unk, by_sensor, blocks, opt, layout):
     return mu, sig
 
 
+def background_sigma(obs, opt):
+    """Prior 1-sigma (nT) of a block's background error: the sensor noise over sqrt(n_off)."""
+    noise = obs.noise.sensor_nT if obs.noise.sensor_nT is not None else 0.5
+    return noise / np.sqrt(max(obs.n_off, 1))
+
+
 def calibration_sigma(noise):
     """Prior 1-sigma (6,) of a sensor's scale errors (relative) and non-orthogonality (rad)."""
     return np.array([noise.sensor_scale_rel] * 3 + [np.radians(noise.sensor_orthogonality_deg)] * 3)
@@ -308,6 +318,7 @@ def pass_sigma(noise):
 
 def free_unknowns(unk, opt, sig):
     free = np.ones(unk.n, bool)
+    free[unk.offsets :] = opt.background_offset
     for k in range(len(unk.sensor_ids)):
         free[unk.sensor(k)[6:]] = opt.self_calibration
     free[unk.moment] = opt.moment_scale
@@ -331,6 +342,7 @@ def _bounds(unk, by_sensor):
         ] * 6
         hi[idx] = [xy_hi[0], xy_hi[1], ztop, 4 * np.pi, np.pi / 2, 1.5 * np.pi] + [0.05] * 6
     lo[unk.moment], hi[unk.moment] = -0.2, 0.2
+    lo[unk.offsets :], hi[unk.offsets :] = -100.0, 100.0  # nT
     for j in range(len(unk.pass_names)):
         idx = unk.passes(j)
         lo[idx] = [-np.radians(10)] * 3 + [-2.0]

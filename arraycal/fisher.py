@@ -14,7 +14,7 @@ covariance, reached when the errors are those of the noise model. Unmodelled sys
 """
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -29,7 +29,7 @@ from .estimate import (
     window_radius_m,
 )
 from .model import CoilGeometry
-from .nlp import N_SENSOR, THREADS, Block, Unknowns, predicted, whitening
+from .nlp import N_BLOCK, N_SENSOR, THREADS, Block, Unknowns, predicted, whitening
 from .noise import NoiseSpec
 from .prepare import Observations
 
@@ -61,6 +61,11 @@ class Survey:
     speed_mps: float = 2.0
     sample_hz: float = 5.0
     coil_z_m: float = 0.0
+    background_s: float = 20.0  # coil-off record before and after each line
+
+    def background_samples(self, lines):
+        """Coil-off samples a pass of ``lines`` lines records (before and after each)."""
+        return int((lines + 1) * self.background_s * self.sample_hz)
 
     @property
     def step_m(self):
@@ -107,7 +112,7 @@ def line_observations(line, sensor_id, pose, survey, pass_name="plan", settings=
         zeros,
         zeros,
         np.zeros(3),
-        0,
+        survey.background_samples(1),
         True,
         survey.noise,
     )
@@ -122,14 +127,15 @@ def nominal_pose(layout_pose):
 
 def line_information(lines, ids, poses, survey, pass_name="plan", settings=None):
     """Information each line gives each sensor it reaches: a list (one per line) of
-    {k: (Observations, (17, 17))}, the Gauss-Newton normal matrix over (sensor k's 12 unknowns,
-    moment scale, the pass's 4).
+    {k: (Observations, (20, 20))}, the Gauss-Newton normal matrix over the block unknowns (sensor
+    k's 12, moment scale, the pass's 4, background error 3; ``arraycal.nlp``).
 
     The sum over samples is evaluated on every ``1 / STEPS_PER_DEPTH`` of the sensor's depth (or
     every sample, if they are farther apart) and scaled by the number of samples each stands
     for: the summand varies on the scale of the depth, so this changes the information by well
     under 1 % (``tests/test_fisher.py``) at a fraction of the cost."""
     pairs = []
+    poses = nominal_pose(poses)  # unknown attitudes: level, heading 0
     settings = settings or SolveSettings()
     reach = np.array([window_radius_m(survey.coil_z_m - p[2], settings) for p in poses])
     for j, line in enumerate(lines):
@@ -157,7 +163,7 @@ def segment_distance(line, xy):
 
 
 def observation_information(pairs):
-    """Normal matrices (17, 17) of noise-free observations, one per (Observations, pose (6,)),
+    """Normal matrices (20, 20) of noise-free observations, one per (Observations, pose (6,)),
     at the pose with zero errors: J^T C^-1 J with C the sensor noise plus the navigation noise
     propagated through the model, as the estimator weights them."""
     if not pairs:
@@ -183,7 +189,7 @@ def observation_information(pairs):
         jt.append(np.asarray(a))
         jn.append(np.asarray(b))
     # columns are vec(J) (column-major): element (i, j) of sample n at row i + 3 j
-    jt = np.concatenate(jt, axis=1)[:, :total].reshape(N_SENSOR + 5, 3, total).transpose(2, 1, 0)
+    jt = np.concatenate(jt, axis=1)[:, :total].reshape(N_BLOCK, 3, total).transpose(2, 1, 0)
     jn = np.concatenate(jn, axis=1)[:, :total].reshape(6, 3, total).transpose(2, 1, 0)
     out, start = [], 0
     for (obs, _), m in zip(pairs, n):
@@ -191,20 +197,22 @@ def observation_information(pairs):
         start += m
         cov = np.einsum("nij,j,nkj->nik", jn[sl], obs.noise.nav_variance(), jn[sl])
         w = whitening(cov + obs.noise.sensor_nT**2 * np.eye(3)).reshape(-1, 3, 3)
-        jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_SENSOR + 5)
+        jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
         out.append(jw.T @ jw)
     return out
 
 
 @functools.lru_cache(maxsize=8)
 def _chunk_functions(coil):
-    """d(model)/d(sensor unknowns, shared) (3 x 17) and d(model)/d(navigation) (3 x 6) at zero
-    shared errors, as columns vec(J), mapped over CHUNK samples with per-sample sensor unknowns."""
+    """d(model)/d(block unknowns) (3 x 20) and d(model)/d(navigation) (3 x 6) at zero shared and
+    background errors, as columns vec(J), mapped over CHUNK samples with per-sample sensor
+    unknowns."""
     q, cp, cpr = ca.SX.sym("q", N_SENSOR), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
-    at, dm, g = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("g", 5)
-    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil))
-    jac = ca.substitute(ca.vec(ca.jacobian(pred, ca.vertcat(q, g))), g, ca.DM.zeros(5))
-    nav = ca.substitute(ca.vec(ca.jacobian(pred, cp)), g, ca.DM.zeros(5))
+    at, dm, e = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("e", N_BLOCK - N_SENSOR)
+    pred = ca.vertcat(*predicted(q, e[:5], cp, cpr, at, dm, coil, e[5:]))
+    zero = ca.DM.zeros(e.numel())
+    jac = ca.substitute(ca.vec(ca.jacobian(pred, ca.vertcat(q, e))), e, zero)
+    nav = ca.substitute(ca.vec(ca.jacobian(pred, cp)), e, zero)
     f = ca.Function("fisher_jac", [q, cp, cpr, at, dm], [jac, nav])
     return f.map(CHUNK, "thread", THREADS)
 
@@ -259,42 +267,51 @@ def predict(information, layout, settings=None, pose_prior_info=None):
     if not seen:
         return Prediction(ids, cov)
     row = {k: i for i, k in enumerate(seen)}
-    unk = Unknowns([ids[k] for k in seen], dict.fromkeys(obs.pass_name for _, obs, _ in pairs))
-    pid = {name: j for j, name in enumerate(unk.pass_names)}
-    blocks = [
-        Block(row[k], pid[obs.pass_name], obs, unk.block_index(row[k], pid[obs.pass_name]))
-        for k, obs, _ in pairs
-    ]
+    passes = list(dict.fromkeys(obs.pass_name for _, obs, _ in pairs))
+    lines = {
+        p: sum(any(o.pass_name == p for o, _ in info.values()) for info in information)
+        for p in passes
+    }
+    # one block per sensor and pass: its lines share the pass's background, and its error
+    groups = {}
+    for k, obs, normal in pairs:
+        key = (k, obs.pass_name)
+        groups[key] = (obs, groups[key][1] + normal) if key in groups else (obs, normal)
+    unk = Unknowns([ids[k] for k in seen], passes, len(groups))
+    blocks, normals = [], []
+    for b, ((k, p), (obs, normal)) in enumerate(groups.items()):
+        # a line's observations count its own two backgrounds; the pass records lines + 1
+        obs = replace(obs, n_off=int(obs.n_off * (lines[p] + 1) / 2))
+        blocks.append(
+            Block(row[k], passes.index(p), obs, unk.block_index(row[k], passes.index(p), b))
+        )
+        normals.append((normal, 0.0))
     by_sensor = [[b for b in blocks if b.sensor == i] for i in range(len(seen))]
     mu, sig = prior_model(unk, by_sensor, blocks, settings, layout)
     free = free_unknowns(unk, settings, sig)
     prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]
     post = posterior(
-        blocks,
-        [(normal, 0.0) for _, _, normal in pairs],
-        unk,
-        sig,
-        free,
-        lambda chi2, dof: 1.0,
-        settings.min_information,
-        prior,
+        blocks, normals, unk, sig, free, lambda chi2, dof: 1.0, settings.min_information, prior
     )
     for i, k in enumerate(seen):
         cov[k] = post.sensor_cov[i][:6, :6]
     return Prediction(ids, cov)
 
 
-def sensor_prior_information(noise, sigma_hz_m=(np.nan, np.nan), pose_prior_info=None):
-    """Prior information (17, 17) of one sensor's block, for ``quick_cov``: the equipment's
-    priors on self-calibration and shared parameters, the layout's on position, and an earlier
-    solve's pose information."""
-    sig = np.full(N_SENSOR + 5, np.inf)
+def sensor_prior_information(survey, sigma_hz_m=(np.nan, np.nan), pose_prior_info=None):
+    """Prior information (20, 20) of one sensor's block, for ``quick_cov``: the equipment's
+    priors on self-calibration, shared parameters and the background error (that of one line's
+    backgrounds: a bound, a pass of several lines records more), the layout's on position, and
+    an earlier solve's pose information."""
+    noise = survey.noise
+    sig = np.full(N_BLOCK, np.inf)
     sh, sz = sigma_hz_m
     if np.isfinite(sh) and np.isfinite(sz):
         sig[:3] = [sh, sh, sz]
     sig[6:N_SENSOR] = calibration_sigma(noise)
     sig[N_SENSOR] = noise.moment_rel
-    sig[N_SENSOR + 1 :] = pass_sigma(noise)
+    sig[N_SENSOR + 1 : N_SENSOR + 5] = pass_sigma(noise)
+    sig[N_SENSOR + 5 :] = noise.sensor_nT / np.sqrt(survey.background_samples(1))
     info = np.diag(np.where(np.isfinite(sig) & (sig > 0), 1.0 / np.square(sig), 0.0))
     if pose_prior_info is not None and np.all(np.isfinite(pose_prior_info)):
         info[:6, :6] += pose_prior_info
@@ -302,10 +319,10 @@ def sensor_prior_information(noise, sigma_hz_m=(np.nan, np.nan), pose_prior_info
 
 
 def quick_cov(information):
-    """Pose covariance (6, 6) of one sensor from its block information (17, 17) alone: the
+    """Pose covariance (6, 6) of one sensor from its block information (20, 20) alone: the
     shared parameters marginalised with that sensor's data and their priors only, so a little
     larger than the joint bound of ``predict`` (which pools every sensor). NaN if singular.
-    Also takes a stack (N, 17, 17) and returns (N, 6, 6)."""
+    Also takes a stack (N, 20, 20) and returns (N, 6, 6)."""
     m = np.asarray(information, float)
     stack = m.reshape(-1, *m.shape[-2:])
     d = np.sqrt(np.maximum(np.einsum("nii->ni", stack), 0.0))

@@ -8,13 +8,16 @@ Unknowns, in physical units (m, rad, relative, s):
 - shared by every sensor: the coil moment scale error ``dk`` (moment = nominal x (1 + dk));
 - shared by every sensor of a pass: the navigation attitude biases (heading, pitch, roll;
   recorded = true + bias) and the clock offset ``tau`` (navigation time = lag-corrected sensor
-  time + tau, applied to first order with the navigation rates).
+  time + tau, applied to first order with the navigation rates);
+- per block (one sensor in one pass): the error ``delta`` (3, nT, sensor axes) of the coil-off
+  background subtracted from its readings, the mean of n_off noisy samples: it offsets every
+  coil-on sample of the block alike, and its prior is the sensor noise / sqrt(n_off).
 
 The residual of sample i, whitened by the 3x3 matrix W_i (a parameter of the NLP, so that
 iteratively reweighted solves reuse one NLP), is::
 
     r_i = W_i (distort(B_coil,s(pose, nav_i - bias + tau nav_rate_i, (1 + dk) NI)
-                       + C_g^s dB_mon,i) - b_i)
+                       + C_g^s dB_mon,i) + delta - b_i)
 """
 
 import functools
@@ -41,43 +44,43 @@ SENSOR_NAMES = (
 )
 N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
+N_OFFSET = 3  # the block's background error delta (nT, sensor axes)
 PAD = 256  # samples per block are padded to a multiple of this
 THREADS = 2  # each block's samples are evaluated on this many threads (the machine has 2 cores)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
+N_BLOCK = N_SENSOR + N_BLOCK_SHARED + N_OFFSET  # a block's unknowns: z (20,)
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
 PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
 MOMENT_SCALE = 0.01
+OFFSET_SCALE = 0.05
 
 
-def predicted(q, g, cp, cpr, at, dm, coil):
+def predicted(q, g, cp, cpr, at, dm, coil, delta=(0.0, 0.0, 0.0)):
     """Model reading (3 components) for sensor unknowns q (12,), block-shared g (5,) = (dk,
     heading/pitch/roll bias, tau), navigation cp (6,), its rate cpr (6,), ampere-turns, monitor
-    fluctuation dm (3,). Works on casadi symbols and numpy arrays."""
+    fluctuation dm (3,), background error delta (3,). Works on casadi symbols and numpy arrays."""
     pose = [q[i] for i in range(6)]
     coil_pose = [cp[i] + g[4] * cpr[i] - (g[i - 2] if i >= 3 else 0) for i in range(6)]
     coil_b = coil_field_sensor(pose, coil_pose, coil, at * (1 + g[0]))
     fluct = world2sensor(pose, [dm[i] for i in range(3)])
     total = [coil_b[i] + fluct[i] for i in range(3)]
-    return distort(total, scale=(q[6], q[7], q[8]), nonorth=(q[9], q[10], q[11]))
+    reading = distort(total, scale=(q[6], q[7], q[8]), nonorth=(q[9], q[10], q[11]))
+    return [reading[i] + delta[i] for i in range(3)]
 
 
 @functools.lru_cache(maxsize=16)
 def sample_functions(coil):
-    """casadi Functions of one sample: the whitened residual; the transpose of its Jacobian
-    over (q, g) (17 x 3); and d(model)/d(navigation pose) (3 x 6)."""
-    q, g, cp, cpr = (
-        ca.SX.sym("q", N_SENSOR),
-        ca.SX.sym("g", 5),
-        ca.SX.sym("cp", 6),
-        ca.SX.sym("cpr", 6),
-    )
+    """casadi Functions of one sample, of the block unknowns z (20,): the whitened residual; the
+    transpose of its Jacobian over z (20 x 3); and d(model)/d(navigation pose) (3 x 6)."""
+    z, cp, cpr = ca.SX.sym("z", N_BLOCK), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
-    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil))
+    q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[N_SENSOR + 5 :]
+    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil, delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
-    jac = ca.jacobian(r, ca.vertcat(q, g))
-    residual = ca.Function("residual", [q, g, cp, cpr, at, dm, b, w], [r])
-    jac_t = ca.Function("jac_t", [q, g, cp, cpr, at, dm, b, w], [jac.T])
-    navjac = ca.Function("navjac", [q, g, cp, cpr, at, dm], [ca.jacobian(pred, cp)])
+    jac = ca.jacobian(r, z)
+    residual = ca.Function("residual", [z, cp, cpr, at, dm, b, w], [r])
+    jac_t = ca.Function("jac_t", [z, cp, cpr, at, dm, b, w], [jac.T])
+    navjac = ca.Function("navjac", [z, cp, cpr, at, dm], [ca.jacobian(pred, cp)])
     return residual, jac_t, navjac
 
 
@@ -88,7 +91,7 @@ class Block:
     sensor: int
     pass_index: int
     obs: object
-    z_index: np.ndarray  # (17,) indices into x: the sensor's 12, then dk and the pass's 4
+    z_index: np.ndarray  # (20,) indices into x: the sensor's 12, dk, the pass's 4, delta (3)
 
     @property
     def n(self):
@@ -122,15 +125,22 @@ class Block:
 
 
 class Unknowns:
-    """Layout of the unknown vector x: K sensor blocks of 12, then dk, then 4 per pass."""
+    """Layout of the unknown vector x: K sensor blocks of 12, then dk, then 4 per pass, then
+    the background error (3) of each of the ``n_blocks`` blocks."""
 
-    def __init__(self, sensor_ids, pass_names):
+    def __init__(self, sensor_ids, pass_names, n_blocks=0):
         self.sensor_ids, self.pass_names = list(sensor_ids), list(pass_names)
         k, p = len(self.sensor_ids), len(self.pass_names)
         self.moment = N_SENSOR * k
-        self.n = self.moment + 1 + len(PASS_NAMES) * p
+        self.offsets = self.moment + 1 + len(PASS_NAMES) * p
+        self.n = self.offsets + N_OFFSET * n_blocks
         self.scale = np.concatenate(
-            [np.tile(SENSOR_SCALE, k), [MOMENT_SCALE], np.tile(PASS_SCALE, p)]
+            [
+                np.tile(SENSOR_SCALE, k),
+                [MOMENT_SCALE],
+                np.tile(PASS_SCALE, p),
+                np.full(N_OFFSET * n_blocks, OFFSET_SCALE),
+            ]
         )
 
     def sensor(self, k):
@@ -141,10 +151,14 @@ class Unknowns:
         return np.arange(start, start + len(PASS_NAMES))
 
     def shared(self):
-        return np.arange(self.moment, self.n)
+        """Unknowns shared between sensors: dk and every pass's four."""
+        return np.arange(self.moment, self.offsets)
 
-    def block_index(self, k, j):
-        return np.concatenate([self.sensor(k), [self.moment], self.passes(j)])
+    def offset(self, b):
+        return np.arange(self.offsets + N_OFFSET * b, self.offsets + N_OFFSET * (b + 1))
+
+    def block_index(self, k, j, b):
+        return np.concatenate([self.sensor(k), [self.moment], self.passes(j), self.offset(b)])
 
 
 def make_blocks(observations, unknowns):
@@ -155,9 +169,9 @@ def make_blocks(observations, unknowns):
             sid[o.sensor_id],
             pid[o.pass_name],
             o,
-            unknowns.block_index(sid[o.sensor_id], pid[o.pass_name]),
+            unknowns.block_index(sid[o.sensor_id], pid[o.pass_name], b),
         )
-        for o in observations
+        for b, o in enumerate(observations)
     ]
 
 
@@ -170,23 +184,23 @@ def _mapped(coil, kind, n):
 
 
 def block_residual(block, z, w):
-    """Whitened residual (3 n_pad,) of a block as a casadi expression of z (17,) and w (9 n_pad,)
+    """Whitened residual (3 n_pad,) of a block as a casadi expression of z (20,) and w (9 n_pad,)
     (padding samples have zero weight, so their residual is zero)."""
     cp, cpr, at, dm, b = block.data()
     r = _mapped(block.obs.coil, 0, block.n_pad)(
-        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
+        z, cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
     )
     return ca.vec(r)
 
 
 def block_normal(block, z, w):
-    """Gauss-Newton normal matrix J^T J (17, 17) of a block's whitened residuals.
+    """Gauss-Newton normal matrix J^T J (20, 20) of a block's whitened residuals.
 
-    The per-sample transposed Jacobians, side by side, form J^T (17 x 3n) directly; one dense
-    product then gives J^T J, half the work of summing per-sample 17 x 17 products."""
+    The per-sample transposed Jacobians, side by side, form J^T (20 x 3n) directly; one dense
+    product then gives J^T J, half the work of summing per-sample 20 x 20 products."""
     cp, cpr, at, dm, b = block.data()
     jt = _mapped(block.obs.coil, 1, block.n_pad)(
-        z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
+        z, cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
     )
     return ca.mtimes(jt, jt.T)
 
@@ -194,7 +208,7 @@ def block_normal(block, z, w):
 def navigation_jacobian(block, z):
     """d(model)/d(navigation pose) at z, numpy (n, 3, 6)."""
     cp, cpr, at, dm, _ = block.data()
-    j = _mapped(block.obs.coil, 2, block.n_pad)(z[:N_SENSOR], z[N_SENSOR:], cp, cpr, at, dm)
+    j = _mapped(block.obs.coil, 2, block.n_pad)(z, cp, cpr, at, dm)
     return np.asarray(j).reshape(3, block.n_pad, 6).transpose(1, 0, 2)[: block.n]
 
 

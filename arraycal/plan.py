@@ -39,6 +39,7 @@ from .fisher import (
 )
 from .geometry import SurveyArea
 from .io.passdir import Layout
+from .nlp import N_BLOCK
 
 UNOBSERVABLE_DEFICIT = 20.0  # deficit of a sensor with no usable information
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
@@ -52,7 +53,6 @@ class PlanSettings:
     target_position_m: float = 0.05
     target_attitude_deg: float = 0.2
     turn_s: float = 60.0  # per line: turning and settling, with the coil-off background
-    background_s: float = 20.0  # coil-off record before and after each line
     transit_speed_mps: float | None = None  # None: the survey speed
     min_line_m: float = 20.0  # shorter pieces left by clipping are dropped
     offsets_depths: tuple = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0)  # 'stab' families
@@ -145,7 +145,7 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     poses = nominal_pose(layout.pose)
     depth = survey.coil_z_m - poses[:, 2]
     t0 = principal_heading_deg(poses[:, :2])
-    priors = [sensor_prior_information(survey.noise, s) for s in layout.sigma_hz_m]
+    priors = [sensor_prior_information(survey, s) for s in layout.sigma_hz_m]
     designs = [
         (fams, kind, f)
         for fams in ((t0,), (t0 + 90,), (t0, t0 + 90))
@@ -270,7 +270,7 @@ def _length(transits):
 
 
 def _sensor_information(info, priors):
-    """Per sensor: prior plus the information of every line (17, 17)."""
+    """Per sensor: prior plus the information of every line (20, 20)."""
     total = [p.copy() for p in priors]
     for line in info:
         for k, (_, normal) in line.items():
@@ -315,7 +315,7 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
             prior_info[k] = np.linalg.inv(cov)
             sigma_hz[k] = np.nan  # the solve already holds the layout's prior
     plan_layout = Layout(ids, poses, sigma_hz)
-    priors = [sensor_prior_information(survey.noise, s, p) for s, p in zip(sigma_hz, prior_info)]
+    priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
     before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
     status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
     depth = survey.coil_z_m - poses[:, 2]
@@ -342,7 +342,7 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
 
 
 def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, progress=None):
-    """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (17 x 17
+    """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (20 x 20
     each, not changed): candidates over them, taken by the fall of the summed target deficit per
     second, until none is left, no line helps, or the budget or line count runs out. A sensor in
     ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
@@ -356,7 +356,7 @@ def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, pr
     deficit[list(close)] = CLOSE_DEFICIT
     cost = np.array([c.length_m / survey.speed_mps + settings.turn_s for c in cands])
     keys = [np.array(list(i), int) for i in info]
-    normals = [np.array([n for _, n in i.values()]).reshape(-1, 17, 17) for i in info]
+    normals = [np.array([n for _, n in i.values()]).reshape(-1, N_BLOCK, N_BLOCK) for i in info]
     near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
     gain = np.full(len(cands), np.nan)  # NaN: to be (re)computed
 

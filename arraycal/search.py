@@ -69,7 +69,7 @@ def search_minima(
     cost, _ = _costs(cand, *data)
     seeds = []
     for j in np.argsort(cost):
-        if cost[j] > 3 * cost[np.argmin(cost)] + 1e-30:
+        if seeds and cost[j] > 3 * max(cost[seeds[0]], 0.0) + 1e-30:
             break  # coarse fits three times worse than the best are not worth refining
         if all(np.linalg.norm(cand[j] - cand[k]) > 3 * step_m for k in seeds):
             seeds.append(j)

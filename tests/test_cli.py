@@ -101,11 +101,12 @@ def test_unknown_config_is_bad_input(tmp_path):
     assert r.returncode == 3 and "no configuration 'X-Y(7)'" in r.stderr
 
 
-def test_demo_runs(tmp_path):
+def test_demo_runs_the_closed_loop(tmp_path):
     r = run("demo", "--out", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
-    assert "truth" in r.stdout and "error" in r.stdout
-    assert (tmp_path / "demo" / "solution" / "solution.json").is_file()
+    assert "follow-up" in r.stdout and "error against the truth" in r.stdout
+    for f in ("plan1/plan.csv", "solution1/solution.json", "solution2/solution.json", "loop.json"):
+        assert (tmp_path / "demo" / f).is_file(), f
 
 
 def test_reproduce_small(tmp_path):

@@ -102,13 +102,13 @@ def read_plan_config(path=None, grade=None, **overrides):
         num(survey_t, "speed_mps", 2.0, "survey"),
         num(survey_t, "sample_hz", 5.0, "survey"),
         float(coil_z),
+        num(survey_t, "background_s", 20.0, "survey"),
     )
     fu = data.get("followup", {})
     settings = PlanSettings(
         target_position_m=num(target, "position_m", 0.05, "target"),
         target_attitude_deg=num(target, "attitude_deg", 0.2, "target"),
         turn_s=num(survey_t, "turn_s", 60.0, "survey"),
-        background_s=num(survey_t, "background_s", 20.0, "survey"),
         transit_speed_mps=num(survey_t, "transit_speed_mps", None, "survey"),
         budget_s=num(survey_t, "budget_s", None, "survey"),
         max_followup_lines=int(num(fu, "max_lines", 60, "followup")),
@@ -148,7 +148,7 @@ def write_plan(plan, out, layout, config, inputs):
     out = Path(out)
     head = [
         f"{PLAN_FORMAT} {plan.kind} plan, arraycal {__version__}",
-        f"background_s = {plan.settings.background_s}",
+        f"background_s = {plan.survey.background_s}",
         f"turn_s = {plan.settings.turn_s}",
     ]
     lines = plan.lines

@@ -1,0 +1,125 @@
+"""Fisher information of planned lines: the estimator's own model and covariance, checked
+against the solver on the same lines and against the Monte Carlo spread of simulate + solve."""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import arraycal.fisher as fisher
+from arraycal.api import solve_passes
+from arraycal.arrays import line_pass
+from arraycal.estimate import SolveSettings
+from arraycal.fisher import GRADES, Survey, line_information, predict, quick_cov
+from arraycal.io.passdir import Layout
+from arraycal.scenario import pass_plan
+from arraycal.simulate import simulate
+
+from .conftest import noise_free, noise_only, scenario
+
+pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+
+OFF_S = 20.0
+LINES = [((-100.0, -8.0), (100.0, 2.0)), ((4.0, 100.0), (-3.0, -100.0)), ((-80, -70), (70, 80))]
+
+
+def small_array():
+    pose = np.array(
+        [
+            [-5.0, -5.0, -30.0, 1.0, 0.1, 0.05],
+            [12.0, 3.0, -24.0, 4.0, -0.1, 0.0],
+            [-15.0, 14.0, -36.0, 2.5, 0.0, 0.12],
+            [6.0, -18.0, -28.0, 0.3, 0.05, -0.1],
+        ]
+    )
+    return Layout([f"S{k + 1}" for k in range(len(pose))], pose, np.tile([5.0, 3.0], (4, 1)))
+
+
+def test_coarse_sums_match_every_sample():
+    """The information sums on a coarser step (STEPS_PER_DEPTH) change no sigma by 1 %."""
+    lay, survey = small_array(), Survey(noise=GRADES["low"])
+    coarse = predict(line_information(LINES, lay.ids, lay.pose, survey), lay).sigma
+    old = fisher.STEPS_PER_DEPTH
+    try:
+        fisher.STEPS_PER_DEPTH = 10_000  # every sample
+        fine = predict(line_information(LINES, lay.ids, lay.pose, survey), lay).sigma
+    finally:
+        fisher.STEPS_PER_DEPTH = old
+    np.testing.assert_allclose(coarse, fine, rtol=0.01)
+
+
+def _straight_scenario(lay, modify):
+    """The paper's scenario with the small array and straight level lines (no disturbances)."""
+    sc = scenario(modify)
+    table = line_pass("p1", LINES, 2.0, OFF_S)
+    for leg in table["legs"]:
+        for key in ("offset_sines", "heading_sines", "pitch_sines", "roll_sines"):
+            leg.pop(key, None)
+        leg["speed_jitter_mps"] = 0.0
+    return dataclasses.replace(
+        sc,
+        sensor_ids=lay.ids,
+        sensor_pose=lay.pose.copy(),
+        passes=[pass_plan(table)],
+        layout={"error_h_m": 0.0, "sigma_h_m": 5.0, "sigma_z_m": 3.0},
+    )
+
+
+def test_prediction_is_the_solvers_covariance_on_the_same_lines():
+    """Noise-free data along the lines: the solver's reported covariance at the truth is the
+    Fisher prediction (one model, one weighting, one marginalisation)."""
+    lay = small_array()
+
+    sc = _straight_scenario(lay, noise_free)
+    passes, truth, layout = simulate(sc, "L-L(5)", seed=0)
+    noise = GRADES["low"]
+    passes = [dataclasses.replace(p, noise=noise, sensor_lag_s=0.0) for p in passes]
+    sol = solve_passes(passes, SolveSettings(start="layout"), layout)
+    survey = Survey(sc.coil, sc.current_A, noise, 2.0, 5.0)
+    pred = predict(line_information(LINES, lay.ids, lay.pose, survey, "p1"), layout)
+    for k, s in enumerate(sol.sensors):
+        np.testing.assert_allclose(s.sigma, pred.sigma[k], rtol=0.05)
+
+
+def test_quick_cov_is_a_little_larger_than_the_joint_bound():
+    lay, survey = small_array(), Survey(noise=GRADES["low"])
+    info = line_information(LINES, lay.ids, lay.pose, survey)
+    joint = predict(info, lay)
+    for k in range(len(lay.ids)):
+        m = fisher.sensor_prior_information(survey, lay.sigma_hz_m[k])
+        m = m + sum(line[k][1] for line in info if k in line)
+        q = np.sqrt(np.diag(quick_cov(m)))
+        assert np.all(q >= joint.sigma[k] * (1 - 1e-6))
+        assert np.all(q <= joint.sigma[k] * 1.5)
+
+
+def test_sensor_out_of_reach_has_no_prediction():
+    lay = small_array()
+    pose = np.vstack([lay.pose, [[500, 500, -30, 0, 0, 0]]])
+    far = Layout(lay.ids + ["FAR"], pose, np.tile([5.0, 3.0], (5, 1)))
+    pred = predict(line_information(LINES, far.ids, far.pose, Survey()), far)
+    assert np.all(np.isnan(pred.cov[-1])) and not pred.meets(0.05, 0.2)[-1]
+    assert np.all(np.isfinite(pred.cov[:-1]))
+
+
+def test_predicted_sigma_matches_monte_carlo_spread():
+    """Noise-dominated settings (noise only, no systematic error): simulate + solve spread
+    against the Fisher prediction, within 30 %, pooled over sensors and pose components."""
+    lay = small_array()
+    sc = _straight_scenario(lay, noise_only)
+    z, pred = [], None
+    for seed in range(12):
+        passes, truth, layout = simulate(sc, "L-L(5)", seed=seed)
+        if pred is None:  # the noise model the estimator is given (pass.toml's [noise])
+            survey = Survey(sc.coil, sc.current_A, passes[0].noise, 2.0, 5.0)
+            pred = predict(line_information(LINES, lay.ids, lay.pose, survey, "p1"), lay)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sol = solve_passes(passes, SolveSettings(start="layout"), layout)
+        for k, s in enumerate(sol.sensors):
+            e = s.pose - truth.pose[k]
+            e[3:] = (e[3:] + np.pi) % (2 * np.pi) - np.pi
+            z.append(e / pred.sigma[k])
+    ratio = np.sqrt(np.mean(np.square(z), axis=0))  # per component: spread / predicted sigma
+    assert np.all((ratio > 0.7) & (ratio < 1.3)), ratio

@@ -1,0 +1,213 @@
+"""The survey planners: geometry (area, keep-outs, transits), monotone information, follow-up
+lines close to the sensors they serve, determinism, exports, and the plan command."""
+
+import json
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from shapely import LineString, Point, Polygon
+
+from arraycal.fisher import line_information, predict
+from arraycal.geodesy import Site, geodetic2enu
+from arraycal.geometry import SurveyArea
+from arraycal.io.planfile import geojson, gpx, read_plan_config
+from arraycal.plan import followup_plan, initial_plan, lawnmower
+
+from .conftest import ROOT
+
+SITE = ROOT / "scenarios" / "array24-site.toml"
+
+
+@pytest.fixture(scope="module")
+def layout():
+    from arraycal.scenario import load_scenario
+    from arraycal.simulate import nominal_layout
+
+    return nominal_layout(load_scenario(ROOT / "scenarios" / "array24.toml"), None, 3)
+
+
+@pytest.fixture(scope="module")
+def config():
+    return read_plan_config(SITE)
+
+
+@pytest.fixture(scope="module")
+def first(layout, config):
+    return initial_plan(layout, config.survey, config.area, config.settings)
+
+
+def _legs(plan):
+    yield from (LineString([ln.start, ln.end]) for ln in plan.lines)
+    yield from (LineString(w) for w in plan.transits)
+
+
+def test_lines_and_transits_stay_in_the_area_and_out_of_keep_outs(first, config):
+    area = config.area
+    assert first.lines and len(first.transits) == len(first.lines) - 1
+    for leg in _legs(first):
+        assert area.boundary.buffer(1e-6).covers(leg)
+        assert not leg.crosses(area.blocked) and not leg.within(area.blocked)
+        assert leg.intersection(area.blocked).length < 1e-6
+
+
+def test_transit_is_routed_around_a_keep_out():
+    area = SurveyArea(
+        [[-100, -100], [100, -100], [100, 100], [-100, 100]],
+        [[[-10, -50], [10, -50], [10, 50], [-10, 50]]],
+    )
+    route = area.route((-50.0, 0.0), (50.0, 0.0))
+    path = LineString(route)
+    assert len(route) > 2 and path.intersection(area.blocked).length < 1e-6
+    assert path.length < 2 * np.hypot(50, 50) + 30  # round one end, not far away
+
+
+def test_clip_splits_a_line_at_a_keep_out():
+    area = SurveyArea(None, [[[-10, -10], [10, -10], [10, 10], [-10, 10]]])
+    pieces = area.clip(((-100.0, 0.0), (100.0, 0.0)))
+    assert len(pieces) == 2
+    assert pieces[0][0][0] < pieces[0][1][0] < pieces[1][0][0] < pieces[1][1][0]  # direction kept
+
+
+def test_initial_plan_meets_the_target_or_says_why(first, layout, config):
+    s = config.settings
+    meets = first.prediction.meets(s.target_position_m, s.target_attitude_deg)
+    assert set(first.missing) == {sid for sid, m in zip(layout.ids, meets) if not m}
+    assert set(first.notes) == set(first.missing)
+    assert first.sailing_time_s <= s.budget_s
+
+
+def test_planned_first_pass_beats_a_lawnmower_of_the_same_sailing_time(first, layout, config):
+    """Plain north-south lawnmowers over the array (spacing 10-60 m): none that sails no longer
+    than the plan (5 % allowed) leaves fewer sensors short of the target."""
+    mowers = [
+        lawnmower(layout, config.survey, config.area, spacing, 0.0, config.settings)
+        for spacing in np.arange(10.0, 60.0, 1.0)
+    ]
+    same = [m for m in mowers if m.sailing_time_s <= 1.05 * first.sailing_time_s]
+    assert same
+    assert len(first.missing) <= min(len(m.missing) for m in same)
+
+
+def test_sigma_never_rises_as_lines_are_added(first, layout, config):
+    info = line_information([ln.xy for ln in first.lines], layout.ids, layout.pose, config.survey)
+    previous = None
+    for n in range(1, len(info) + 1):
+        sig = predict(info[:n], layout).sigma_position_m
+        sig = np.where(np.isfinite(sig), sig, np.inf)
+        if previous is not None:
+            assert np.all(sig <= previous * (1 + 1e-9))
+        previous = sig
+    assert np.all(np.isfinite(previous))
+
+
+def test_planner_is_deterministic(first, layout, config):
+    again = initial_plan(layout, config.survey, config.area, config.settings)
+    assert [ln.xy for ln in again.lines] == [ln.xy for ln in first.lines]
+    np.testing.assert_array_equal(again.prediction.cov, first.prediction.cov)
+
+
+def _solved_from(plan, layout, shift_weak=()):
+    """A solution dictionary as read from solution.json: the plan's predicted covariance, the
+    layout's poses; sensors in ``shift_weak`` marked weak."""
+    out = {}
+    for k, sid in enumerate(layout.ids):
+        status = "weak" if sid in shift_weak else "ok"
+        out[sid] = (np.nan_to_num(layout.pose[k]), plan.prediction.cov[k], status)
+    return out
+
+
+def test_followup_lines_pass_close_over_the_sensors_they_serve(first, layout, config):
+    budget_cut = dict(_solved_from(first, layout, shift_weak=("A001", "A012")))
+    # a poor first pass: inflate two sensors' covariance well above the target
+    for sid in ("A001", "A012"):
+        pose, cov, _ = budget_cut[sid]
+        budget_cut[sid] = (pose, cov * 25.0, "weak")
+    plan = followup_plan(layout, budget_cut, config.survey, config.area, config.settings)
+    assert plan.lines
+    served = set()
+    depth = -layout.pose[:, 2]
+    for ln in plan.lines:
+        ids = ln.purpose.split()
+        assert ids, "every follow-up line names the sensors it is for"
+        for sid in ids:
+            k = layout.ids.index(sid)
+            d = LineString([ln.start, ln.end]).distance(Point(layout.pose[k, :2]))
+            assert d <= config.settings.followup_reach_depths * depth[k] + 1e-6
+            served.add(sid)
+    assert {"A001", "A012"} <= served
+    assert not plan.missing
+    for leg in _legs(plan):
+        assert leg.intersection(config.area.blocked).length < 1e-6
+    before = plan.before.sigma_position_m
+    after = plan.prediction.sigma_position_m
+    assert np.all(after <= before * 1.001 + 1e-12)
+
+
+def test_sensor_under_a_keep_out_is_reported(layout, config):
+    k = layout.ids.index("A016")
+    x, y = layout.pose[k, :2]
+    blocked = SurveyArea(
+        config.area.boundary.exterior.coords[:-1],
+        [Polygon([(x - 60, y - 60), (x + 60, y - 60), (x + 60, y + 60), (x - 60, y + 60)])],
+        ["shallows"],
+    )
+    plan = initial_plan(layout, config.survey, blocked, config.settings)
+    assert "A016" in plan.missing
+    assert "shallows" in plan.notes["A016"]
+    solved = _solved_from(plan, layout)
+    fu = followup_plan(layout, solved, config.survey, blocked, config.settings)
+    assert "A016" in fu.missing and "keep-out" in fu.notes["A016"]
+
+
+def test_geojson_is_rfc7946_and_round_trips(first):
+    site = Site(54.33, 10.17)
+    doc = json.loads(json.dumps(geojson(first, site)))
+    assert doc["type"] == "FeatureCollection" and "crs" not in doc
+    lines = [f for f in doc["features"] if f["properties"]["kind"] == "line"]
+    assert len(lines) == len(first.lines)
+    for f in doc["features"]:
+        assert f["type"] == "Feature" and f["geometry"]["type"] == "LineString"
+        coords = np.array(f["geometry"]["coordinates"], float)
+        assert coords.ndim == 2 and coords.shape[1] == 2 and len(coords) >= 2
+        lon, lat = coords[:, 0], coords[:, 1]  # RFC 7946: longitude first
+        assert np.all(np.abs(lat - 54.33) < 0.01) and np.all(np.abs(lon - 10.17) < 0.01)
+    for f, ln in zip(lines, first.lines):
+        (lon0, lat0), (lon1, lat1) = f["geometry"]["coordinates"]
+        e, n, _ = geodetic2enu(site, [lat0, lat1], [lon0, lon1], [0.0, 0.0])
+        np.testing.assert_allclose(np.c_[e, n], [ln.start, ln.end], atol=2e-3)
+
+
+def test_gpx_routes(first):
+    root = ET.fromstring(gpx(first, Site(54.33, 10.17)))
+    ns = {"g": "http://www.topografix.com/GPX/1/1"}
+    routes = root.findall("g:rte", ns)
+    assert root.get("version") == "1.1" and len(routes) == len(first.lines)
+    assert all(len(r.findall("g:rtept", ns)) >= 2 for r in routes)
+
+
+def run(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "arraycal", *map(str, args)], capture_output=True, text=True
+    )
+
+
+def test_plan_command_writes_its_files_and_refuses_bad_input(tmp_path, layout):
+    from arraycal.io.passdir import write_layout
+
+    lay = tmp_path / "layout.csv"
+    write_layout(layout, lay)
+    r = run("plan", "--array", lay, "--config", SITE, "--out", tmp_path / "p1")
+    assert r.returncode == 0, r.stderr
+    for f in ("plan.csv", "predicted.csv", "route.csv", "plan.json", "plan.geojson", "plan.gpx"):
+        assert (tmp_path / "p1" / f).is_file(), f
+    assert "worst sensor" in r.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text('format = "arraycal-plan/1"\n[area]\nboundary = [[0, 0], [1, 1]]\n')
+    r = run("plan", "--array", lay, "--config", bad, "--out", tmp_path / "p2")
+    assert r.returncode == 3 and "bad.toml" in r.stderr and "area.boundary" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "p2" / "plan.json").exists()
+    r = run("plan", "--array", tmp_path / "nope.csv", "--out", tmp_path / "p3")
+    assert r.returncode == 3 and "nope.csv" in r.stderr
