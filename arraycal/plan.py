@@ -505,6 +505,7 @@ def lawnmower(layout, survey, area, spacing_m, heading_deg=0.0, settings=None):
     """A plain lawnmower over the layout's extent (plus run-in): parallel lines ``spacing_m``
     apart at ``heading_deg``, alternating, clipped to the area. For comparison."""
     settings = settings or PlanSettings()
+    area = area or SurveyArea()
     poses = nominal_pose(layout.pose)
     depth = survey.coil_z_m - poses[:, 2]
     th = np.radians(heading_deg)
