@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from .arrays import line_pass
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
@@ -16,6 +17,7 @@ from .io.planfile import read_plan, read_plan_config, read_solution_poses, write
 from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan
 from .prepare import prepare
+from .report import write_report
 from .scenario import load_scenario, pass_plan
 from .simulate import simulate
 
@@ -41,15 +43,16 @@ def simulate_to_dir(
         scenario = dataclasses.replace(scenario, passes=[pass_plan(table, plan_path)])
     out = prepare_output_dir(out, inputs)
     passes, truth, layout = simulate(scenario, cfg, seed, noise_seed)
-    dirs = []
-    for p in passes:
-        write_pass(p, out / p.name)
-        dirs.append(out / p.name)
     note = [
         f"arraycal simulate {Path(scenario_path).name} --config {cfg.name} --seed {seed}"
         + (f" --noise-seed {noise_seed}" if noise_seed is not None else "")
         + (f" --plan {plan_path}" if plan_path else "")
+        + f" (arraycal {__version__})"
     ]
+    dirs = []
+    for p in passes:
+        write_pass(p, out / p.name, note)
+        dirs.append(out / p.name)
     write_layout(layout, out / "layout.csv", note + ["nominal layout: truth plus layout errors"])
     write_layout(
         Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan)),
@@ -78,11 +81,13 @@ def simulate_to_dir(
     return dirs
 
 
-def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
+def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
     """Read pass directories (and a layout), solve every sensor jointly, write the solution.
 
     With a layout the solver starts from it (unless ``settings.start`` says otherwise) and reports
-    layout sensors without data as unobservable. Returns the ``Solution``.
+    layout sensors without data as unobservable. With ``report``, also the fit of each sensor
+    (``fits/<id>.png``, the 30 worst fits for larger arrays) and ``report.html``. Returns the
+    ``Solution``.
     """
     settings = settings or SolveSettings()
     if not pass_dirs:
@@ -120,7 +125,20 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None):
 
     save_figure(survey_map(passes, solution, layout), out / "survey_map.png")
     write_solution(solution, out, inputs)
+    if report:
+        _write_fits(solution, out / "fits")
+        write_report(out)
     return solution
+
+
+def _write_fits(solution, directory, most=30):
+    from .plots import save_figure, sensor_fit_figure
+
+    directory.mkdir(exist_ok=True)
+    fitted = [s for s in solution.sensors if s.fits]
+    worst = sorted(fitted, key=lambda s: -np.nan_to_num(s.chi2_per_dof, nan=np.inf))[:most]
+    for s in sorted(worst, key=lambda s: s.sensor_id):
+        save_figure(sensor_fit_figure(s), directory / f"{s.sensor_id}.png", dpi=60)
 
 
 def solve_passes(passes, settings=None, layout=None, rounds=3):
@@ -168,14 +186,22 @@ def _with_dead_sensors(sol, passes):
 
 
 def plan_to_dir(
-    layout_path, out, config_path=None, solution_path=None, grade=None, progress=None, **overrides
+    layout_path,
+    out,
+    config_path=None,
+    solution_path=None,
+    grade=None,
+    progress=None,
+    report=False,
+    **overrides,
 ):
     """Plan a survey of the array in ``layout_path`` and write it into ``out``.
 
     Without ``solution_path`` the initial survey; with it (an earlier solution.json) the
     follow-up lines for the sensors it left short of the target. ``config_path`` is a plan.toml
     (area, keep-outs, equipment, target, overheads, site); ``grade`` and ``overrides`` (field
-    names of ``PlanSettings`` or ``fisher.Survey``) take precedence. Returns ``(plan, summary)``.
+    names of ``PlanSettings`` or ``fisher.Survey``) take precedence. With ``report``, also
+    ``report.html``. Returns ``(plan, summary)``.
     """
     inputs = [layout_path] + [p for p in (config_path, solution_path) if p]
     config = read_plan_config(config_path, grade, **overrides)
@@ -196,4 +222,6 @@ def plan_to_dir(
         config,
         {str(p): file_digest(p) for p in inputs},
     )
+    if report:
+        write_report(out)
     return plan, summary

@@ -88,6 +88,18 @@ class SolveSettings:
 
 
 @dataclass
+class Fit:
+    """The samples a sensor was fitted to in one pass: ``time_s`` (n,), the measured reading
+    less its background and the model's, ``measured_nT`` and ``modelled_nT`` (n, 3), sensor
+    axes."""
+
+    pass_name: str
+    time_s: np.ndarray
+    measured_nT: np.ndarray
+    modelled_nT: np.ndarray
+
+
+@dataclass
 class SensorResult:
     """Estimate for one sensor: pose (6,) m/rad, covariance (6, 6) m/rad (NaN if unobservable),
     self-calibration (6,) = scale (3, relative) and non-orthogonality (3, rad) with its sigma."""
@@ -106,6 +118,7 @@ class SensorResult:
     downweighted: int = 0
     chi2_per_dof: float = np.nan
     alternatives: list = field(default_factory=list)  # [(pose (6,), delta chi-square)]
+    fits: list = field(default_factory=list)  # Fit per pass
 
     @property
     def sigma(self):
@@ -471,10 +484,9 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
     pose[3] = np.mod(pose[3], 2 * np.pi)
     pose[5] = np.mod(pose[5] + np.pi, 2 * np.pi) - np.pi
     # rms of the unweighted residuals in nT
-    sq, n = 0.0, 0
-    for b in blocks_k:
-        sq += float(np.sum(np.square(block_raw_residual(b, x[b.z_index]))))
-        n += 3 * len(b.obs)
+    raws = [block_raw_residual(b, x[b.z_index]) for b in blocks_k]
+    sq = float(sum(np.sum(np.square(r)) for r in raws))
+    n = 3 * sum(len(b.obs) for b in blocks_k)
     cov12 = post.sensor_cov[k]
     res = SensorResult(
         sid,
@@ -492,6 +504,10 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
         float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
     )
     res.alternatives = _distinct_minima([b.obs for b in blocks_k], pose, others, opt)
+    res.fits = [
+        Fit(b.obs.pass_name, b.obs.time_s, b.obs.b_nT, b.obs.b_nT + r)
+        for b, r in zip(blocks_k, raws)
+    ]
     nan6 = np.full((6, 6), np.nan)
     if not converged:
         return replace(res, cov=nan6, status="failed", note="the solver did not converge")

@@ -68,10 +68,10 @@ def monte_carlo_figure(results):
     return fig
 
 
-def save_figure(fig, path):
+def save_figure(fig, path, dpi=110):
     """Save a figure as PNG atomically and close it."""
     try:
-        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
     finally:
         plt.close(fig)
 
@@ -177,5 +177,44 @@ def plan_map(plan, layout, area=None):
     fig.suptitle(
         f"{plan.kind} plan: {len(plan.lines)} lines, {plan.coil_on_length_m:.0f} m coil-on, "
         f"{plan.sailing_time_s / 60:.0f} min sailing"
+    )
+    return fig
+
+
+def sensor_fit_figure(sensor):
+    """Measured against modelled field of one sensor (``SensorResult`` with its ``fits``), per
+    axis along time, and the residuals below; the coil-on windows (runs of fitted samples) are
+    shaded. One column per pass."""
+    fits = sensor.fits or []
+    n = max(len(fits), 1)
+    fig, axes = plt.subplots(
+        2, n, figsize=(7 * n, 5.5), layout="constrained", squeeze=False, sharex="col"
+    )
+    for j, fit in enumerate(fits):
+        top, bottom = axes[0, j], axes[1, j]
+        t = fit.time_s - fit.time_s[0]
+        dt = np.median(np.diff(t)) if t.size > 1 else 1.0
+        breaks = np.flatnonzero(np.diff(t) > 3 * dt)
+        starts, ends = np.r_[0, breaks + 1], np.r_[breaks, t.size - 1]
+        for a, b in zip(starts, ends):
+            for ax in (top, bottom):
+                ax.axvspan(t[a], t[b], color="C2", alpha=0.08, lw=0)
+        for i, axis in enumerate("xyz"):
+            m, p = fit.measured_nT[:, i], fit.modelled_nT[:, i]
+            gap = np.r_[np.diff(t) > 3 * dt, False]
+            line = np.where(gap, np.nan, p)  # no line across coil-off gaps
+            top.plot(t, m, ".", ms=1.5, color=f"C{i}", alpha=0.4, rasterized=True)
+            top.plot(t, line, "-", lw=1, color=f"C{i}", label=f"b{axis}")
+            bottom.plot(t, m - p, ".", ms=2, color=f"C{i}")
+        top.set_title(f"pass {fit.pass_name}")
+        top.set_ylabel("field (nT): dots measured, lines model")
+        bottom.set_ylabel("measured - model (nT)")
+        bottom.set_xlabel("time from the first fitted sample (s); shaded: coil-on windows")
+        top.legend(fontsize=8, loc="upper right")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"sensor {sensor.sensor_id}: {sensor.status}, residual rms {sensor.rms_nT:.3f} nT over "
+        f"{sensor.samples} samples"
     )
     return fig

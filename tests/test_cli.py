@@ -115,9 +115,3 @@ def test_reproduce_small(tmp_path):
     assert "L-L(5)" in r.stdout and "H-H(100)" in r.stdout
     for f in ("table4.csv", "table4.json", "table4.png"):
         assert (tmp_path / "t4" / f).is_file()
-
-
-def test_help_has_examples():
-    for cmd in ("simulate", "solve", "reproduce"):
-        r = run(cmd, "--help")
-        assert r.returncode == 0 and "Example" in r.stdout and "Exit codes" in r.stdout

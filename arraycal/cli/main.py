@@ -1,6 +1,7 @@
 """Command definitions. Each command parses, calls one library function and reports."""
 
 import functools
+import json
 import sys
 import warnings
 from pathlib import Path
@@ -50,6 +51,42 @@ def _guard(func):
     return wrapper
 
 
+def _output_options(func):
+    """--json (a machine-readable summary on stdout, nothing else there) and --quiet (no text,
+    no progress; errors still go to stderr) for a command."""
+
+    @functools.wraps(func)
+    def wrapper(*args, json_out=False, quiet=False, **kwargs):
+        meta = click.get_current_context().meta
+        meta["arraycal.json"], meta["arraycal.quiet"] = json_out, quiet or json_out
+        return func(*args, **kwargs)
+
+    wrapper = click.option(
+        "--json", "json_out", is_flag=True, help="Print a JSON summary on stdout instead of text."
+    )(wrapper)
+    return click.option("--quiet", is_flag=True, help="No text and no progress on success.")(
+        wrapper
+    )
+
+
+def _say(text):
+    if not click.get_current_context().meta.get("arraycal.quiet"):
+        click.echo(text)
+
+
+def _emit(doc):
+    if click.get_current_context().meta.get("arraycal.json"):
+        from ..io.solution import json_safe
+
+        click.echo(json.dumps(json_safe(doc), indent=1))
+
+
+def _progress(label):
+    return Progress(
+        label, False if click.get_current_context().meta.get("arraycal.quiet") else None
+    )
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_CODES)
 @click.version_option(__version__, prog_name="arraycal")
 def main():
@@ -57,7 +94,8 @@ def main():
 
     \b
     Quick start:
-      arraycal demo                 simulate the paper's scenario, solve it, show it beside truth
+      arraycal demo                 the closed loop on a 24-sensor array: plan, sail,
+                                    solve, follow-up, sail, solve; result beside the truth
     """
 
 
@@ -84,13 +122,15 @@ def main():
     default=None,
     help="Draw the pass noise from (seed, noise-seed): the same array surveyed again.",
 )
+@_output_options
 @_guard
 def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
     """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out."""
     from ..api import simulate_to_dir
 
     dirs = simulate_to_dir(scenario, out, config, seed, plan_path, pass_name, noise_seed)
-    click.echo(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
+    _say(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
+    _emit({"passes": [str(d) for d in dirs], "layout": str(Path(out) / "layout.csv"), "seed": seed})
 
 
 @main.command(
@@ -127,6 +167,8 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
     "layout, or the paper's fixed start (0, 0, -31 m, 0, 0, 0).",
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
+@click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
+@_output_options
 @_guard
 def solve(
     passes,
@@ -140,6 +182,7 @@ def solve(
     no_robust,
     start,
     verbose,
+    report,
 ):
     """Solve every sensor found in PASSES (one or more pass directories) in one NLP."""
     from ..api import solve_dirs
@@ -158,13 +201,39 @@ def solve(
             time_offset=not no_time_offset,
             robust=not no_robust,
         ),
+        report,
     )
-    click.echo(_solution_table(sol))
-    click.echo(
+    _say(_solution_table(sol))
+    _say(
         f"solver: {sol.return_status}, {sol.iterations} iterations; wrote "
-        f"{Path(out) / 'solution.csv'} and solution.json"
+        f"{Path(out) / 'solution.csv'} and solution.json" + (", report.html" if report else "")
     )
+    _emit(_solution_summary(sol, out))
     return _exit_code(sol)
+
+
+def _solution_summary(sol, out):
+    counts = {}
+    for s in sol.sensors:
+        counts[s.status] = counts.get(s.status, 0) + 1
+    return {
+        "out": str(out),
+        "return_status": sol.return_status,
+        "converged": sol.converged,
+        "iterations": sol.iterations,
+        "status": counts,
+        "sensors": [
+            {
+                "sensor_id": s.sensor_id,
+                "status": s.status,
+                "pose_m_deg": np.concatenate([s.pose[:3], np.degrees(s.pose[3:])]),
+                "sigma_m_deg": np.concatenate([s.sigma[:3], np.degrees(s.sigma[3:])]),
+                "rms_nT": s.rms_nT,
+                "note": s.note,
+            }
+            for s in sol.sensors
+        ],
+    }
 
 
 @main.command(
@@ -193,6 +262,8 @@ def solve(
 @click.option("--target-attitude-deg", type=float, default=None, help="1-sigma target (0.2).")
 @click.option("--speed-mps", type=float, default=None, help="Survey speed (2.0).")
 @click.option("--budget-s", type=float, default=None, help="Sailing time the plan may take (s).")
+@click.option("--report", is_flag=True, help="Also write report.html.")
+@_output_options
 @_guard
 def plan(
     layout,
@@ -204,6 +275,7 @@ def plan(
     target_attitude_deg,
     speed_mps,
     budget_s,
+    report,
 ):
     """Plan a survey of the array: the initial lines, or (with --solution) the follow-up.
 
@@ -212,7 +284,7 @@ def plan(
     plan.gpx."""
     from ..api import plan_to_dir
 
-    progress = Progress("planning")
+    progress = _progress("planning")
     result, summary = plan_to_dir(
         layout,
         out,
@@ -220,14 +292,16 @@ def plan(
         solution,
         grade,
         progress,
+        report,
         target_position_m=target_position_m,
         target_attitude_deg=target_attitude_deg,
         speed_mps=speed_mps,
         budget_s=budget_s,
     )
     progress.close()
-    click.echo(format_plan_summary(summary))
-    click.echo(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png, plan.json")
+    _say(format_plan_summary(summary))
+    _say(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png, plan.json")
+    _emit({"out": str(out), **summary})
     return EXIT_OK
 
 
@@ -248,6 +322,22 @@ def format_plan_summary(summary):
 
 
 @main.command(
+    epilog="Examples:\n\n  arraycal report sol1\n\n  arraycal report plan1\n\n" + EXIT_CODES
+)
+@click.argument("directory", type=click.Path(file_okay=False, exists=False))
+@_output_options
+@_guard
+def report(directory):
+    """Write DIRECTORY/report.html: one self-contained page (figures embedded) for a solve or a
+    plan output directory, readable offline."""
+    from ..report import write_report
+
+    path = write_report(directory)
+    _say(f"wrote {path}")
+    _emit({"report": str(path)})
+
+
+@main.command(
     epilog="Example:\n\n  arraycal reproduce scenarios/paper.toml --runs 50 --out table4"
     "\n\n" + EXIT_CODES
 )
@@ -263,16 +353,32 @@ def format_plan_summary(summary):
     default=None,
     help="Also write table4.csv, table4.json and table4.png here.",
 )
+@_output_options
 @_guard
 def reproduce(scenario, runs, seed, workers, out):
     """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs."""
     from ..reproduce import format_table, reproduce, write_table
 
-    results = reproduce(scenario, runs, seed, workers, progress=Progress("reproduce"))
-    click.echo(format_table(results))
+    results = reproduce(scenario, runs, seed, workers, progress=_progress("reproduce"))
+    _say(format_table(results))
     if out:
         write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
-        click.echo(f"wrote {Path(out) / 'table4.csv'}, table4.json and table4.png")
+        _say(f"wrote {Path(out) / 'table4.csv'}, table4.json and table4.png")
+    _emit(
+        {
+            "seed": seed,
+            "runs": runs,
+            "results": [
+                {
+                    "config": r.name,
+                    "method": r.method,
+                    "mean_e_s_m": float(np.mean(r.e_s)),
+                    "mean_e_o_deg": float(np.mean(r.e_o)),
+                }
+                for r in results
+            ],
+        }
+    )
 
 
 @main.command(
@@ -284,6 +390,7 @@ def reproduce(scenario, runs, seed, workers, out):
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
 @click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the array.")
+@_output_options
 @_guard
 def loop(scenario, plan_config, out, config, seed):
     """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
@@ -300,6 +407,7 @@ def loop(scenario, plan_config, out, config, seed):
     help="Where the plans, simulated passes and solutions go.",
 )
 @click.option("--seed", default=3, show_default=True, type=int)
+@_output_options
 @_guard
 def demo(out, seed):
     """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
@@ -313,10 +421,11 @@ def demo(out, seed):
 def _run_loop(scenario, plan_config, out, config, seed):
     from ..loop import closed_loop, format_loop
 
-    progress = Progress("closed loop")
+    progress = _progress("closed loop")
     result = closed_loop(scenario, plan_config, out, config, seed, progress)
-    click.echo(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
-    click.echo(format_loop(result))
+    _say(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
+    _say(format_loop(result))
+    _emit({"out": str(out), **result.summary, "sensors": result.table})
     final = result.summary["final"]
     if final["status"].get("failed"):
         return EXIT_NOT_CONVERGED

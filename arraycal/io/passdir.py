@@ -210,11 +210,12 @@ def read_monitor(path):
     return Series(time, b)
 
 
-def write_pass(p, directory):
-    """Write pass ``p`` as a contract directory (created; files written atomically)."""
+def write_pass(p, directory, comments=()):
+    """Write pass ``p`` as a contract directory (created; files written atomically);
+    ``comments`` head pass.toml and the CSV files (for example what simulated them)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    lines = [
+    lines = [f"# {c}" for c in comments] + [
         f'format = "{PASS_FORMAT}"',
         "",
         "[coil]",
@@ -234,7 +235,7 @@ def write_pass(p, directory):
     nav.update({c: p.nav.pose[:, i] for i, c in enumerate(POSE_COLUMNS[:3])})
     nav.update({c: deg[:, i] for i, c in enumerate(POSE_COLUMNS[3:])})
     nav["current_A"] = p.nav.current_A
-    write_csv(d / "nav.csv", nav)
+    write_csv(d / "nav.csv", nav, comments)
     ids = list(p.sensors)
     sid = np.concatenate([[s] * len(p.sensors[s].time_s) for s in ids])
     write_csv(
@@ -247,6 +248,7 @@ def write_pass(p, directory):
                 for i, c in enumerate(("bx_nT", "by_nT", "bz_nT"))
             },
         },
+        comments,
     )
     if p.monitor is not None:
         write_csv(
@@ -255,6 +257,7 @@ def write_pass(p, directory):
                 "time_s": p.monitor.time_s,
                 **{c: p.monitor.b_nT[:, i] for i, c in enumerate(MONITOR_COLUMNS[1:])},
             },
+            comments,
         )
 
 
