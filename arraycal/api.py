@@ -11,6 +11,7 @@ from . import __version__
 from .arrays import line_pass
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
+from .geodesy import Site
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
@@ -97,7 +98,8 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
     names = [p.name for p in passes]
     if len(set(names)) != len(names):
         passes = [dataclasses.replace(p, name=str(p.path)) for p in passes]
-    layout = read_layout(layout_path) if layout_path else None
+    site = next((Site.from_table(p.site, p.path) for p in passes if p.site), None)
+    layout = read_layout(layout_path, site) if layout_path else None
     if layout is not None:
         known = set(layout.ids)
         for p in passes:
@@ -124,7 +126,7 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
     from .plots import save_figure, survey_map
 
     save_figure(survey_map(passes, solution, layout), out / "survey_map.png")
-    write_solution(solution, out, inputs)
+    write_solution(solution, out, inputs, site)
     if report:
         _write_fits(solution, out / "fits")
         write_report(out)
@@ -205,7 +207,7 @@ def plan_to_dir(
     """
     inputs = [layout_path] + [p for p in (config_path, solution_path) if p]
     config = read_plan_config(config_path, grade, **overrides)
-    layout = read_layout(layout_path)
+    layout = read_layout(layout_path, config.site)
     out = prepare_output_dir(out, inputs)
     if solution_path is None:
         plan = initial_plan(layout, config.survey, config.area, config.settings, progress)

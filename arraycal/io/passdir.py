@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..geodesy import geodetic2enu
 from ..model import CoilGeometry
 from ..noise import NoiseSpec
+from . import sources
 from .atomic import write_text
 from .csvfile import read_table, write_csv
 
@@ -17,6 +19,8 @@ NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_
 SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
 MONITOR_COLUMNS = ("time_s", "be_nT", "bn_nT", "bu_nT")
 POSE_COLUMNS = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
+GEODETIC_NAV = ("lat_deg", "lon_deg", "height_m")
+GEODETIC_LAYOUT = ("lat_deg", "lon_deg", "depth_m")
 # a geomagnetic field reading lies well inside this band (nT); outside it a unit is wrong
 _PLAUSIBLE_FIELD_NT = (1_000.0, 200_000.0)
 
@@ -86,13 +90,18 @@ def read_pass(directory):
             f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}", d / "pass.toml"
         )
     dead = {}
+    toml = d / "pass.toml"
+    sensors = read_sensors(d / "sensors.csv", dead)
+    shift = sources.time_offsets(meta, toml)["sensors"]
+    if shift:
+        sensors = {k: Series(v.time_s + shift, v.b_nT) for k, v in sensors.items()}
     return Pass(
         name=d.name,
         coil=coil,
-        nav=read_nav(d / "nav.csv"),
-        sensors=read_sensors(d / "sensors.csv", dead),
+        nav=sources.navigation(d, meta, read_nav),
+        sensors=sensors,
         dead=dead,
-        monitor=read_monitor(d / "monitor.csv") if (d / "monitor.csv").exists() else None,
+        monitor=sources.monitor(d, meta, read_monitor),
         sensor_lag_s=float(lag),
         site=meta.get("site"),
         noise=NoiseSpec.from_table(meta.get("noise", {}), d / "pass.toml"),
@@ -146,11 +155,19 @@ def _plausible_field(b, table):
         )
 
 
-def read_nav(path):
-    t = read_table(path, NAV_COLUMNS)
+def read_nav(path, site=None):
+    """nav.csv: site ENU ``x_m, y_m, z_m``, or with a ``site`` (geodesy.Site) WGS84
+    ``lat_deg, lon_deg, height_m`` instead."""
+    geodetic = site is not None and _has_columns(path, GEODETIC_NAV)
+    t = read_table(path, (*NAV_COLUMNS[:1], *NAV_COLUMNS[4:]) if geodetic else NAV_COLUMNS)
     time = t.number("time_s")
     _increasing(time, t, "")
-    pose = t.numbers(POSE_COLUMNS)
+    if geodetic:
+        lat, lon, h = (t.number(c) for c in GEODETIC_NAV)
+        xyz = np.column_stack(geodetic2enu(site, lat, lon, h))
+        pose = np.column_stack([xyz, t.numbers(POSE_COLUMNS[3:])])
+    else:
+        pose = t.numbers(POSE_COLUMNS)
     # a boat at sea rolls and pitches by degrees: attitudes that never leave +-0.5 with headings
     # inside +-2 pi are radians written where degrees are due
     if (
@@ -172,6 +189,13 @@ def read_nav(path):
             "current_A is 0 throughout: the coil was never on", path, column="current_A"
         )
     return Nav(time, pose, current)
+
+
+def _has_columns(path, names):
+    try:
+        return all(read_table(path).has(n) for n in names)
+    except InputError:
+        return False
 
 
 def read_sensors(path, dead=None):
@@ -261,9 +285,18 @@ def write_pass(p, directory, comments=()):
         )
 
 
-def read_layout(path):
-    """Read layout.csv. Attitude columns are optional (NaN when absent), sigmas default to NaN."""
-    t = read_table(path, ("sensor_id", "x_m", "y_m", "z_m"))
+def read_layout(path, site=None):
+    """Read layout.csv. Attitude columns are optional (NaN when absent), sigmas default to NaN.
+    With a ``site``, positions may be WGS84 ``lat_deg, lon_deg, depth_m`` (depth below the sea
+    surface, the site's height) instead of ``x_m, y_m, z_m``."""
+    geodetic = _has_columns(path, GEODETIC_LAYOUT) and not _has_columns(path, POSE_COLUMNS[:3])
+    if geodetic and site is None:
+        raise InputError(
+            "positions are lat_deg/lon_deg/depth_m but no [site] origin is known (give it in "
+            "pass.toml or the plan file)",
+            path,
+        )
+    t = read_table(path, ("sensor_id", *(GEODETIC_LAYOUT if geodetic else POSE_COLUMNS[:3])))
     ids = [str(s) for s in t.text("sensor_id")]
     seen = {}
     for k, sid in enumerate(ids):
@@ -277,7 +310,11 @@ def read_layout(path):
         seen[sid] = int(t.lines[k])
     n = len(ids)
     pose = np.full((n, 6), np.nan)
-    pose[:, :3] = t.numbers(("x_m", "y_m", "z_m"))
+    if geodetic:
+        lat, lon, depth = (t.number(c) for c in GEODETIC_LAYOUT)
+        pose[:, :3] = np.column_stack(geodetic2enu(site, lat, lon, site.height_m - depth))
+    else:
+        pose[:, :3] = t.numbers(("x_m", "y_m", "z_m"))
     above = np.flatnonzero(pose[:, 2] >= 0)
     if above.size:
         k = above[0]

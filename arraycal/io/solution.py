@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..geodesy import enu2geodetic
 from .atomic import write_text
 from .csvfile import write_csv
 
@@ -28,8 +29,9 @@ def cov_to_file_units(cov):
     return cov * np.outer(d, d)
 
 
-def sensor_rows(solution):
-    """The solution.csv columns as an ordered dict of arrays."""
+def sensor_rows(solution, site=None):
+    """The solution.csv columns as an ordered dict of arrays; with a ``site`` (geodesy.Site)
+    also the WGS84 position (lat_deg, lon_deg, height_m: ellipsoidal) of each sensor."""
     sensors = solution.sensors
     pose = np.array([pose_to_file_units(s.pose) for s in sensors]).reshape(-1, 6)
     sig = np.array([np.sqrt(np.diag(cov_to_file_units(s.cov))) for s in sensors]).reshape(-1, 6)
@@ -39,6 +41,11 @@ def sensor_rows(solution):
     cols["rms_nT"] = np.array([s.rms_nT for s in sensors], float)
     cols["samples"] = np.array([s.samples for s in sensors], dtype=object)
     cols["status"] = np.array([s.status for s in sensors], dtype=object)
+    if site is not None:
+        lat, lon, h = enu2geodetic(site, pose[:, 0], pose[:, 1], pose[:, 2])
+        cols.update(
+            lat_deg=np.atleast_1d(lat), lon_deg=np.atleast_1d(lon), height_m=np.atleast_1d(h)
+        )
     return cols
 
 
@@ -46,13 +53,15 @@ def file_digest(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def write_solution(solution, out, inputs):
+def write_solution(solution, out, inputs, site=None):
     """Write solution.csv and then solution.json into directory ``out``.
 
-    ``inputs`` is a JSON-able description of what was read (paths and hashes).
+    ``inputs`` is a JSON-able description of what was read (paths and hashes); with a ``site``
+    both carry the sensors' WGS84 positions too.
     """
     out = Path(out)
-    write_csv(out / "solution.csv", sensor_rows(solution))
+    rows = sensor_rows(solution, site)
+    write_csv(out / "solution.csv", rows)
     doc = {
         "format": SOLUTION_FORMAT,
         "arraycal_version": __version__,
@@ -66,8 +75,14 @@ def write_solution(solution, out, inputs):
         "settings": dataclasses.asdict(solution.settings),
         "inputs": inputs,
         "shared": solution.shared,
+        "site": dataclasses.asdict(site) if site is not None else None,
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
+    if site is not None:
+        for doc_s, lat, lon, h in zip(
+            doc["sensors"], rows["lat_deg"], rows["lon_deg"], rows["height_m"]
+        ):
+            doc_s.update(lat_deg=lat, lon_deg=lon, height_m=h)
     write_text(out / "solution.json", json.dumps(json_safe(doc), indent=1) + "\n")
 
 
