@@ -6,13 +6,13 @@ and the passes as legs: coil-off periods and straight coil-on lines with their m
 disturbances. ``scenarios/paper.toml`` documents every key.
 """
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .io.tomlfile import read_toml
 from .model import CoilGeometry
 
 SCENARIO_FORMAT = "arraycal-scenario/1"
@@ -131,26 +131,16 @@ def load_scenario(path):
     are replaced whole).
     """
     path = Path(path)
-    text, data = _read_toml(path)
+    text, data = read_toml(path, "scenario file not found")
     seen = {path.resolve()}
     while "base" in data:
         base_path = path.parent / str(data.pop("base"))
         if base_path.resolve() in seen:
             raise InputError("'base' refers back to itself", path)
         seen.add(base_path.resolve())
-        _, base = _read_toml(base_path)
+        _, base = read_toml(base_path, "scenario file not found")
         data = _merge(base, data)
     return scenario_from_dict(data, path, text)
-
-
-def _read_toml(path):
-    try:
-        text = path.read_text(encoding="utf-8")
-        return text, tomllib.loads(text)
-    except FileNotFoundError:
-        raise InputError("scenario file not found", path) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise InputError(f"not valid TOML: {err}", path) from None
 
 
 def _merge(base, over):

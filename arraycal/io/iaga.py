@@ -51,7 +51,7 @@ def read_iaga2002(path, origin_utc):
         raise InputError(
             f"elements {elements!r}: arraycal reads XYZ or HDZ (with F or G)", path, head + 1
         )
-    times, values = [], []
+    times, values, where = [], [], []
     for k, ln in enumerate(lines[head + 1 :], start=head + 2):
         if not ln.strip():
             continue
@@ -65,12 +65,13 @@ def read_iaga2002(path, origin_utc):
             raise InputError(f"not a date, time and numbers: {ln.strip()!r}", path, k) from None
         times.append((t - origin_utc).total_seconds())
         values.append(v)
+        where.append(k)
     if not times:
         raise InputError("no data records after the column header", path)
     times, values = np.array(times), np.array(values)
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
-        raise InputError("times do not increase", path, head + 2 + int(bad[0]) + 1)
+        raise InputError("times do not increase", path, where[int(bad[0]) + 1])
     col = {e: values[:, i] for i, e in enumerate(elements)}
     keep = np.all([~np.isin(col[e], MISSING) for e in elements if e in "XYZHD"], axis=0)
     if not keep.any():

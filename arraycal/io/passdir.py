@@ -1,6 +1,5 @@
 """Pass directories and layout files of the file contract (``shared/spec/formats.md``, v1)."""
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from ..noise import NoiseSpec
 from . import sources
 from .atomic import write_text
 from .csvfile import read_table, write_csv
+from .tomlfile import read_toml
 
 PASS_FORMAT = "arraycal-pass/1"
 NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
@@ -111,12 +111,7 @@ def read_pass(directory):
 
 
 def _read_pass_toml(path):
-    try:
-        meta = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("file not found (every pass directory needs pass.toml)", path) from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise InputError(f"not valid TOML: {err}", path) from None
+    _, meta = read_toml(path, "file not found (every pass directory needs pass.toml)")
     fmt = meta.get("format")
     if fmt != PASS_FORMAT:
         raise InputError(f'format = {fmt!r}; this arraycal reads format = "{PASS_FORMAT}"', path)

@@ -17,7 +17,6 @@ plan.toml (every table and key optional)::
 
 import dataclasses
 import json
-import tomllib
 from pathlib import Path
 from xml.sax.saxutils import escape
 
@@ -34,6 +33,7 @@ from ..plan import PlanLine, PlanSettings
 from .atomic import write_text
 from .csvfile import read_table, write_csv
 from .solution import POSE, SIGMA, cov_to_file_units, json_safe
+from .tomlfile import read_toml
 
 PLAN_FORMAT = "arraycal-plan/1"
 PLAN_COLUMNS = ("track_id", "x0_m", "y0_m", "x1_m", "y1_m", "speed_mps")
@@ -53,12 +53,7 @@ def read_plan_config(path=None, grade=None, **overrides):
     data = {}
     if path is not None:
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError("plan file not found", path) from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise InputError(f"not valid TOML: {err}", path) from None
+        _, data = read_toml(path, "plan file not found")
         if data.get("format", PLAN_FORMAT) != PLAN_FORMAT:
             raise InputError(f"format = {data['format']!r}; expected {PLAN_FORMAT!r}", path)
     unknown = set(data) - {

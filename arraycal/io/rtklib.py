@@ -65,7 +65,7 @@ def read_pos(path, origin):
         raise InputError("no Q (solution quality) column", path, header[-1] + 1)
     # the time takes two fields (date and time, or week and tow); names has one for it
     idx = {n: names.index(n) + 1 for n in (*pos_cols, "Q")}
-    times, pos, quality = [], [], []
+    times, pos, quality, where = [], [], [], []
     for k, ln in enumerate(lines[header[-1] + 1 :], start=header[-1] + 2):
         if not ln.strip() or ln.startswith("%"):
             continue
@@ -84,12 +84,13 @@ def read_pos(path, origin):
         times.append((t - origin).total_seconds())
         pos.append(p)
         quality.append(q)
+        where.append(k)
     if not times:
         raise InputError("no solution records after the header", path)
     times, pos = np.array(times), np.array(pos)
     bad = np.flatnonzero(np.diff(times) <= 0)
     if bad.size:
-        raise InputError("times do not increase", path, header[-1] + 3 + int(bad[0]))
+        raise InputError("times do not increase", path, where[int(bad[0]) + 1])
     if ecef:
         lat, lon, h = pymap3d.ecef2geodetic(pos[:, 0], pos[:, 1], pos[:, 2])
         pos = np.column_stack([lat, lon, h])
