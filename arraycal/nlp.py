@@ -180,7 +180,7 @@ def _mapped(coil, kind, n):
     """A sample function mapped over n samples (cached: casadi's derivatives of a mapped
     Function are built once per Function, so blocks of one padded length share them)."""
     f = sample_functions(coil)[kind]
-    return f.map(n, "thread", THREADS) if kind < 2 else f.map(n, "serial")
+    return f.map(n, "thread", THREADS)
 
 
 def block_residual(block, z, w):
