@@ -174,15 +174,13 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
         state = _sensor_information(info, priors)
         need = list(np.flatnonzero(_deficit(quick_cov(np.array(state)), settings) > 0))
         left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
-        extra, extra_info = top_up(
-            need, set(), state, layout.ids, poses, survey, area, left, "initial"
-        )
-        if extra:
-            scored.append(
-                _score(
-                    lines, extra, layout, poses, priors, survey, area, settings, info, extra_info
-                )
-            )
+        extra, _ = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
+        # the greedy counts no transits: drop its last lines until the design fits the budget
+        for k in range(len(extra), max(len(extra) - 4, 0), -1):
+            d = _score(lines, extra[:k], layout, poses, priors, survey, area, settings)
+            if not d[0]:
+                scored.append(d)
+                break
         if progress:
             progress(len(designs) + j + 1, len(designs) + TOP_UPS)
     _, _, _, lines, transits, info = min(scored, key=lambda d: d[:3])
@@ -193,14 +191,15 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     return plan
 
 
-def _score(lines, extra, layout, poses, priors, survey, area, settings, info=None, extra_info=()):
-    """(over budget, sensors missing, sailing time, lines in order, transits, information)."""
-    if info is None:
-        info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, "initial")
-    every = lines + [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
-    infos = info + list(extra_info)
-    order = _sailing_order(every)
-    every, infos = [every[j] for j in order], [infos[j] for j in order]
+def _score(lines, extra, layout, poses, priors, survey, area, settings):
+    """(over budget, sensors missing, sailing time, lines in order, transits, information).
+
+    The information is that of the lines as sailed: the direction of each (set by the sailing
+    order) matters to the clock offset, which trades with the along-track position."""
+    every = [PlanLine("", ln.start, ln.end, ln.purpose) for ln in lines]
+    every += [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
+    every = [every[j] for j in _sailing_order(every)]
+    infos = line_information([ln.xy for ln in every], layout.ids, poses, survey, "initial")
     missing = int(np.sum(~_quick_meets(infos, priors, settings)))
     transits = _transits(every, area)
     t = sailing_time_s(every, _length(transits), survey, settings)
@@ -324,12 +323,11 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = _sensor_information([], priors)
-    chosen, infos = top_up(
+    chosen, _ = top_up(
         need, close, state, ids, poses, survey, area, settings, "follow-up", progress
     )
-    order = _sailing_order(chosen)
-    lines = [chosen[i] for i in order]
-    infos = [infos[i] for i in order]
+    lines = [chosen[i] for i in _sailing_order(chosen)]
+    infos = line_information([ln.xy for ln in lines], ids, poses, survey, "follow-up")
     for k, line in enumerate(lines):
         line.track_id = f"F{k + 1:02d}"
         line.purpose = " ".join(ids[s] for s in _served(line, need, poses, depth, settings))
