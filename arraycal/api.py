@@ -82,19 +82,31 @@ def simulate_to_dir(
     return dirs
 
 
-def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
+def solve_dirs(
+    pass_dirs,
+    out,
+    layout_path=None,
+    settings=None,
+    report=False,
+    monitor=None,
+    area=None,
+    progress=None,
+):
     """Read pass directories (and a layout), solve every sensor jointly, write the solution.
 
     With a layout the solver starts from it (unless ``settings.start`` says otherwise) and reports
     layout sensors without data as unobservable. With ``report``, also the fit of each sensor
-    (``fits/<id>.png``, the 30 worst fits for larger arrays) and ``report.html``. Returns the
+    (``fits/<id>.png``, the 30 worst fits for larger arrays) and ``report.html``. ``monitor``
+    (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
+    drawn on the survey map; ``progress(done, total)`` hears of each solver round. Returns the
     ``Solution``.
     """
     settings = settings or SolveSettings()
     if not pass_dirs:
         raise InputError("no pass directory given")
-    out = prepare_output_dir(out, list(pass_dirs) + ([layout_path] if layout_path else []))
-    passes = [read_pass(d) for d in pass_dirs]
+    inputs_ = list(pass_dirs) + [p for p in (layout_path, monitor) if p]
+    out = prepare_output_dir(out, inputs_)
+    passes = [read_pass(d, monitor) for d in pass_dirs]
     names = [p.name for p in passes]
     if len(set(names)) != len(names):
         passes = [dataclasses.replace(p, name=str(p.path)) for p in passes]
@@ -111,7 +123,7 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
                     )
         if settings.start == "search":
             settings = dataclasses.replace(settings, start="layout")
-    solution = solve_passes(passes, settings, layout)
+    solution = solve_passes(passes, settings, layout, progress=progress)
     inputs = {
         "passes": [
             {
@@ -123,9 +135,11 @@ def solve_dirs(pass_dirs, out, layout_path=None, settings=None, report=False):
     }
     if layout_path:
         inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
+    if monitor:
+        inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
     from .plots import save_figure, survey_map
 
-    save_figure(survey_map(passes, solution, layout), out / "survey_map.png")
+    save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
     write_solution(solution, out, inputs, site)
     if report:
         _write_fits(solution, out / "fits")
@@ -143,7 +157,7 @@ def _write_fits(solution, directory, most=30):
         save_figure(sensor_fit_figure(s), directory / f"{s.sensor_id}.png", dpi=60)
 
 
-def solve_passes(passes, settings=None, layout=None, rounds=3):
+def solve_passes(passes, settings=None, layout=None, rounds=3, progress=None):
     """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
 
     The NLP applies a pass's clock offset tau to first order (navigation rates times tau), which
@@ -153,7 +167,7 @@ def solve_passes(passes, settings=None, layout=None, rounds=3):
     """
     offsets = {p.name: 0.0 for p in passes}
     for _ in range(rounds):
-        sol = solve(prepare(passes, time_offsets=offsets), settings, layout)
+        sol = solve(prepare(passes, time_offsets=offsets), settings, layout, progress)
         taus = {n: sol.shared.get(f"pass {n}", {}).get("time_offset_s", {}) for n in offsets}
         if not sol.converged or all(
             not t.get("estimated") or abs(t["value"]) < 0.01 for t in taus.values()

@@ -148,13 +148,14 @@ class Solution:
         return self.return_status in _GOOD_STATUS
 
 
-def solve(observations, settings=None, layout=None):
+def solve(observations, settings=None, layout=None, progress=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
     ``settings.start == 'layout'``, a prior with its sigmas (method ``full``), and lists sensors
-    that have no data (reported unobservable). Returns a ``Solution``; check
-    ``Solution.converged`` and each sensor's ``status``.
+    that have no data (reported unobservable). ``progress(done, total)`` hears of each
+    iteratively reweighted round. Returns a ``Solution``; check ``Solution.converged`` and each
+    sensor's ``status``.
     """
     settings = settings or SolveSettings()
     if settings.method not in METHODS:
@@ -202,6 +203,8 @@ def solve(observations, settings=None, layout=None):
         status = stats.get("return_status", "unknown")
         iterations += int(stats.get("iter_count", 0))
         x = np.asarray(out["x"]).ravel() * unk.scale
+        if progress:
+            progress(irls, None)
         if opt.method == "paper" or status not in _GOOD_STATUS:
             break
         new, sensor_sigma, down = _reweight(blocks, x, sensor_sigma, opt, opt.robust)

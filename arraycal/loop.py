@@ -17,6 +17,7 @@ from .estimate import SolveSettings
 from .frames import angle_diff_deg
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import read_layout, write_layout
+from .io.planfile import read_plan_config
 from .io.solution import json_safe
 from .scenario import load_scenario
 from .simulate import nominal_layout
@@ -52,7 +53,8 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
     )
     tick()
     settings = SolveSettings()
-    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings)
+    area = read_plan_config(plan_config).area
+    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings, area=area)
     tick()
     plan2, sum2 = plan_to_dir(
         layout_path, out / "plan2", plan_config, out / "solution1" / "solution.json"
@@ -64,7 +66,7 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
             scenario_path, out / "day2", config, seed, out / "plan2" / "plan.csv", "pass2", 2
         )
     tick()
-    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings)
+    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, area=area)
     tick()
     truth = read_layout(out / "day1" / "truth.csv")
     rows1, rows2 = _compare(sol1, truth, settings), _compare(sol2, truth, settings)

@@ -79,10 +79,23 @@ def save_figure(fig, path, dpi=110):
 STATUS_COLOURS = {"ok": "C2", "weak": "C1", "unobservable": "C3", "failed": "k"}
 
 
-def survey_map(passes, solution, layout=None, ellipse_scale=None):
-    """Plan view: coil-on tracks, nominal and solved sensor positions, 2-sigma horizontal error
-    ellipses (magnified, the factor stated), coloured by status. Returns a Figure."""
+def _draw_area(ax, area):
+    """The survey area's boundary and its keep-out zones (a ``geometry.SurveyArea``)."""
+    if area is None:
+        return
+    if area.boundary is not None:
+        ax.plot(*area.boundary.exterior.xy, "-", color="k", lw=1, label="survey area")
+    for i, (k, name) in enumerate(zip(area.keep_outs, area.names)):
+        ax.fill(*k.exterior.xy, color="C3", alpha=0.25, label="keep-out" if i == 0 else None)
+        ax.annotate(name, (k.centroid.x, k.centroid.y), fontsize=7, ha="center", color="C3")
+
+
+def survey_map(passes, solution, layout=None, ellipse_scale=None, area=None):
+    """Plan view: survey area and keep-out zones (if given), coil-on tracks, nominal and solved
+    sensor positions, 2-sigma horizontal error ellipses (magnified, the factor stated), coloured
+    by status. Returns a Figure."""
     fig, ax = plt.subplots(figsize=(8, 7), layout="constrained")
+    _draw_area(ax, area)
     for p in passes:
         on = p.nav.current_A != 0
         xy = np.where(on[:, None], p.nav.pose[:, :2], np.nan)
@@ -139,10 +152,7 @@ def plan_map(plan, layout, area=None):
     vmax = max(float(finite.max()) if finite.size else target, 2 * target)
     norm = matplotlib.colors.LogNorm(vmin=min(target / 4, vmax / 10), vmax=vmax)
     for ax, (title, pred) in zip(axes[0], panels):
-        if area is not None and area.boundary is not None:
-            ax.plot(*area.boundary.exterior.xy, "-", color="k", lw=1, label="survey area")
-        for i, k in enumerate(area.keep_outs if area is not None else []):
-            ax.fill(*k.exterior.xy, color="C3", alpha=0.25, label="keep-out" if i == 0 else None)
+        _draw_area(ax, area)
         for i, w in enumerate(plan.transits):
             ax.plot(w[:, 0], w[:, 1], ":", color="0.5", lw=0.8, label="transit" if i == 0 else None)
         for ln in plan.lines:

@@ -279,3 +279,45 @@ def test_clear_errors_for_field_inputs(tmp_path):
         (d / "pass.toml").write_text(text)
         with pytest.raises(InputError, match=expect):
             read_pass(d)
+
+
+def test_monitor_named_on_the_command_line(tmp_path):
+    """`solve --monitor FILE`: one IAGA-2002 file for the passes, instead of pass.toml's."""
+    import subprocess
+    import sys
+
+    sc = scenario()
+    passes, _, _ = simulate(sc, "H-H(5)", seed=7)
+    write_pass(passes[0], tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "f", (0.0, 0.0, 0.0))
+    shutil.move(tmp_path / "f" / "mon.iaga", tmp_path / "observatory.sec")
+    toml = (tmp_path / "f" / "pass.toml").read_text()
+    (tmp_path / "f" / "pass.toml").write_text(
+        toml.replace('[monitor]\nfile = "mon.iaga"\nformat = "iaga2002"\n', "")
+    )
+    assert read_pass(tmp_path / "f").monitor is None
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "arraycal",
+            "solve",
+            tmp_path / "f",
+            "--out",
+            tmp_path / "s",
+            "--monitor",
+            tmp_path / "observatory.sec",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "observatory.sec" in (tmp_path / "s" / "solution.json").read_text()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = solve_dirs([tmp_path / "enu"], tmp_path / "ref").sensors[0]
+    import json
+
+    got = json.loads(r.stdout)["sensors"][0]["pose_m_deg"]
+    np.testing.assert_allclose(got[:3], ref.pose[:3], atol=2e-3)

@@ -168,6 +168,19 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
+@click.option(
+    "--monitor",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Monitor file for every pass (IAGA-2002 or CSV), instead of pass.toml's.",
+)
+@click.option(
+    "--config",
+    "plan_config",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="A plan file: its survey area and keep-out zones are drawn on the survey map.",
+)
 @_output_options
 @_guard
 def solve(
@@ -183,10 +196,15 @@ def solve(
     start,
     verbose,
     report,
+    monitor,
+    plan_config,
 ):
     """Solve every sensor found in PASSES (one or more pass directories) in one NLP."""
     from ..api import solve_dirs
+    from ..io.planfile import read_plan_config
 
+    progress = _progress("solving, round")
+    area = read_plan_config(plan_config).area if plan_config else None
     sol = solve_dirs(
         [Path(p) for p in passes],
         out,
@@ -202,7 +220,11 @@ def solve(
             robust=not no_robust,
         ),
         report,
+        monitor,
+        area,
+        progress,
     )
+    progress.close()
     _say(_solution_table(sol))
     _say(
         f"solver: {sol.return_status}, {sol.iterations} iterations; wrote "

@@ -72,8 +72,9 @@ class Layout:
         return {sid: k for k, sid in enumerate(self.ids)}
 
 
-def read_pass(directory):
-    """Read and check a pass directory. Raises InputError naming the file and line on bad input."""
+def read_pass(directory, monitor=None):
+    """Read and check a pass directory. Raises InputError naming the file and line on bad input.
+    ``monitor`` (a path) replaces the monitor that pass.toml names (IAGA-2002 or CSV)."""
     d = Path(directory)
     if not d.is_dir():
         raise InputError("pass directory not found", d)
@@ -101,7 +102,7 @@ def read_pass(directory):
         nav=sources.navigation(d, meta, read_nav),
         sensors=sensors,
         dead=dead,
-        monitor=sources.monitor(d, meta, read_monitor),
+        monitor=sources.monitor(d, meta, read_monitor, monitor),
         sensor_lag_s=float(lag),
         site=meta.get("site"),
         noise=NoiseSpec.from_table(meta.get("noise", {}), d / "pass.toml"),

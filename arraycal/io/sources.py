@@ -24,6 +24,7 @@ headings (no projected grid is used, so there is no meridian convergence to appl
 """
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -159,15 +160,20 @@ def _vector(table, key, toml):
     return arr
 
 
-def monitor(d, meta, read_monitor_csv):
-    """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None."""
+def monitor(d, meta, read_monitor_csv, override=None):
+    """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None. A file given
+    on the command line (``override``) replaces it; its format is IAGA-2002 if its first line
+    says so, else the contract's CSV."""
     from .passdir import Series
 
     toml = d / "pass.toml"
     table = meta.get("monitor", {})
     fmt = table.get("format", "csv")
     path = _file(d, table, "monitor.csv")
-    if "file" not in table and not path.exists():
+    if override is not None:
+        path = Path(override)
+        fmt = "iaga2002" if _looks_iaga(path) else "csv"
+    elif "file" not in table and not path.exists():
         return None
     if fmt == "csv":
         series = read_monitor_csv(path)
@@ -176,3 +182,11 @@ def monitor(d, meta, read_monitor_csv):
     else:
         raise InputError(f"[monitor] format = {fmt!r}: arraycal reads 'csv' or 'iaga2002'", toml)
     return Series(series.time_s + time_offsets(meta, toml)["monitor"], series.b_nT)
+
+
+def _looks_iaga(path):
+    try:
+        with open(path, encoding="ascii", errors="replace") as f:
+            return "IAGA-2002" in f.readline()
+    except OSError:
+        return False
