@@ -29,9 +29,10 @@ class LoopResult:
     table: list  # per sensor rows (dicts)
 
 
-def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=None):
+def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=None, report=False):
     """Run the loop into ``out`` (see the module docstring); returns a ``LoopResult`` and writes
-    ``out/loop.json``. ``progress(step, total)`` is told as each of the seven steps ends."""
+    ``out/loop.json``. ``progress(step, total)`` is told as each of the seven steps ends. With
+    ``report``, the two plans and the final solution get their report.html."""
     scenario = load_scenario(scenario_path)
     out = prepare_output_dir(out, [scenario_path, plan_config])
     steps = iter(range(1, 8))
@@ -46,7 +47,7 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
         layout_path,
         [f"nominal layout of {Path(scenario_path).name}, seed {seed}: what the crew believes"],
     )
-    plan1, sum1 = plan_to_dir(layout_path, out / "plan1", plan_config)
+    plan1, sum1 = plan_to_dir(layout_path, out / "plan1", plan_config, report=report)
     tick()
     day1 = simulate_to_dir(
         scenario_path, out / "day1", config, seed, out / "plan1" / "plan.csv", "pass1", 1
@@ -57,7 +58,7 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
     sol1 = solve_dirs(day1, out / "solution1", layout_path, settings, area=area)
     tick()
     plan2, sum2 = plan_to_dir(
-        layout_path, out / "plan2", plan_config, out / "solution1" / "solution.json"
+        layout_path, out / "plan2", plan_config, out / "solution1" / "solution.json", report=report
     )
     tick()
     passes = list(day1)
@@ -66,7 +67,7 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
             scenario_path, out / "day2", config, seed, out / "plan2" / "plan.csv", "pass2", 2
         )
     tick()
-    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, area=area)
+    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, report, area=area)
     tick()
     truth = read_layout(out / "day1" / "truth.csv")
     rows1, rows2 = _compare(sol1, truth, settings), _compare(sol2, truth, settings)

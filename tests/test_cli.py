@@ -105,7 +105,14 @@ def test_demo_runs_the_closed_loop(tmp_path):
     r = run("demo", "--out", tmp_path / "demo")
     assert r.returncode == 0, r.stderr
     assert "follow-up" in r.stdout and "error against the truth" in r.stdout
-    for f in ("plan1/plan.csv", "solution1/solution.json", "solution2/solution.json", "loop.json"):
+    for f in (
+        "plan1/plan.csv",
+        "solution1/solution.json",
+        "solution2/solution.json",
+        "loop.json",
+        "solution2/report.html",
+        "plan2/report.html",
+    ):
         assert (tmp_path / "demo" / f).is_file(), f
 
 

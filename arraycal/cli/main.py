@@ -412,12 +412,13 @@ def reproduce(scenario, runs, seed, workers, out):
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
 @click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the array.")
+@click.option("--report", is_flag=True, help="report.html for both plans and the solution.")
 @_output_options
 @_guard
-def loop(scenario, plan_config, out, config, seed):
+def loop(scenario, plan_config, out, config, seed, report):
     """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
     both; then the result against the truth."""
-    return _run_loop(scenario, plan_config, out, config, seed)
+    return _run_loop(scenario, plan_config, out, config, seed, report)
 
 
 @main.command(epilog=EXIT_CODES)
@@ -434,19 +435,25 @@ def loop(scenario, plan_config, out, config, seed):
 def demo(out, seed):
     """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
     of scenarios/array24-site.toml): plan the first pass, sail it, solve, plan the follow-up
-    over the sensors it left short, sail that, solve both; print the result beside the truth."""
+    over the sensors it left short, sail that, solve both; print the result beside the truth
+    and write the reports (plans and final solution)."""
     return _run_loop(
-        REPO_SCENARIOS / "array24.toml", REPO_SCENARIOS / "array24-site.toml", out, None, seed
+        REPO_SCENARIOS / "array24.toml", REPO_SCENARIOS / "array24-site.toml", out, None, seed, True
     )
 
 
-def _run_loop(scenario, plan_config, out, config, seed):
+def _run_loop(scenario, plan_config, out, config, seed, report):
     from ..loop import closed_loop, format_loop
 
     progress = _progress("closed loop")
-    result = closed_loop(scenario, plan_config, out, config, seed, progress)
+    result = closed_loop(scenario, plan_config, out, config, seed, progress, report)
     _say(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
     _say(format_loop(result))
+    if report:
+        _say(
+            f"\nreports: {Path(out) / 'solution2' / 'report.html'} (the result), "
+            f"{Path(out) / 'plan1' / 'report.html'} and {Path(out) / 'plan2' / 'report.html'}"
+        )
     _emit({"out": str(out), **result.summary, "sensors": result.table})
     final = result.summary["final"]
     if final["status"].get("failed"):
