@@ -22,6 +22,7 @@ target counts nothing more. Lines stop when every sensor meets the target, no li
 budget runs out; then they are ordered for short transits.
 """
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -183,7 +184,15 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
                 break
         if progress:
             progress(len(designs) + j + 1, len(designs) + TOP_UPS)
-    _, _, _, lines, transits, info = min(scored, key=lambda d: d[:3])
+    # within the budget: fewest sensors short, then shortest; over it: the shortest
+    over, _, t, lines, transits, info = min(
+        scored, key=lambda d: (d[0], d[2] if d[0] else 0.0, d[1], d[2])
+    )
+    if over:
+        warnings.warn(
+            f"no design fits the budget of {settings.budget_s:.0f} s; the plan takes {t:.0f} s",
+            stacklevel=2,
+        )
     for k, line in enumerate(lines):
         line.track_id = f"L{k + 1:02d}"
     plan = Plan("initial", lines, transits, predict(info, layout), survey, settings, poses)
