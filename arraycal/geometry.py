@@ -2,6 +2,7 @@
 transits routed around them (shapely). Coordinates are site ENU metres (x east, y north)."""
 
 import heapq
+from dataclasses import dataclass
 
 import numpy as np
 from shapely import LineString, Point, Polygon, unary_union
@@ -128,3 +129,21 @@ class SurveyArea:
             ]
             self._nodes = (nodes, edges)
         return self._nodes
+
+
+@dataclass
+class PlanLine:
+    """One straight coil-on line, start to end (x, y) m, and what it is for."""
+
+    track_id: str
+    start: tuple
+    end: tuple
+    purpose: str = "initial"
+
+    @property
+    def length_m(self):
+        return float(np.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]))
+
+    @property
+    def xy(self):
+        return (tuple(self.start), tuple(self.end))

@@ -35,16 +35,13 @@ from .fisher import (
     nominal_pose,
     predict,
     quick_cov,
-    segment_distance,
     sensor_prior_information,
 )
-from .geometry import SurveyArea
+from .geometry import PlanLine, SurveyArea
+from .greedy import sensor_information, sensors_served, target_deficit, top_up
 from .io.passdir import Layout
-from .nlp import N_BLOCK
 
-UNOBSERVABLE_DEFICIT = 20.0  # deficit of a sensor with no usable information
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
-CLOSE_DEFICIT = 0.1  # deficit of a sensor that meets the target but was ambiguous or failed
 
 
 @dataclass(frozen=True)
@@ -65,24 +62,6 @@ class PlanSettings:
     )
     budget_s: float | None = None  # sailing time (s) a plan may take (a weather window)
     max_followup_lines: int = 60
-
-
-@dataclass
-class PlanLine:
-    """One straight coil-on line, start to end (x, y) m, and what it is for."""
-
-    track_id: str
-    start: tuple
-    end: tuple
-    purpose: str = "initial"
-
-    @property
-    def length_m(self):
-        return float(np.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1]))
-
-    @property
-    def xy(self):
-        return (tuple(self.start), tuple(self.end))
 
 
 @dataclass
@@ -172,8 +151,8 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     short = short[:TOP_UPS]
     for j, d in enumerate(short):
         lines, info = d[3], d[5]
-        state = _sensor_information(info, priors)
-        need = list(np.flatnonzero(_deficit(quick_cov(np.array(state)), settings) > 0))
+        state = sensor_information(info, priors)
+        need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
         left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
         extra, _ = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
         # the greedy counts no transits: drop its last lines until the design fits the budget
@@ -277,29 +256,10 @@ def _length(transits):
     return float(sum(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in transits))
 
 
-def _sensor_information(info, priors):
-    """Per sensor: prior plus the information of every line (20, 20)."""
-    total = [p.copy() for p in priors]
-    for line in info:
-        for k, (_, normal) in line.items():
-            total[k] += normal
-    return total
-
-
 def _quick_meets(info, priors, settings):
-    return np.array(_deficit(quick_cov(np.array(_sensor_information(info, priors))), settings) == 0)
-
-
-def _deficit(cov, settings):
-    """Target deficit of a pose covariance (6, 6), or of a stack (N, 6, 6) elementwise."""
-    cov = np.asarray(cov, float)
-    sp = np.sqrt(np.einsum("...ii->...", cov[..., :3, :3]))
-    sa = np.degrees(np.sqrt(np.einsum("...ii->...i", cov[..., 3:, 3:])).max(axis=-1))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d = np.maximum(0.0, np.log(sp / settings.target_position_m)) + np.maximum(
-            0.0, np.log(sa / settings.target_attitude_deg)
-        )
-    return np.where(np.isfinite(d), d, UNOBSERVABLE_DEFICIT)
+    return np.array(
+        target_deficit(quick_cov(np.array(sensor_information(info, priors))), settings) == 0
+    )
 
 
 def followup_plan(layout, solved, survey, area=None, settings=None, progress=None):
@@ -331,7 +291,7 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     need = [k for k, sid in enumerate(ids) if not meets[k] or status[sid] != "ok"]
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
-    state = _sensor_information([], priors)
+    state = sensor_information([], priors)
     chosen, _ = top_up(
         need, close, state, ids, poses, survey, area, settings, "follow-up", progress
     )
@@ -339,7 +299,7 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     infos = line_information([ln.xy for ln in lines], ids, poses, survey, "follow-up")
     for k, line in enumerate(lines):
         line.track_id = f"F{k + 1:02d}"
-        line.purpose = " ".join(ids[s] for s in _served(line, need, poses, depth, settings))
+        line.purpose = " ".join(ids[s] for s in sensors_served(line, need, poses, depth, settings))
     prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
     plan = Plan(
         "follow-up", lines, _transits(lines, area), prediction, survey, settings, poses, before
@@ -348,116 +308,10 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     return plan
 
 
-def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, progress=None):
-    """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (20 x 20
-    each, not changed): candidates over them, taken by the fall of the summed target deficit per
-    second, until none is left, no line helps, or the budget or line count runs out. A sensor in
-    ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
-    Returns the lines taken and their ``line_information``."""
-    depth = survey.coil_z_m - poses[:, 2]
-    cands = _candidates(need, poses, depth, area, settings)
-    info = line_information([c.xy for c in cands], ids, poses, survey, pass_name)
-    served = [set(_served(c, need, poses, depth, settings)) for c in cands]
-    state = np.array(state, float)
-    deficit = _deficit(quick_cov(state), settings)
-    deficit[list(close)] = CLOSE_DEFICIT
-    cost = np.array([c.length_m / survey.speed_mps + settings.turn_s for c in cands])
-    keys = [np.array(list(i), int) for i in info]
-    normals = [np.array([n for _, n in i.values()]).reshape(-1, N_BLOCK, N_BLOCK) for i in info]
-    near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
-    gain = np.full(len(cands), np.nan)  # NaN: to be (re)computed
-
-    def after(idx):
-        """Per candidate in ``idx``: the deficits of its sensors if it were sailed (one batch)."""
-        ks = [keys[i] for i in idx]
-        if not idx or not sum(k.size for k in ks):
-            return [np.zeros(0) for _ in idx]
-        flat = np.concatenate(ks)
-        d = _deficit(quick_cov(state[flat] + np.concatenate([normals[i] for i in idx])), settings)
-        pending = np.array([kk in close for kk in flat], bool)
-        d = np.where(
-            pending, np.where(np.concatenate([near[i] for i in idx]), 0.0, deficit[flat]), d
-        )
-        return np.split(d, np.cumsum([k.size for k in ks])[:-1])
-
-    chosen, spent = [], 0.0
-    while deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
-        stale = list(np.flatnonzero(np.isnan(gain)))
-        for i, d in zip(stale, after(stale)):
-            gain[i] = (deficit[keys[i]] - d).sum() / cost[i]
-        rate = np.where((settings.budget_s or np.inf) >= spent + cost, gain, -np.inf)
-        rate[chosen] = -np.inf
-        best = int(np.argmax(rate))
-        if not rate[best] > 0:
-            break
-        chosen.append(best)
-        spent += cost[best]
-        k = keys[best]
-        deficit[k] = after([best])[0]
-        state[k] += normals[best]
-        close -= {int(kk) for kk in k if deficit[kk] == 0}
-        touched = np.zeros(len(state), bool)
-        touched[k] = True
-        gain[[i for i in range(len(cands)) if touched[keys[i]].any()]] = np.nan
-        if progress:
-            progress(len(chosen), None)
-    return [cands[i] for i in chosen], [info[i] for i in chosen]
-
-
 def _inv_or_nan(info):
     if np.any(np.diag(info) <= 0):
         return np.full((6, 6), np.nan)
     return np.linalg.inv(info)
-
-
-def _candidates(need, poses, depth, area, settings):
-    """Lines over each sensor in need at four headings, centred and offset to either side, and
-    through each close pair of them; clipped, and kept where they still pass close."""
-    raw = []
-    for k in need:
-        d = depth[k]
-        for th in np.radians([0.0, 45.0, 90.0, 135.0]):
-            u, v = np.array([np.sin(th), np.cos(th)]), np.array([np.cos(th), -np.sin(th)])
-            for off in (0.0, settings.followup_offset_depths, -settings.followup_offset_depths):
-                for run in (1.0, settings.run_in_depths):
-                    c, half = poses[k, :2] + off * d * v, max(run * d, settings.min_line_m)
-                    raw.append((k, (tuple(c - half * u), tuple(c + half * u))))
-    for a in need:  # through each sensor in need and its nearest two others
-        others = [b for b in need if b != a]
-        gaps = np.linalg.norm(poses[others, :2] - poses[a, :2], axis=1) if others else []
-        for j in np.argsort(gaps)[:2]:
-            b = others[j]
-            pa, pb = poses[a, :2], poses[b, :2]
-            if a < b and 1.0 < gaps[j] < 3.0 * max(depth[a], depth[b]):
-                u = (pb - pa) / gaps[j]
-                raw.append(
-                    (
-                        a,
-                        (
-                            tuple(pa - settings.run_in_depths * depth[a] * u),
-                            tuple(pb + settings.run_in_depths * depth[b] * u),
-                        ),
-                    )
-                )
-    out = []
-    for k, line in raw:
-        for a, b in area.clip(line, settings.min_line_m):
-            cand = PlanLine("", a, b, "follow-up")
-            if (
-                segment_distance(cand.xy, poses[k : k + 1, :2])[0]
-                <= settings.followup_reach_depths * depth[k]
-            ):
-                out.append(cand)
-    return out
-
-
-def _served(line, need, poses, depth, settings):
-    """Those of the sensors ``need`` that ``line`` passes within reach of."""
-    need = np.asarray(need, int)
-    if not need.size:
-        return []
-    dist = segment_distance(line.xy, poses[need, :2])
-    return [int(k) for k in need[dist <= settings.followup_reach_depths * depth[need]]]
 
 
 def _sailing_order(lines):
