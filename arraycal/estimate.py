@@ -32,11 +32,10 @@ from .nlp import (
     block_raw_residual,
     block_residual,
     make_blocks,
-    navigation_covariance,
     padded,
-    whitening,
 )
 from .search import search_minima
+from .weighting import identity, initial_noise, reweight
 
 _GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 METHODS = ("full", "paper")
@@ -185,10 +184,10 @@ def solve(observations, settings=None, layout=None, progress=None):
     x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
     nlp = _build_nlp(unk, blocks, mu, sig, free, opt)
 
-    sensor_sigma = [_initial_noise(bs, opt) for bs in by_sensor]
-    weights = [_identity(b, sensor_sigma[b.sensor]) for b in blocks]
+    sensor_sigma = [initial_noise(bs, opt) for bs in by_sensor]
+    weights = [identity(b, sensor_sigma[b.sensor]) for b in blocks]
     if opt.nav_weighting:
-        weights, _, _ = _reweight(blocks, x0, sensor_sigma, opt, robust=False)
+        weights, _, _ = reweight(blocks, x0, sensor_sigma, opt, robust=False)
     status, iterations, irls = "unknown", 0, 0
     x = x0
     down = np.zeros(len(ids), int)
@@ -207,7 +206,7 @@ def solve(observations, settings=None, layout=None, progress=None):
             progress(irls, None)
         if opt.method == "paper" or status not in _GOOD_STATUS:
             break
-        new, sensor_sigma, down = _reweight(blocks, x, sensor_sigma, opt, opt.robust)
+        new, sensor_sigma, down = reweight(blocks, x, sensor_sigma, opt, opt.robust)
         change = max(np.abs(a - b).max() / (np.abs(b).max() + 1e-30) for a, b in zip(new, weights))
         weights = new
         if change < 1e-2:
@@ -421,64 +420,6 @@ def _build_nlp(unk, blocks, mu, sig, free, opt):
         "hess_lag": hess,
     }
     return ca.nlpsol("arraycal", "ipopt", {"x": x, "p": p, "f": objective}, opts)
-
-
-def _identity(block, sigma):
-    return np.tile((np.eye(3) / sigma).ravel(), (len(block.obs), 1))
-
-
-def _initial_noise(blocks_of_sensor, opt):
-    if opt.method == "paper":
-        return 1.0  # the paper's unit weights: residuals in nT
-    given = blocks_of_sensor[0].obs.noise.sensor_nT
-    return max(given, 0.01) if given is not None else 0.5
-
-
-def _reweight(blocks, x, sensor_sigma, opt, robust):
-    """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
-
-    Returns the whitening matrices (n, 9) per block, the sensor noise per sensor (estimated
-    robustly where pass.toml does not give it) and the number of down-weighted samples per sensor.
-    """
-    k_n = len(sensor_sigma)
-    raw, nav_cov = [], []
-    for b in blocks:
-        z = x[b.z_index]
-        n = len(b.obs)
-        raw.append(block_raw_residual(b, z))
-        nav_cov.append(navigation_covariance(b, z) if opt.nav_weighting else np.zeros((n, 3, 3)))
-    sigma = list(sensor_sigma)
-    for k in range(k_n):
-        mine = [i for i, b in enumerate(blocks) if b.sensor == k]
-        if blocks[mine[0]].obs.noise.sensor_nT is None:
-            r2 = np.concatenate([(raw[i] ** 2).sum(axis=1) for i in mine])
-            v = np.concatenate([np.trace(nav_cov[i], axis1=1, axis2=2) / 3 for i in mine])
-            sigma[k] = _robust_noise(r2, v)
-    weights, down = [], np.zeros(k_n, int)
-    for i, b in enumerate(blocks):
-        w0 = whitening(nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)).reshape(-1, 3, 3)
-        e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw[i]), axis=1)
-        omega = (
-            np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300))
-            if robust
-            else np.ones_like(e)
-        )
-        down[b.sensor] += int((omega < 1).sum())
-        weights.append((np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9))
-    return weights, sigma, down
-
-
-def _robust_noise(r2, v, floor=0.01):
-    """Sensor noise s such that median(|r|^2 / (s^2 + v)) is the chi-square(3) median."""
-    target = 2.365974  # median of chi-square with 3 degrees of freedom
-    lo, hi = np.log(floor), np.log(max(np.sqrt(np.median(r2)), floor) * 10)
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if np.median(r2 / (np.exp(2 * mid) + v)) > target:
-            lo = mid
-        else:
-            hi = mid
-    return float(np.exp(hi))
 
 
 def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, others):
