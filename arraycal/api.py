@@ -104,8 +104,7 @@ def solve_dirs(
     settings = settings or SolveSettings()
     if not pass_dirs:
         raise InputError("no pass directory given")
-    inputs_ = list(pass_dirs) + [p for p in (layout_path, monitor) if p]
-    out = prepare_output_dir(out, inputs_)
+    out = prepare_output_dir(out, list(pass_dirs) + [p for p in (layout_path, monitor) if p])
     passes = [read_pass(d, monitor) for d in pass_dirs]
     names = [p.name for p in passes]
     if len(set(names)) != len(names):
