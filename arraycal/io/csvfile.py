@@ -60,6 +60,11 @@ class Table:
         """Several numeric columns stacked as an array of shape (N, len(names))."""
         return np.stack([self.number(n) for n in names], axis=-1)
 
+    def require(self, names):
+        """Raise InputError naming the first of ``names`` that is not a column."""
+        for name in names:
+            self._get(name)
+
     def _get(self, name):
         if name not in self.columns:
             raise InputError(
@@ -109,8 +114,7 @@ def read_table(path, required=()):
         raise InputError(f"no data rows after the header on line {header_line}", path)
     columns = {n: [r[i] for r in cells] for i, n in enumerate(names)}
     table = Table(path, columns, np.array(lines))
-    for name in required:
-        table._get(name)
+    table.require(required)
     return table
 
 

@@ -154,8 +154,9 @@ def _plausible_field(b, table):
 def read_nav(path, site=None):
     """nav.csv: site ENU ``x_m, y_m, z_m``, or with a ``site`` (geodesy.Site) WGS84
     ``lat_deg, lon_deg, height_m`` instead."""
-    geodetic = site is not None and _has_columns(path, GEODETIC_NAV)
-    t = read_table(path, (*NAV_COLUMNS[:1], *NAV_COLUMNS[4:]) if geodetic else NAV_COLUMNS)
+    t = read_table(path)
+    geodetic = site is not None and all(t.has(c) for c in GEODETIC_NAV) and not t.has("x_m")
+    t.require((*NAV_COLUMNS[:1], *NAV_COLUMNS[4:]) if geodetic else NAV_COLUMNS)
     time = t.number("time_s")
     _increasing(time, t, "")
     if geodetic:
@@ -185,13 +186,6 @@ def read_nav(path, site=None):
             "current_A is 0 throughout: the coil was never on", path, column="current_A"
         )
     return Nav(time, pose, current)
-
-
-def _has_columns(path, names):
-    try:
-        return all(read_table(path).has(n) for n in names)
-    except InputError:
-        return False
 
 
 def read_sensors(path, dead=None):
@@ -285,14 +279,15 @@ def read_layout(path, site=None):
     """Read layout.csv. Attitude columns are optional (NaN when absent), sigmas default to NaN.
     With a ``site``, positions may be WGS84 ``lat_deg, lon_deg, depth_m`` (depth below the sea
     surface, the site's height) instead of ``x_m, y_m, z_m``."""
-    geodetic = _has_columns(path, GEODETIC_LAYOUT) and not _has_columns(path, POSE_COLUMNS[:3])
+    t = read_table(path)
+    geodetic = all(t.has(c) for c in GEODETIC_LAYOUT) and not t.has("x_m")
     if geodetic and site is None:
         raise InputError(
             "positions are lat_deg/lon_deg/depth_m but no [site] origin is known (give it in "
             "pass.toml or the plan file)",
             path,
         )
-    t = read_table(path, ("sensor_id", *(GEODETIC_LAYOUT if geodetic else POSE_COLUMNS[:3])))
+    t.require(("sensor_id", *(GEODETIC_LAYOUT if geodetic else POSE_COLUMNS[:3])))
     ids = [str(s) for s in t.text("sensor_id")]
     seen = {}
     for k, sid in enumerate(ids):
