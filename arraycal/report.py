@@ -27,12 +27,22 @@ def write_report(directory):
     """Write ``directory/report.html`` for a solution (solution.json) or plan (plan.json)
     directory; returns its path. Raises InputError if the directory holds neither."""
     d = Path(directory)
-    if (d / "solution.json").is_file():
-        body = _solution_body(d)
-    elif (d / "plan.json").is_file():
-        body = _plan_body(d)
-    else:
-        raise InputError("no solution.json or plan.json: not a solve or plan output directory", d)
+    try:
+        if (d / "solution.json").is_file():
+            body = _solution_body(d)
+        elif (d / "plan.json").is_file():
+            body = _plan_body(d)
+        else:
+            raise InputError(
+                "no solution.json or plan.json: not a solve or plan output directory", d
+            )
+    except (ValueError, KeyError, TypeError) as err:
+        if isinstance(err, InputError):
+            raise
+        what = "solution.json" if (d / "solution.json").is_file() else "plan.json"
+        raise InputError(
+            f"not an arraycal {what} ({type(err).__name__}: {err})", d / what
+        ) from None
     page = (
         f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>arraycal report: '
         f"{html.escape(d.name)}</title><style>{STYLE}</style></head><body>\n{body}\n"

@@ -211,3 +211,6 @@ def test_plan_command_writes_its_files_and_refuses_bad_input(tmp_path, layout):
     assert "Traceback" not in r.stderr and not (tmp_path / "p2" / "plan.json").exists()
     r = run("plan", "--array", tmp_path / "nope.csv", "--out", tmp_path / "p3")
     assert r.returncode == 3 and "nope.csv" in r.stderr
+    (tmp_path / "sol.json").write_text('{"sensors": [{"sensor_id": "A001"}]}')
+    r = run("plan", "--array", lay, "--solution", tmp_path / "sol.json", "--out", tmp_path / "p4")
+    assert r.returncode == 3 and "sol.json" in r.stderr and "Traceback" not in r.stderr

@@ -86,6 +86,9 @@ def test_report_command_on_a_plan_directory(tmp_path):
     assert page.rows > 24 and len(page.images) == 1
     r = run("report", tmp_path / "nothing-here")
     assert r.returncode == 3 and "no solution.json or plan.json" in r.stderr
+    (tmp_path / "p" / "plan.json").write_text('{"kind": "initial"')  # cut short
+    r = run("report", tmp_path / "p")
+    assert r.returncode == 3 and "plan.json" in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.skipif(
