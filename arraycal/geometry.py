@@ -105,10 +105,6 @@ class SurveyArea:
             path.append(i)
         return np.array([pts[i] for i in reversed(path)])
 
-    def route_length(self, a, b):
-        w = self.route(a, b)
-        return float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
-
     def _graph(self):
         """Corners of the keep-out zones enlarged by the clearance, and the clear runs between
         them (made once)."""
