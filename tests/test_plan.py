@@ -8,8 +8,11 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from shapely import LineString, Point, Polygon
 
+from arraycal.errors import InputError
 from arraycal.fisher import line_information, predict
 from arraycal.geodesy import Site, geodetic2enu
 from arraycal.geometry import SurveyArea
@@ -214,3 +217,65 @@ def test_plan_command_writes_its_files_and_refuses_bad_input(tmp_path, layout):
     (tmp_path / "sol.json").write_text('{"sensors": [{"sensor_id": "A001"}]}')
     r = run("plan", "--array", lay, "--solution", tmp_path / "sol.json", "--out", tmp_path / "p4")
     assert r.returncode == 3 and "sol.json" in r.stderr and "Traceback" not in r.stderr
+
+
+_KEYS = {
+    "survey": ["speed_mps", "turn_s", "background_s", "sample_hz", "budget_s", "coil_z_m"],
+    "target": ["position_m", "attitude_deg"],
+    "coil": ["side_x_m", "side_y_m", "turns", "current_A"],
+    "noise": ["grade", "sensor_nT", "nav_heading_deg", "bogus_key"],
+    "followup": ["max_lines"],
+    "site": ["lat_deg", "lon_deg", "height_m"],
+}
+
+
+def _toml(v):
+    """A TOML value for the few types the test draws."""
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, float) and not np.isfinite(v):
+        return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    return repr(v)
+
+
+_VALUES = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-5, 500),
+    st.sampled_from(["low", "high", "x", ""]),
+    st.booleans(),
+    st.lists(st.floats(-200, 200), max_size=4),
+)
+
+
+_KEYS["area"] = ["boundary"]
+_TABLES = st.fixed_dictionaries(
+    {},
+    optional={
+        name: st.dictionaries(st.sampled_from([*keys, "nonsense"]), _VALUES, max_size=4)
+        for name, keys in _KEYS.items()
+    },
+)
+
+
+@settings(
+    max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(tables=_TABLES)
+def test_plan_file_reader_takes_or_refuses_any_table(tmp_path, tables):
+    """Random plan files: read, or an InputError naming the file; never another exception."""
+    path = tmp_path / "random.toml"
+    text = 'format = "arraycal-plan/1"\n' + "".join(
+        f"[{name}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in table.items())
+        for name, table in tables.items()
+    )
+    path.write_text(text)
+    try:
+        cfg = read_plan_config(path)
+    except InputError as err:
+        assert "random.toml" in str(err)
+    else:
+        assert cfg.survey.speed_mps > 0 and cfg.settings.target_position_m > 0

@@ -68,10 +68,13 @@ def read_plan_config(path=None, grade=None, **overrides):
     }
     if unknown:
         raise InputError(f"unknown table(s) {sorted(unknown)}", path)
+    for name, table in data.items():
+        if name != "format" and not isinstance(table, dict):
+            raise InputError(f"{name} must be a table ([{name}]), got {table!r}", path)
     survey_t, target, coil_t = data.get("survey", {}), data.get("target", {}), data.get("coil", {})
     noise_t = dict(data.get("noise", {}))
     g = grade or noise_t.pop("grade", "low")
-    if g not in GRADES:
+    if not isinstance(g, str) or g not in GRADES:
         raise InputError(f"[noise] grade must be one of {sorted(GRADES)}, got {g!r}", path)
     NoiseSpec.from_table(noise_t, path)  # checks the keys and values
     noise = dataclasses.replace(GRADES[g], **{k: float(v) for k, v in noise_t.items()})
@@ -90,6 +93,8 @@ def read_plan_config(path=None, grade=None, **overrides):
         int(num(coil_t, "turns", 200, "coil")),
     )
     coil_z = survey_t.get("coil_z_m", 0.0)
+    if isinstance(coil_z, bool) or not isinstance(coil_z, int | float) or not np.isfinite(coil_z):
+        raise InputError(f"[survey] coil_z_m must be a number, got {coil_z!r}", path)
     survey = Survey(
         coil,
         num(coil_t, "current_A", 25.0, "coil"),
