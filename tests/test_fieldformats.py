@@ -321,3 +321,87 @@ def test_monitor_named_on_the_command_line(tmp_path):
 
     got = json.loads(r.stdout)["sensors"][0]["pose_m_deg"]
     np.testing.assert_allclose(got[:3], ref.pose[:3], atol=2e-3)
+
+
+_PASS_TABLES = {
+    "nav": ["file", "format", "attitude", "drop_quality"],
+    "monitor": ["file", "format"],
+    "time": ["origin_utc", "offset_s"],
+    "site": ["lat_deg", "lon_deg", "height_m"],
+}
+_ANY = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-100, 100),
+    st.sampled_from(
+        [
+            "rtklib",
+            "iaga2002",
+            "csv",
+            "rover.pos",
+            "mon.iaga",
+            "attitude.csv",
+            "2024-03-01T00:00:00",
+            "float",
+            "x",
+        ]
+    ),
+    st.lists(st.sampled_from(["float", "single", "fix", 3]), max_size=3),
+    st.fixed_dictionaries({}, optional={"nav": st.floats(-30, 30), "x": st.integers()}),
+)
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, float) and not np.isfinite(v):
+        return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    return repr(v)
+
+
+@pytest.fixture(scope="module")
+def field_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("fieldprop")
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=8)
+    write_pass(passes[0], d / "enu")
+    _field_pass(d / "enu", d / "f", (0.1, -0.5, -0.2))
+    return d / "f"
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    tables=st.fixed_dictionaries(
+        {},
+        optional={
+            name: st.dictionaries(st.sampled_from(keys), _ANY, max_size=3)
+            for name, keys in _PASS_TABLES.items()
+        },
+    )
+)
+def test_pass_toml_field_tables_are_read_or_refused(field_dir, tmp_path_factory, tables):
+    """Random [nav], [monitor], [time] and [site] tables over a valid field pass: the pass is
+    read, or refused with an InputError naming a file; never another exception."""
+    d = tmp_path_factory.mktemp("case")
+    for f in field_dir.iterdir():
+        shutil.copy(f, d / f.name)
+    head = (field_dir / "pass.toml").read_text().split("[site]")[0]
+    noise = (field_dir / "pass.toml").read_text().split("[noise]")[1]
+    body = "".join(
+        f"[{name}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in t.items())
+        for name, t in tables.items()
+    )
+    (d / "pass.toml").write_text(head + body + "[noise]" + noise)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            p = read_pass(d)
+        assert p.nav.time_s.size > 0
+    except InputError as err:
+        assert str(d) in str(err) or "[site]" in str(err) or "offset_s" in str(err)
