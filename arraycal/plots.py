@@ -79,6 +79,16 @@ def save_figure(fig, path, dpi=110):
 STATUS_COLOURS = {"ok": "C2", "weak": "C1", "unobservable": "C3", "failed": "k"}
 
 
+def _plan_view(ax, title):
+    """Equal-aspect east/north axes with grid, legend and title."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(title)
+
+
 def _draw_area(ax, area):
     """The survey area's boundary and its keep-out zones (a ``geometry.SurveyArea``)."""
     if area is None:
@@ -128,12 +138,7 @@ def survey_map(passes, solution, layout=None, ellipse_scale=None, area=None):
     for status, colour in STATUS_COLOURS.items():
         if any(s.status == status for s in solution.sensors):
             ax.plot([], [], "o", color=colour, label=status)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    ax.set_title(f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
+    _plan_view(ax, f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
     return fig
 
 
@@ -177,12 +182,7 @@ def plan_map(plan, layout, area=None):
             zorder=3,
         )
         ax.scatter([], [], s=40, facecolors="none", edgecolors="C3", label="misses the target")
-        ax.set_aspect("equal")
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
-        ax.set_title(f"predicted 3-D position sigma, {title}: {int(miss.sum())} miss")
+        _plan_view(ax, f"predicted 3-D position sigma, {title}: {int(miss.sum())} miss")
     fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
     fig.suptitle(
         f"{plan.kind} plan: {len(plan.lines)} lines, {plan.coil_on_length_m:.0f} m coil-on, "

@@ -24,7 +24,7 @@ from arraycal.io.passdir import read_layout, read_pass, write_layout, write_pass
 from arraycal.io.rtklib import read_pos, write_pos
 from arraycal.simulate import simulate
 
-from .conftest import scenario
+from .conftest import scenario, toml_value
 
 SITE = Site(54.33, 10.17, 41.5)
 ORIGIN = datetime(2024, 3, 1)
@@ -350,20 +350,6 @@ _ANY = st.one_of(
 )
 
 
-def _toml_value(v):
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, float) and not np.isfinite(v):
-        return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
-    return repr(v)
-
-
 @pytest.fixture(scope="module")
 def field_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fieldprop")
@@ -394,7 +380,7 @@ def test_pass_toml_field_tables_are_read_or_refused(field_dir, tmp_path_factory,
     head = (field_dir / "pass.toml").read_text().split("[site]")[0]
     noise = (field_dir / "pass.toml").read_text().split("[noise]")[1]
     body = "".join(
-        f"[{name}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in t.items())
+        f"[{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in t.items())
         for name, t in tables.items()
     )
     (d / "pass.toml").write_text(head + body + "[noise]" + noise)

@@ -19,7 +19,7 @@ from arraycal.geometry import SurveyArea
 from arraycal.io.planfile import geojson, gpx, read_plan_config
 from arraycal.plan import followup_plan, initial_plan, lawnmower
 
-from .conftest import ROOT
+from .conftest import ROOT, toml_value
 
 SITE = ROOT / "scenarios" / "array24-site.toml"
 
@@ -229,19 +229,6 @@ _KEYS = {
 }
 
 
-def _toml(v):
-    """A TOML value for the few types the test draws."""
-    if isinstance(v, bool):
-        return str(v).lower()
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    if isinstance(v, float) and not np.isfinite(v):
-        return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
-    return repr(v)
-
-
 _VALUES = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(-5, 500),
@@ -269,7 +256,7 @@ def test_plan_file_reader_takes_or_refuses_any_table(tmp_path, tables):
     """Random plan files: read, or an InputError naming the file; never another exception."""
     path = tmp_path / "random.toml"
     text = 'format = "arraycal-plan/1"\n' + "".join(
-        f"[{name}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in table.items())
+        f"[{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
         for name, table in tables.items()
     )
     path.write_text(text)
