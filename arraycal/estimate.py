@@ -19,21 +19,12 @@ or nearly so, is ``unobservable`` with no sigma.
 import warnings
 from dataclasses import dataclass, field, replace
 
-import casadi as ca
 import numpy as np
 
 from .covariance import N_KEPT, posterior
 from .errors import InputError
-from .nlp import (
-    N_SENSOR,
-    PASS_NAMES,
-    Unknowns,
-    block_normal,
-    block_raw_residual,
-    block_residual,
-    make_blocks,
-    padded,
-)
+from .joint import JointNLP
+from .nlp import N_SENSOR, PASS_NAMES, Samples, Unknowns, make_blocks
 from .search import search_minima
 from .weighting import identity, initial_noise, reweight
 
@@ -182,40 +173,31 @@ def solve(observations, settings=None, layout=None, progress=None):
     lbx = np.where(free, lbx, mu)
     ubx = np.where(free, ubx, mu)
     x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
-    nlp = _build_nlp(unk, blocks, mu, sig, free, opt)
+    samples = Samples(blocks)
+    nlp = JointNLP(samples, unk, np.where(free, mu, 0.0), np.where(free, sig, np.inf), opt)
 
     sensor_sigma = [initial_noise(bs, opt) for bs in by_sensor]
-    weights = [identity(b, sensor_sigma[b.sensor]) for b in blocks]
+    weights = identity(samples, sensor_sigma)
     if opt.nav_weighting:
-        weights, _, _ = reweight(blocks, x0, sensor_sigma, opt, robust=False)
+        weights, _, _ = reweight(samples, x0, sensor_sigma, opt, robust=False)
     status, iterations, irls = "unknown", 0, 0
     x = x0
     down = np.zeros(len(ids), int)
     for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
-        out = nlp(
-            x0=x / unk.scale,
-            p=np.concatenate([padded(b, w) for b, w in zip(blocks, weights)]),
-            lbx=lbx / unk.scale,
-            ubx=ubx / unk.scale,
-        )
-        stats = nlp.stats()
-        status = stats.get("return_status", "unknown")
-        iterations += int(stats.get("iter_count", 0))
-        x = np.asarray(out["x"]).ravel() * unk.scale
+        x, status, its = nlp.solve(x, lbx, ubx, weights)
+        iterations += its
         if progress:
             progress(irls, None)
         if opt.method == "paper" or status not in _GOOD_STATUS:
             break
-        new, sensor_sigma, down = reweight(blocks, x, sensor_sigma, opt, opt.robust)
-        change = max(np.abs(a - b).max() / (np.abs(b).max() + 1e-30) for a, b in zip(new, weights))
+        new, sensor_sigma, down = reweight(samples, x, sensor_sigma, opt, opt.robust)
+        change = max(
+            np.abs(a - b).max() / (np.abs(b).max() + 1e-30)
+            for a, b in zip(samples.split(new), samples.split(weights))
+        )
         weights = new
         if change < 1e-2:
             break
-
-    def evaluate(i, z):
-        w = ca.DM(padded(blocks[i], weights[i]))
-        r = np.asarray(block_residual(blocks[i], ca.DM(z), w)).ravel()
-        return np.asarray(block_normal(blocks[i], ca.DM(z), w)), float(r @ r)
 
     if opt.method == "paper":
 
@@ -226,8 +208,9 @@ def solve(observations, settings=None, layout=None, progress=None):
         def factor(chi2, dof):
             return max(1.0, chi2 / dof)
 
-    normals = [evaluate(i, x[b.z_index]) for i, b in enumerate(blocks)]
-    post = posterior(blocks, normals, unk, sig, free, factor, opt.min_information)
+    h, _, sq = samples.normals(*samples.linearised(x, weights))
+    post = posterior(blocks, list(zip(h, sq)), unk, sig, free, factor, opt.min_information)
+    raws = samples.split(samples.raw_residual(x))
     converged = status in _GOOD_STATUS
     results = [
         _sensor_result(
@@ -242,6 +225,7 @@ def solve(observations, settings=None, layout=None, progress=None):
             sensor_sigma[k],
             down[k],
             searched[sid][1:],
+            [raws[i] for i, b in enumerate(blocks) if b.sensor == k],
         )
         for k, sid in enumerate(ids)
     ]
@@ -365,70 +349,12 @@ def _bounds(unk, by_sensor):
     return lo, hi
 
 
-def _build_nlp(unk, blocks, mu, sig, free, opt):
-    """One NLP: data term (whitening matrices as parameters) plus priors; Gauss-Newton Hessian."""
-    x = ca.MX.sym("x", unk.n)
-    sizes = [9 * b.n_pad for b in blocks]
-    p = ca.MX.sym("p", int(sum(sizes)))
-    phys = x * ca.DM(unk.scale)
-    # one split of p (and of x) into the blocks' pieces: slicing a long vector once per block
-    # makes casadi's derivatives cost O(blocks x length), quadratic in the array size
-    pieces = ca.vertsplit(p, np.concatenate([[0], np.cumsum(sizes)]).astype(int).tolist())
-    cols = np.concatenate([b.z_index for b in blocks])
-    zs = ca.vertsplit(phys[cols.tolist()], list(range(0, cols.size + 1, len(blocks[0].z_index))))
-    terms, normals = [], []
-    for b, z, w in zip(blocks, zs, pieces):
-        terms.append(ca.sumsqr(block_residual(b, z, w)))
-        normals.append(block_normal(b, z, w))
-    objective = 0.5 * ca.sum1(ca.vertcat(*terms))
-    # H = S^T blockdiag(D N_b D) S with S stacking each block's selection of x: one sparse
-    # product, where a running sum of scattered blocks would cost O(blocks x nonzeros)
-    scale = ca.DM(unk.scale[cols])
-    select = ca.DM(
-        ca.Sparsity.triplet(cols.size, unk.n, list(range(cols.size)), [int(c) for c in cols]), 1.0
-    )
-    hessian = ca.mtimes([select.T, ca.diag(scale), ca.diagcat(*normals), ca.diag(scale), select])
-    has_prior = np.flatnonzero(np.isfinite(sig) & free)
-    if has_prior.size:
-        pr = (phys[has_prior.tolist()] - ca.DM(mu[has_prior])) / ca.DM(sig[has_prior])
-        objective += 0.5 * ca.sumsqr(pr)
-        diag = np.zeros(unk.n)
-        diag[has_prior] = (unk.scale[has_prior] / sig[has_prior]) ** 2
-        hessian += ca.DM(np.diag(diag))
-    # Gauss-Newton Hessian J^T J: positive semi-definite, exact at zero residual, and an order of
-    # magnitude cheaper than the exact Hessian of the mapped residuals
-    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
-    hess = ca.Function(
-        "nlp_hess_l",
-        [x, p, lam_f, lam_g],
-        [lam_f * ca.triu(hessian)],
-        ["x", "p", "lam_f", "lam_g"],
-        ["triu_hess_gamma_x_x"],
-    )
-    opts = {
-        "ipopt.print_level": 5 if opt.verbose else 0,
-        "print_time": opt.verbose,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": opt.max_iter,
-        "ipopt.tol": opt.tol,
-        # near the solution the objective, a sum over 10^5 samples, stops changing before its
-        # gradient reaches tol in floating point; stop there instead of backtracking for ever
-        "ipopt.acceptable_tol": 1e-3,
-        "ipopt.acceptable_obj_change_tol": 1e-11,
-        "ipopt.acceptable_iter": 1,
-        "ipopt.mu_init": 1e-4,
-        "hess_lag": hess,
-    }
-    return ca.nlpsol("arraycal", "ipopt", {"x": x, "p": p, "f": objective}, opts)
-
-
-def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, others):
+def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, others, raws):
     idx = unk.sensor(k)
     pose = x[idx[:6]].copy()
     pose[3] = np.mod(pose[3], 2 * np.pi)
     pose[5] = np.mod(pose[5] + np.pi, 2 * np.pi) - np.pi
     # rms of the unweighted residuals in nT
-    raws = [block_raw_residual(b, x[b.z_index]) for b in blocks_k]
     sq = float(sum(np.sum(np.square(r)) for r in raws))
     n = 3 * sum(len(b.obs) for b in blocks_k)
     cov12 = post.sensor_cov[k]

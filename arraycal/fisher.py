@@ -13,10 +13,8 @@ covariance, reached when the errors are those of the noise model. Unmodelled sys
 (sensor non-linearity, an imperfect monitor) make the real spread larger.
 """
 
-import functools
 from dataclasses import dataclass, field, replace
 
-import casadi as ca
 import numpy as np
 
 from .covariance import posterior
@@ -29,11 +27,10 @@ from .estimate import (
     window_radius_m,
 )
 from .model import CoilGeometry
-from .nlp import N_BLOCK, N_SENSOR, THREADS, Block, Unknowns, predicted, whitening
+from .nlp import N_BLOCK, N_SENSOR, Block, Unknowns, kernels, navigation_covariance, whitening
 from .noise import NoiseSpec
 from .prepare import Observations
 
-CHUNK = 1024  # samples per mapped call
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
 # The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.
 GRADES = {
@@ -168,53 +165,30 @@ def observation_information(pairs):
     propagated through the model, as the estimator weights them."""
     if not pairs:
         return []
-    coil = pairs[0][0].coil
     n = np.array([len(o) for o, _ in pairs])
     total = int(n.sum())
-    width = -(-total // CHUNK) * CHUNK
 
     def cat(name):
-        a = np.concatenate([getattr(o, name) for o, _ in pairs]).reshape(total, -1)
-        return np.pad(a, ((0, width - total), (0, 0)), mode="edge").T
+        return np.concatenate([getattr(o, name) for o, _ in pairs]).reshape(total, -1)
 
-    q = np.zeros((N_SENSOR, total))
-    q[:6] = np.repeat(np.array([p for _, p in pairs]), n, axis=0).T
-    q = np.pad(q, ((0, 0), (0, width - total)), mode="edge")
-    cp, cpr, at, dm = cat("coil_pose"), cat("coil_rate"), cat("ampere_turns"), cat("dmon_nT")
-    jac = _chunk_functions(coil)
-    jt, jn = [], []
-    for c in range(0, width, CHUNK):
-        sl = slice(c, c + CHUNK)
-        a, b = jac(q[:, sl], cp[:, sl], cpr[:, sl], at[:, sl], dm[:, sl])
-        jt.append(np.asarray(a))
-        jn.append(np.asarray(b))
-    # columns are vec(J) (column-major): element (i, j) of sample n at row i + 3 j
-    jt = np.concatenate(jt, axis=1)[:, :total].reshape(N_BLOCK, 3, total).transpose(2, 1, 0)
-    jn = np.concatenate(jn, axis=1)[:, :total].reshape(6, 3, total).transpose(2, 1, 0)
+    z = np.zeros((total, N_BLOCK))  # every sample its own "block": the pose, zero errors
+    z[:, :6] = np.repeat(np.array([p for _, p in pairs]), n, axis=0)
+    data = [cat(k) for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT")]
+    kern = kernels(pairs[0][0].coil)
+    each = np.arange(total)
+    eye = np.tile(np.eye(3).ravel(), (total, 1))
+    _, jt = kern.run("linearised", z, each, *data, np.zeros((total, 3)), eye)
+    _, jn = kern.run("navigation", z, each, *data, np.zeros((total, 3)))
+    jt, jn = jt.reshape(-1, 3, N_BLOCK), jn.reshape(-1, 3, 6)
     out, start = [], 0
     for (obs, _), m in zip(pairs, n):
         sl = slice(start, start + m)
         start += m
-        cov = np.einsum("nij,j,nkj->nik", jn[sl], obs.noise.nav_variance(), jn[sl])
+        cov = navigation_covariance(jn[sl], obs.noise.nav_variance())
         w = whitening(cov + obs.noise.sensor_nT**2 * np.eye(3)).reshape(-1, 3, 3)
         jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
         out.append(jw.T @ jw)
     return out
-
-
-@functools.lru_cache(maxsize=8)
-def _chunk_functions(coil):
-    """d(model)/d(block unknowns) (3 x 20) and d(model)/d(navigation) (3 x 6) at zero shared and
-    background errors, as columns vec(J), mapped over CHUNK samples with per-sample sensor
-    unknowns."""
-    q, cp, cpr = ca.SX.sym("q", N_SENSOR), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
-    at, dm, e = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("e", N_BLOCK - N_SENSOR)
-    pred = ca.vertcat(*predicted(q, e[:5], cp, cpr, at, dm, coil, e[5:]))
-    zero = ca.DM.zeros(e.numel())
-    jac = ca.substitute(ca.vec(ca.jacobian(pred, ca.vertcat(q, e))), e, zero)
-    nav = ca.substitute(ca.vec(ca.jacobian(pred, cp)), e, zero)
-    f = ca.Function("fisher_jac", [q, cp, cpr, at, dm], [jac, nav])
-    return f.map(CHUNK, "thread", THREADS)
 
 
 @dataclass

@@ -13,8 +13,7 @@ Unknowns, in physical units (m, rad, relative, s):
   background subtracted from its readings, the mean of n_off noisy samples: it offsets every
   coil-on sample of the block alike, and its prior is the sensor noise / sqrt(n_off).
 
-The residual of sample i, whitened by the 3x3 matrix W_i (a parameter of the NLP, so that
-iteratively reweighted solves reuse one NLP), is::
+The residual of sample i, whitened by the 3x3 matrix W_i, is::
 
     r_i = W_i (distort(B_coil,s(pose, nav_i - bias + tau nav_rate_i, (1 + dk) NI)
                        + C_g^s dB_mon,i) + delta - b_i)
@@ -26,6 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .kernels import Kernels
 from .model import coil_field_sensor, distort, world2sensor
 
 SENSOR_NAMES = (
@@ -45,8 +45,6 @@ SENSOR_NAMES = (
 N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
 N_OFFSET = 3  # the block's background error delta (nT, sensor axes)
-PAD = 256  # samples per block are padded to a multiple of this
-THREADS = 2  # each block's samples are evaluated on this many threads (the machine has 2 cores)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
 N_BLOCK = N_SENSOR + N_BLOCK_SHARED + N_OFFSET  # a block's unknowns: z (20,)
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
@@ -69,19 +67,30 @@ def predicted(q, g, cp, cpr, at, dm, coil, delta=(0.0, 0.0, 0.0)):
 
 
 @functools.lru_cache(maxsize=16)
-def sample_functions(coil):
-    """casadi Functions of one sample, of the block unknowns z (20,): the whitened residual; the
-    transpose of its Jacobian over z (20 x 3); and d(model)/d(navigation pose) (3 x 6)."""
+def kernels(coil):
+    """The per-sample kernels of ``coil`` (``arraycal.kernels``), of the block unknowns z (20,),
+    navigation cp (6,), its rate cpr (6,), ampere-turns, monitor dm (3,), reading b (3,) and, for
+    the first two, the whitening matrix w (9, row by row):
+
+    - ``residual``: the whitened residual r (3,);
+    - ``linearised``: r and its Jacobian over z (3 x 20, row by row);
+    - ``navigation``: the unwhitened residual (model less reading, 3,) and d(model)/d(cp)
+      (3 x 6, row by row).
+    """
     z, cp, cpr = ca.SX.sym("z", N_BLOCK), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
     q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[N_SENSOR + 5 :]
     pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil, delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
-    jac = ca.jacobian(r, z)
-    residual = ca.Function("residual", [z, cp, cpr, at, dm, b, w], [r])
-    jac_t = ca.Function("jac_t", [z, cp, cpr, at, dm, b, w], [jac.T])
-    navjac = ca.Function("navjac", [z, cp, cpr, at, dm], [ca.jacobian(pred, cp)])
-    return residual, jac_t, navjac
+    data = [z, cp, cpr, at, dm, b]
+    # transposed Jacobians: their column-major entries are the Jacobian's, row by row
+    return Kernels(
+        [
+            ca.Function("residual", [*data, w], [r]),
+            ca.Function("linearised", [*data, w], [r, ca.jacobian(r, z).T]),
+            ca.Function("navigation", data, [pred - b, ca.jacobian(pred, cp).T]),
+        ]
+    )
 
 
 @dataclass
@@ -96,32 +105,6 @@ class Block:
     @property
     def n(self):
         return len(self.obs)
-
-    @property
-    def n_pad(self):
-        """Samples rounded up to a multiple of PAD: blocks of one padded length share one mapped
-        casadi Function (and its derivatives), which keeps building the NLP fast."""
-        return -(-self.n // PAD) * PAD
-
-    def data(self):
-        """The block's samples as casadi matrices, one column per sample, padded by repeating
-        the last sample (made once)."""
-        if not hasattr(self, "_data"):
-            o = self.obs
-            extra = self.n_pad - self.n
-
-            def cols(a):
-                a = np.atleast_2d(a.T) if a.ndim > 1 else a[None, :]
-                return ca.DM(np.pad(a, ((0, 0), (0, extra)), mode="edge"))
-
-            self._data = (
-                cols(o.coil_pose),
-                cols(o.coil_rate),
-                cols(o.ampere_turns),
-                cols(o.dmon_nT),
-                cols(o.b_nT),
-            )
-        return self._data
 
 
 class Unknowns:
@@ -175,63 +158,103 @@ def make_blocks(observations, unknowns):
     ]
 
 
-@functools.lru_cache(maxsize=64)
-def _mapped(coil, kind, n):
-    """A sample function mapped over n samples (cached: casadi's derivatives of a mapped
-    Function are built once per Function, so blocks of one padded length share them)."""
-    f = sample_functions(coil)[kind]
-    return f.map(n, "thread", THREADS)
+class Samples:
+    """Every block's samples, a row each, blocks one after another (grouped by coil), with the
+    kernels evaluated over all of them at once at the unknowns x (physical units)."""
+
+    def __init__(self, blocks):
+        self.blocks = blocks
+        coils = list(dict.fromkeys(b.obs.coil for b in blocks))
+        order = sorted(range(len(blocks)), key=lambda i: coils.index(blocks[i].obs.coil))
+        n = np.array([blocks[i].n for i in order])
+        stops = np.cumsum(n)
+        self.start, self.stop = np.empty(len(blocks), int), np.empty(len(blocks), int)
+        self.start[order], self.stop[order] = stops - n, stops
+        self.n = int(n.sum())
+        self.block = np.repeat(order, n)
+        self.z_index = np.array([b.z_index for b in blocks])
+
+        def cat(name):
+            return np.concatenate(
+                [
+                    np.asarray(getattr(blocks[i].obs, name), float).reshape(n[j], -1)
+                    for j, i in enumerate(order)
+                ]
+            )
+
+        self.data = [cat(k) for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")]
+        # (kernels, rows) per coil; rows are contiguous, blocks being ordered by coil
+        of_block = np.array([coils.index(b.obs.coil) for b in blocks])
+        self.groups = []
+        for c, coil in enumerate(coils):
+            rows = np.flatnonzero(of_block[self.block] == c)
+            self.groups.append((kernels(coil), slice(int(rows[0]), int(rows[-1]) + 1)))
+
+    def rows(self, i):
+        return slice(int(self.start[i]), int(self.stop[i]))
+
+    def split(self, a):
+        """Per-block pieces of a per-sample array (in block order)."""
+        return [a[self.rows(i)] for i in range(len(self.blocks))]
+
+    def join(self, pieces):
+        """The inverse of ``split``: per-block arrays (n_b, ...) into one per-sample array."""
+        out = np.empty((self.n, *np.shape(pieces[0])[1:]))
+        for i, p in enumerate(pieces):
+            out[self.rows(i)] = p
+        return out
+
+    def _run(self, name, x, *extra):
+        z = np.asarray(x, float)[self.z_index]
+        outs = None
+        for kern, rows in self.groups:
+            part = kern.run(
+                name, z, self.block[rows], *(d[rows] for d in self.data), *(e[rows] for e in extra)
+            )
+            if outs is None and len(self.groups) == 1:
+                return part
+            outs = outs or [np.empty((self.n, p.shape[1])) for p in part]
+            for o, p in zip(outs, part):
+                o[rows] = p
+        return outs
+
+    def residual(self, x, w):
+        """Whitened residuals (N, 3); ``w`` (N, 9) the whitening matrices row by row."""
+        return self._run("residual", x, w)[0]
+
+    def linearised(self, x, w):
+        """Whitened residuals (N, 3) and their Jacobians (N, 3, 20) over the block unknowns."""
+        r, j = self._run("linearised", x, w)
+        return r, j.reshape(-1, 3, N_BLOCK)
+
+    def navigation(self, x):
+        """Unwhitened residuals (N, 3) in nT and d(model)/d(navigation pose) (N, 3, 6)."""
+        r, j = self._run("navigation", x)
+        return r, j.reshape(-1, 3, 6)
+
+    def raw_residual(self, x):
+        """Unwhitened residuals (N, 3) in nT."""
+        return self.residual(x, np.tile(np.eye(3).ravel(), (self.n, 1)))
+
+    def normals(self, r, j):
+        """Per block: Gauss-Newton normal matrix J^T J (B, 20, 20), gradient J^T r (B, 20) and
+        sum of squares (B,) of the whitened residuals ``r`` (N, 3) with Jacobians ``j``."""
+        nb = len(self.blocks)
+        h, g, sq = np.empty((nb, N_BLOCK, N_BLOCK)), np.empty((nb, N_BLOCK)), np.empty(nb)
+        for i in range(nb):
+            rows = self.rows(i)
+            jb, rb = j[rows].reshape(-1, N_BLOCK), r[rows].ravel()
+            h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
+        return h, g, sq
 
 
-def block_residual(block, z, w):
-    """Whitened residual (3 n_pad,) of a block as a casadi expression of z (20,) and w (9 n_pad,)
-    (padding samples have zero weight, so their residual is zero)."""
-    cp, cpr, at, dm, b = block.data()
-    r = _mapped(block.obs.coil, 0, block.n_pad)(
-        z, cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
-    )
-    return ca.vec(r)
-
-
-def block_normal(block, z, w):
-    """Gauss-Newton normal matrix J^T J (20, 20) of a block's whitened residuals.
-
-    The per-sample transposed Jacobians, side by side, form J^T (20 x 3n) directly; one dense
-    product then gives J^T J, half the work of summing per-sample 20 x 20 products."""
-    cp, cpr, at, dm, b = block.data()
-    jt = _mapped(block.obs.coil, 1, block.n_pad)(
-        z, cp, cpr, at, dm, b, ca.reshape(w, 9, block.n_pad)
-    )
-    return ca.mtimes(jt, jt.T)
-
-
-def navigation_jacobian(block, z):
-    """d(model)/d(navigation pose) at z, numpy (n, 3, 6)."""
-    cp, cpr, at, dm, _ = block.data()
-    j = _mapped(block.obs.coil, 2, block.n_pad)(z, cp, cpr, at, dm)
-    return np.asarray(j).reshape(3, block.n_pad, 6).transpose(1, 0, 2)[: block.n]
-
-
-def navigation_covariance(block, z):
-    """Covariance (n, 3, 3) nT^2 of the model reading from the navigation noise of the block's
-    pass (``NoiseSpec.nav_variance``), propagated to first order at z."""
-    jn = navigation_jacobian(block, z)
-    return np.einsum("nij,j,nkj->nik", jn, block.obs.noise.nav_variance(), jn)
+def navigation_covariance(jn, nav_variance):
+    """Covariance (n, 3, 3) nT^2 of the model reading from navigation noise of variances
+    ``nav_variance`` ((6,) or per sample (n, 6)), propagated to first order by the Jacobians
+    ``jn`` (n, 3, 6)."""
+    return np.einsum("nij,nkj->nik", jn * np.asarray(nav_variance)[..., None, :], jn)
 
 
 def whitening(cov):
     """Whitening matrices (n, 9): W with W cov W^T = I, flattened row by row, for (n, 3, 3)."""
     return np.linalg.inv(np.linalg.cholesky(cov)).reshape(-1, 9)
-
-
-def block_raw_residual(block, z):
-    """Unwhitened residual (n, 3) in nT of a block at numeric z."""
-    r = block_residual(block, ca.DM(z), ca.DM(np.tile(np.eye(3).ravel(), block.n_pad)))
-    return np.asarray(r).reshape(block.n_pad, 3)[: block.n]
-
-
-def padded(block, weights):
-    """A block's whitening matrices (n, 9) padded with zeros to (n_pad, 9), flattened."""
-    out = np.zeros((block.n_pad, 9))
-    out[: block.n] = weights
-    return out.ravel()

@@ -4,11 +4,13 @@ sensor noise estimated robustly where pass.toml does not give it, and Huber weig
 
 import numpy as np
 
-from .nlp import block_raw_residual, navigation_covariance, whitening
+from .nlp import navigation_covariance, whitening
 
 
-def identity(block, sigma):
-    return np.tile((np.eye(3) / sigma).ravel(), (len(block.obs), 1))
+def identity(samples, sigma):
+    """Whitening matrices (N, 9) of sensor noise alone, ``sigma`` per sensor."""
+    s = np.asarray(sigma, float)[_sensor_of(samples)]
+    return np.eye(3).ravel()[None, :] / s[:, None]
 
 
 def initial_noise(blocks_of_sensor, opt):
@@ -18,38 +20,40 @@ def initial_noise(blocks_of_sensor, opt):
     return max(given, 0.01) if given is not None else 0.5
 
 
-def reweight(blocks, x, sensor_sigma, opt, robust):
+def reweight(samples, x, sensor_sigma, opt, robust):
     """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
 
-    Returns the whitening matrices (n, 9) per block, the sensor noise per sensor (estimated
-    robustly where pass.toml does not give it) and the number of down-weighted samples per sensor.
+    Returns the whitening matrices (N, 9), the sensor noise per sensor (estimated robustly where
+    pass.toml does not give it) and the number of down-weighted samples per sensor.
     """
-    k_n = len(sensor_sigma)
-    raw, nav_cov = [], []
-    for b in blocks:
-        z = x[b.z_index]
-        n = len(b.obs)
-        raw.append(block_raw_residual(b, z))
-        nav_cov.append(navigation_covariance(b, z) if opt.nav_weighting else np.zeros((n, 3, 3)))
+    blocks = samples.blocks
+    sensor = _sensor_of(samples)
+    if opt.nav_weighting:
+        raw, jn = samples.navigation(x)
+        variance = np.array([b.obs.noise.nav_variance() for b in blocks])[samples.block]
+        nav_cov = navigation_covariance(jn, variance)
+    else:
+        raw, nav_cov = samples.raw_residual(x), np.zeros((samples.n, 3, 3))
     sigma = list(sensor_sigma)
-    for k in range(k_n):
-        mine = [i for i, b in enumerate(blocks) if b.sensor == k]
-        if blocks[mine[0]].obs.noise.sensor_nT is None:
-            r2 = np.concatenate([(raw[i] ** 2).sum(axis=1) for i in mine])
-            v = np.concatenate([np.trace(nav_cov[i], axis1=1, axis2=2) / 3 for i in mine])
+    for k in range(len(sigma)):
+        mine = sensor == k
+        if next(b for b in blocks if b.sensor == k).obs.noise.sensor_nT is None:
+            r2 = (raw[mine] ** 2).sum(axis=1)
+            v = np.trace(nav_cov[mine], axis1=1, axis2=2) / 3
             sigma[k] = robust_noise(r2, v)
-    weights, down = [], np.zeros(k_n, int)
-    for i, b in enumerate(blocks):
-        w0 = whitening(nav_cov[i] + sigma[b.sensor] ** 2 * np.eye(3)).reshape(-1, 3, 3)
-        e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw[i]), axis=1)
-        omega = (
-            np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300))
-            if robust
-            else np.ones_like(e)
-        )
-        down[b.sensor] += int((omega < 1).sum())
-        weights.append((np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9))
-    return weights, sigma, down
+    s2 = np.square(sigma)[sensor]
+    w0 = whitening(nav_cov + s2[:, None, None] * np.eye(3)).reshape(-1, 3, 3)
+    e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
+    omega = (
+        np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
+    )
+    down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
+    return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down
+
+
+def _sensor_of(samples):
+    """(N,) the sensor of each sample."""
+    return np.array([b.sensor for b in samples.blocks])[samples.block]
 
 
 def robust_noise(r2, v, floor=0.01):
