@@ -24,6 +24,7 @@ import numpy as np
 from .covariance import N_KEPT, posterior
 from .errors import InputError
 from .joint import JointNLP
+from .kernels import blas_single_threaded
 from .nlp import N_SENSOR, PASS_NAMES, Samples, Unknowns, make_blocks
 from .search import search_minima
 from .weighting import identity, initial_noise, reweight
@@ -147,6 +148,11 @@ def solve(observations, settings=None, layout=None, progress=None):
     iteratively reweighted round. Returns a ``Solution``; check ``Solution.converged`` and each
     sensor's ``status``.
     """
+    with blas_single_threaded():
+        return _solve(observations, settings, layout, progress)
+
+
+def _solve(observations, settings, layout, progress):
     settings = settings or SolveSettings()
     if settings.method not in METHODS:
         raise InputError(f"unknown method {settings.method!r} (available: {', '.join(METHODS)})")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 CHUNK = 4096  # samples per mapped call of the virtual machine
 THREADS = 2  # the virtual machine's threads per mapped call (the machine has 2 cores)
@@ -31,11 +32,11 @@ THREADS = 2  # the virtual machine's threads per mapped call (the machine has 2 
 _LOOP = r"""
 #include <stdlib.h>
 /* Evaluate kernel NAME on n samples: sample i reads z + z_width * block[i] and, for input k,
-   data[k] + width[k] * i; it writes output k at out[k] + out_width[k] * i. */
+   data[k] + width[k] * row[i] (row NULL: i); it writes output k at out[k] + out_width[k] * i. */
 #define ARRAYCAL_LOOP(NAME)                                                                    \
   int arraycal_##NAME(long long n, const double *z, long long z_width, const long long *block, \
-                      const double **data, const long long *width, double **out,               \
-                      const long long *out_width) {                                            \
+                      const long long *row, const double **data, const long long *width,       \
+                      double **out, const long long *out_width) {                              \
     casadi_int sz_arg, sz_res, sz_iw, sz_w;                                                    \
     NAME##_work(&sz_arg, &sz_res, &sz_iw, &sz_w);                                              \
     int n_in = NAME##_n_in(), n_out = NAME##_n_out(), err = 0;                                 \
@@ -46,7 +47,8 @@ _LOOP = r"""
       casadi_real *w = malloc(sizeof(casadi_real) * (sz_w + 1));                               \
       _Pragma("omp for schedule(static)") for (long long i = 0; i < n; ++i) {                  \
         arg[0] = z + z_width * block[i];                                                       \
-        for (int k = 1; k < n_in; ++k) arg[k] = data[k - 1] + width[k - 1] * i;                \
+        long long j = row ? row[i] : i;                                                        \
+        for (int k = 1; k < n_in; ++k) arg[k] = data[k - 1] + width[k - 1] * j;                \
         for (int k = 0; k < n_out; ++k) res[k] = out[k] + out_width[k] * i;                    \
         err |= NAME(arg, res, iw, w, 0);                                                       \
       }                                                                                        \
@@ -72,25 +74,29 @@ class Kernels:
     def compiled(self):
         return self._lib is not None
 
-    def run(self, name, z, block, *data):
+    def run(self, name, z, block, *data, row=None):
         """Outputs of kernel ``name``, each (N, width): ``z`` (B, nz) block unknowns, ``block``
-        (N,) each sample's row of z, ``data`` one (N, width) array per further input."""
+        (N,) each sample's row of z, ``data`` one (N, width) array per further input, or, with
+        ``row`` (N,), one (M, width) array whose row ``row[i]`` is sample i's."""
         f = self.functions[name]
         z = np.ascontiguousarray(z, float)
         block = np.ascontiguousarray(block, np.int64)
         n = block.size
-        data = [np.ascontiguousarray(np.asarray(d, float).reshape(n, -1)) for d in data]
+        m = n if row is None else len(data[0])
+        data = [np.ascontiguousarray(np.asarray(d, float).reshape(m, -1)) for d in data]
+        if row is not None:
+            row = np.ascontiguousarray(row, np.int64)
         widths = [f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())]
         out = [np.empty((n, w)) for w in widths]
         if n == 0:
             return out
         if self._lib is not None:
-            self._run_c(name, z, block, data, out)
+            self._run_c(name, z, block, row, data, out)
         else:
-            self._run_vm(f, z, block, data, out)
+            self._run_vm(f, z, block, row, data, out)
         return out
 
-    def _run_c(self, name, z, block, data, out):
+    def _run_c(self, name, z, block, row, data, out):
         ptr = ctypes.POINTER(ctypes.c_double)
 
         def ptrs(arrays):
@@ -104,6 +110,7 @@ class Kernels:
             z.ctypes.data_as(ptr),
             ctypes.c_longlong(z.shape[1]),
             block.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+            None if row is None else row.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
             ptrs(data),
             ints([d.shape[1] for d in data]),
             ptrs(out),
@@ -112,13 +119,14 @@ class Kernels:
         if err:
             raise FloatingPointError(f"kernel {name} failed to evaluate")
 
-    def _run_vm(self, f, z, block, data, out):
+    def _run_vm(self, f, z, block, row, data, out):
         if f.name() not in self._maps:
             self._maps[f.name()] = f.map(CHUNK, "thread", THREADS)
         mapped, n = self._maps[f.name()], block.size
         for start in range(0, n, CHUNK):
             rows = np.arange(start, start + CHUNK).clip(max=n - 1)  # the last chunk repeats
-            args = [z[block[rows]].T] + [d[rows].T for d in data]
+            at = rows if row is None else row[rows]
+            args = [z[block[rows]].T] + [d[at].T for d in data]
             res = mapped(*args)
             res = res if isinstance(res, (list, tuple)) else [res]
             m = min(CHUNK, n - start)
@@ -126,6 +134,13 @@ class Kernels:
                 # sample j occupies columns j c .. (j + 1) c of the mapped (r, CHUNK c) output
                 r = np.asarray(r).reshape(f.size1_out(i), CHUNK, f.size2_out(i))
                 o[start : start + m] = r.transpose(1, 2, 0).reshape(CHUNK, -1)[:m]
+
+
+def blas_single_threaded():
+    """A context in which numpy's BLAS keeps to one thread. The kernels' loop uses every core;
+    BLAS threads left spinning after the small products between kernel calls take the cores
+    from it (the 100-sensor solve of ``benchmarks/bench_solve.py`` ran 1.4 times slower)."""
+    return threadpool_limits(1, user_api="blas")
 
 
 def _compile_wanted():
@@ -155,6 +170,8 @@ def _compile(functions):
         lib = folder / f"kernels-{key}.so"
         if not lib.exists():
             _build(source, lib)
+        # idle OpenMP threads sleep instead of spinning on the cores numpy works on next
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         return ctypes.CDLL(str(lib))
     except (OSError, subprocess.CalledProcessError) as exc:
         warnings.warn(

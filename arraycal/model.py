@@ -28,9 +28,13 @@ class CoilGeometry:
     turns: int = 200
 
 
-def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns):
-    """Coil field (3 components, nT) in geographic axes at the sensor position."""
-    cgb = world2body(*coil_pose[3:6])
+def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns, cgb=None):
+    """Coil field (3 components, nT) in geographic axes at the sensor position; ``cgb``, if
+    given, is the coil's C_g^b in place of its attitude angles (``coil_pose[3:6]``)."""
+    if cgb is None:
+        cgb = world2body(*coil_pose[3:6])
+    else:
+        cgb = [[cgb[i, j] for j in range(3)] for i in range(3)]
     r_b = rotate(cgb, [sensor_xyz[i] - coil_pose[i] for i in range(3)])
     b_b = coil_field_components(*r_b, coil.side_x_m, coil.side_y_m, ampere_turns)
     return rotate_t(cgb, b_b)

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from .kernels import Kernels
-from .model import coil_field_sensor, distort, world2sensor
+from .model import coil_field_sensor, coil_field_world, distort, world2sensor
 
 SENSOR_NAMES = (
     "x_m",
@@ -75,7 +75,11 @@ def kernels(coil):
     - ``residual``: the whitened residual r (3,);
     - ``linearised``: r and its Jacobian over z (3 x 20, row by row);
     - ``navigation``: the unwhitened residual (model less reading, 3,) and d(model)/d(cp)
-      (3 x 6, row by row).
+      (3 x 6, row by row);
+    - ``field``, of a sensor position p (3,) in place of z, the coil position (3,) and attitude
+      C_g^b (9, row by row), ampere-turns and dm: the coil field plus the monitor fluctuation in
+      geographic axes (3,), for the search (``arraycal.search``; the attitude is given as a
+      matrix as the search evaluates each sample at thousands of positions).
     """
     z, cp, cpr = ca.SX.sym("z", N_BLOCK), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
@@ -83,12 +87,15 @@ def kernels(coil):
     pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil, delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
     data = [z, cp, cpr, at, dm, b]
+    pos, cpos, cgb = ca.SX.sym("p", 3), ca.SX.sym("cpos", 3), ca.SX.sym("cgb", 9)
+    field = ca.vertcat(*coil_field_world(pos, cpos, coil, at, cgb=ca.reshape(cgb, 3, 3).T)) + dm
     # transposed Jacobians: their column-major entries are the Jacobian's, row by row
     return Kernels(
         [
             ca.Function("residual", [*data, w], [r]),
             ca.Function("linearised", [*data, w], [r, ca.jacobian(r, z).T]),
             ca.Function("navigation", data, [pred - b, ca.jacobian(pred, cp).T]),
+            ca.Function("field", [pos, cpos, cgb, at, dm], [field]),
         ]
     )
 

@@ -8,8 +8,8 @@ positions alone finds the basin of the global minimum for any attitude.
 
 import numpy as np
 
-from .frames import matrix2angles
-from .model import as_components, coil_field_world
+from .frames import matrix2angles, world2body_matrix
+from .nlp import kernels
 
 
 def wahba(w, v):
@@ -17,12 +17,20 @@ def wahba(w, v):
 
     ``w`` (n, 3) readings; ``v`` (M, n, 3) model vectors for M candidates.
     """
-    b = np.einsum("ni,mnj->mij", w, v)
+    return _wahba(np.einsum("ni,mnj->mij", w, v), (w * w).sum(), (v * v).sum(axis=(1, 2)))
+
+
+def _wahba(b, ww, vv, rotations=True):
+    """Wahba's problem from B = sum_i w_i v_i^T (M, 3, 3), sum |w_i|^2 and sum |v_i|^2 (M,):
+    (rotations (M, 3, 3) or None, costs (M,))."""
+    if not rotations:
+        s = np.linalg.svd(b, compute_uv=False)
+        d = np.sign(np.linalg.det(b))  # = det(U) det(V^T), the singular values being >= 0
+        return None, ww + vv - 2 * (s[:, 0] + s[:, 1] + d * s[:, 2])
     u, s, vt = np.linalg.svd(b)
     d = np.sign(np.linalg.det(u) * np.linalg.det(vt))
     r = u @ (np.eye(3)[None] * np.stack([np.ones_like(d), np.ones_like(d), d], -1)[:, None, :]) @ vt
-    cost = (w * w).sum() + (v * v).sum(axis=(1, 2)) - 2 * (s[:, 0] + s[:, 1] + d * s[:, 2])
-    return r, cost
+    return r, ww + vv - 2 * (s[:, 0] + s[:, 1] + d * s[:, 2])
 
 
 def search_start(observations, **kwargs):
@@ -66,7 +74,7 @@ def search_minima(
     gx = np.arange(lo[0], hi[0] + step_m, step_m)
     gy = np.arange(lo[1], hi[1] + step_m, step_m)
     cand = np.array(np.meshgrid(gx, gy, z0 - np.asarray(depths_m), indexing="ij")).reshape(3, -1).T
-    cost, _ = _costs(cand, *data)
+    cost, _ = _costs(cand, *data, rotations=False)
     seeds = []
     for j in np.argsort(cost):
         if seeds and cost[j] > 3 * max(cost[seeds[0]], 0.0) + 1e-30:
@@ -91,15 +99,21 @@ def search_minima(
     return [(p, (c - found[0][1]) / s2) for p, c in found]
 
 
-def _costs(cand, coil_pose, at, w, dmon, coil, chunk=2000):
-    """Closed-form fit cost (M,) and best rotations (M, 3, 3) at candidate positions (M, 3)."""
+def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
+    """Closed-form fit cost (M,) and best rotations (M, 3, 3) (None unless ``rotations``) at
+    candidate positions (M, 3)."""
     costs, rots = [], []
-    cp = as_components(coil_pose)
+    kern, n = kernels(coil), len(w)
+    data = (coil_pose[:, :3], world2body_matrix(*coil_pose[:, 3:].T).reshape(n, 9), at, dmon)
     for k in range(0, len(cand), chunk):
         c = cand[k : k + chunk]
-        bg = coil_field_world([c[:, i : i + 1] for i in range(3)], cp, coil, at)
-        v = np.stack(np.broadcast_arrays(*bg), axis=-1) + dmon[None]
-        r, cost = wahba(w, v)
+        m = len(c)
+        # sample-major order: v (n, m, 3), so that B for all m candidates is one product
+        block, row = np.tile(np.arange(m), n), np.repeat(np.arange(n), m)
+        v = kern.run("field", c, block, *data, row=row)[0].reshape(n, m * 3)
+        b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)
+        vv = np.einsum("nmj,nmj->m", v.reshape(n, m, 3), v.reshape(n, m, 3))
+        r, cost = _wahba(b, (w * w).sum(), vv, rotations)
         costs.append(cost)
         rots.append(r)
-    return np.concatenate(costs), np.concatenate(rots)
+    return np.concatenate(costs), np.concatenate(rots) if rotations else None
