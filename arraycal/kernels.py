@@ -9,8 +9,8 @@ Where a C compiler is found, the kernels are written out by casadi's code genera
 over the samples on every core (OpenMP), compiled once, and kept in a cache directory under a
 name from the hash of their source (``ARRAYCAL_CACHE``, else ``$XDG_CACHE_HOME/arraycal`` or
 ``~/.cache/arraycal``). Without one (or with ``ARRAYCAL_COMPILE=0``), casadi's virtual machine
-evaluates the same Functions mapped over chunks of samples: the same numbers to rounding, some
-three times slower.
+evaluates the same Functions mapped over chunks of samples: the same numbers to rounding
+(``tests/test_kernels.py``), several times slower.
 """
 
 import ctypes
@@ -155,8 +155,9 @@ def cache_dir():
 
 
 def _compile(functions):
-    """The shared library of ``functions`` (from the cache, else compiled into it); None, with
-    a warning, if it cannot be built."""
+    """The shared library of ``functions`` (from the cache, else compiled into it, or into a
+    temporary folder where the cache cannot be written); None, with a warning, if it cannot be
+    built."""
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("arraycal_kernels.c", {"with_header": False})
         for f in functions:
@@ -164,21 +165,24 @@ def _compile(functions):
         source = Path(gen.generate(str(Path(tmp)) + os.sep)).read_text()
     source += _LOOP + "".join(f"ARRAYCAL_LOOP({f.name()})\n" for f in functions)
     key = hashlib.sha256(source.encode()).hexdigest()[:20]
-    try:
-        folder = cache_dir()
-        folder.mkdir(parents=True, exist_ok=True)
-        lib = folder / f"kernels-{key}.so"
-        if not lib.exists():
-            _build(source, lib)
-        # idle OpenMP threads sleep instead of spinning on the cores numpy works on next
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-        return ctypes.CDLL(str(lib))
-    except (OSError, subprocess.CalledProcessError) as exc:
-        warnings.warn(
-            f"could not compile the model kernels ({exc}); using casadi's virtual machine (slower)",
-            stacklevel=3,
-        )
-        return None
+    error = None
+    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"arraycal-{os.getuid()}"):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            lib = folder / f"kernels-{key}.so"
+            if not lib.exists():
+                _build(source, lib)
+            # idle OpenMP threads sleep instead of spinning on the cores numpy works on next
+            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+            return ctypes.CDLL(str(lib))
+        except (OSError, subprocess.SubprocessError) as exc:
+            error = exc
+    warnings.warn(
+        f"could not compile the model kernels ({error}); using casadi's virtual machine "
+        "(several times slower)",
+        stacklevel=3,
+    )
+    return None
 
 
 def _build(source, lib):

@@ -9,6 +9,7 @@ positions alone finds the basin of the global minimum for any attitude.
 import numpy as np
 
 from .frames import matrix2angles, world2body_matrix
+from .model import as_components, coil_field_world
 from .nlp import kernels
 
 
@@ -103,17 +104,30 @@ def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
     """Closed-form fit cost (M,) and best rotations (M, 3, 3) (None unless ``rotations``) at
     candidate positions (M, 3)."""
     costs, rots = [], []
-    kern, n = kernels(coil), len(w)
-    data = (coil_pose[:, :3], world2body_matrix(*coil_pose[:, 3:].T).reshape(n, 9), at, dmon)
+    n = len(w)
     for k in range(0, len(cand), chunk):
         c = cand[k : k + chunk]
         m = len(c)
-        # sample-major order: v (n, m, 3), so that B for all m candidates is one product
-        block, row = np.tile(np.arange(m), n), np.repeat(np.arange(n), m)
-        v = kern.run("field", c, block, *data, row=row)[0].reshape(n, m * 3)
-        b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)
+        v = model_vectors(c, coil_pose, at, dmon, coil).reshape(n, m * 3)
+        b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)  # sum_i w_i v_i^T per candidate
         vv = np.einsum("nmj,nmj->m", v.reshape(n, m, 3), v.reshape(n, m, 3))
         r, cost = _wahba(b, (w * w).sum(), vv, rotations)
         costs.append(cost)
         rots.append(r)
     return np.concatenate(costs), np.concatenate(rots) if rotations else None
+
+
+def model_vectors(cand, coil_pose, at, dmon, coil):
+    """v (n, M, 3): coil field plus monitor fluctuation, geographic axes, of each of n samples
+    at each of M candidate positions: the compiled ``field`` kernel, or numpy where the kernels
+    are not compiled (casadi's virtual machine is far slower than numpy's broadcasting here)."""
+    n, m = len(coil_pose), len(cand)
+    kern = kernels(coil)
+    if kern.compiled:
+        cgb = world2body_matrix(*coil_pose[:, 3:].T).reshape(n, 9)
+        block, row = np.tile(np.arange(m), n), np.repeat(np.arange(n), m)
+        v = kern.run("field", cand, block, coil_pose[:, :3], cgb, at, dmon, row=row)[0]
+        return v.reshape(n, m, 3)
+    cp = [a[:, None] for a in as_components(coil_pose)]
+    bg = coil_field_world([cand[None, :, i] for i in range(3)], cp, coil, np.asarray(at)[:, None])
+    return np.stack(np.broadcast_arrays(*bg), axis=-1) + dmon[:, None, :]

@@ -1,0 +1,163 @@
+"""The compiled kernels and the joint NLP's derivatives: conventions and numbers pinned against
+casadi's virtual machine, finite differences, the numpy forward model and a dense assembly."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from arraycal.estimate import SolveSettings, prior_model, solve
+from arraycal.joint import JointNLP
+from arraycal.kernels import Kernels
+from arraycal.model import CoilGeometry, coil_field_world
+from arraycal.nlp import N_BLOCK, Samples, Unknowns, kernels, make_blocks
+from arraycal.prepare import prepare
+from arraycal.search import model_vectors
+from arraycal.simulate import simulate
+
+from .conftest import noise_only, scenario
+
+COIL = CoilGeometry()
+
+
+def random_inputs(rng, n=500, blocks=7):
+    z = rng.normal(size=(blocks, N_BLOCK)) * 0.01
+    z[:, :2] = rng.normal(size=(blocks, 2)) * 5
+    z[:, 2] = -30 + rng.normal(size=blocks)
+    z[:, 3:6] = rng.uniform(-np.pi, np.pi, size=(blocks, 3)) * [1, 0.2, 0.2]
+    cp = rng.normal(size=(n, 6)) * [20, 20, 0.1, 1, 0.05, 0.05]
+    cpr = rng.normal(size=(n, 6)) * 0.1
+    at = rng.uniform(4000, 6000, size=(n, 1))
+    dm, b = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * 100
+    w = (np.eye(3) + 0.1 * rng.normal(size=(n, 3, 3))).reshape(n, 9)
+    block = rng.integers(0, blocks, n)
+    return z, block, [cp, cpr, at, dm, b], w
+
+
+@pytest.fixture
+def vm(monkeypatch):
+    """The same kernels on casadi's virtual machine."""
+    functions = list(kernels(COIL).functions.values())
+    monkeypatch.setenv("ARRAYCAL_COMPILE", "0")
+    return Kernels(functions)
+
+
+def test_compiled_kernels_equal_casadis_virtual_machine(vm):
+    k = kernels(COIL)
+    if not k.compiled:
+        pytest.skip("no C compiler: the virtual machine is all there is")
+    rng = np.random.default_rng(0)
+    z, block, data, w = random_inputs(rng)
+    cases = {
+        "residual": (z, block, *data, w),
+        "linearised": (z, block, *data, w),
+        "navigation": (z, block, *data),
+        "field": (z[:, :3], block, data[0][:, :3], rng.normal(size=(len(block), 9)), *data[2:4]),
+    }
+    for name, args in cases.items():
+        for a, b in zip(k.run(name, *args), vm.run(name, *args)):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9 * np.abs(b).max())
+
+
+def test_jacobians_are_row_by_row_and_match_finite_differences():
+    rng = np.random.default_rng(1)
+    z, block, data, w = random_inputs(rng, n=40, blocks=1)
+    k = kernels(COIL)
+    r, j = k.run("linearised", z, block, *data, w)
+    j = j.reshape(-1, 3, N_BLOCK)
+    np.testing.assert_array_equal(r, k.run("residual", z, block, *data, w)[0])
+    for a in range(N_BLOCK):
+        h = 1e-6 * max(1.0, abs(z[0, a]))
+        zp, zm = z.copy(), z.copy()
+        zp[0, a] += h
+        zm[0, a] -= h
+        fd = k.run("residual", zp, block, *data, w)[0] - k.run("residual", zm, block, *data, w)[0]
+        scale = max(1.0, np.abs(j[:, :, a]).max())
+        np.testing.assert_allclose(j[:, :, a], fd / (2 * h), rtol=1e-5, atol=1e-5 * scale)
+    raw, jn = k.run("navigation", z, block, *data)
+    eye = np.tile(np.eye(3).ravel(), (len(block), 1))
+    np.testing.assert_allclose(raw, k.run("residual", z, block, *data, eye)[0], rtol=1e-13)
+    jn = jn.reshape(-1, 3, 6)
+    for a in range(6):
+        cp_p, cp_m = data[0].copy(), data[0].copy()
+        cp_p[:, a] += 1e-6
+        cp_m[:, a] -= 1e-6
+        fd = k.run("navigation", z, block, cp_p, *data[1:])[0]
+        fd = (fd - k.run("navigation", z, block, cp_m, *data[1:])[0]) / 2e-6
+        np.testing.assert_allclose(jn[:, :, a], fd, rtol=1e-5, atol=1e-5)
+
+
+def test_search_field_equals_the_numpy_forward_model():
+    rng = np.random.default_rng(2)
+    cand = rng.normal(size=(30, 3)) * [20, 20, 5] - [0, 0, 30]
+    cp = rng.normal(size=(25, 6)) * [20, 20, 0.1, 2, 0.05, 0.05]
+    at, dm = np.full(25, 5000.0), rng.normal(size=(25, 3))
+    v = model_vectors(cand, cp, at, dm, COIL)
+    for m in (0, 17):
+        ref = np.array(coil_field_world(cand[m], cp.T, COIL, at)).T + dm
+        np.testing.assert_allclose(v[:, m], ref, rtol=1e-11, atol=1e-9)
+
+
+def small_problem():
+    """Two passes of the paper's scenario with its noise: one sensor, two blocks."""
+    passes, _, layout = simulate(scenario(noise_only), "L-L(5)", seed=4)
+    obs = prepare(passes)
+    ids = list(dict.fromkeys(o.sensor_id for o in obs))
+    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in obs), len(obs))
+    blocks = make_blocks(obs, unk)
+    opt = SolveSettings()
+    by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
+    mu, sig = prior_model(unk, by_sensor, blocks, opt, layout)
+    return unk, blocks, mu, sig, opt, layout
+
+
+def test_joint_nlp_gradient_and_hessian_match_a_dense_assembly():
+    unk, blocks, mu, sig, opt, layout = small_problem()
+    samples = Samples(blocks)
+    problem = JointNLP(samples, unk, mu, sig, opt)
+    rng = np.random.default_rng(3)
+    problem.weights = np.tile(np.eye(3).ravel() / 0.5, (samples.n, 1))
+    x = np.zeros(unk.n)
+    x[unk.sensor(0)[:6]] = [*layout.pose[0, :3], 0.1, 0.02, -0.03]
+    x += rng.normal(size=unk.n) * unk.scale * 1e-3
+    xs = x / unk.scale
+    f, grad, vals = problem.linearisation(xs)
+    # dense: J (3N x n) of the whitened residuals in the NLP's variable, plus the priors
+    r, j = samples.linearised(x, problem.weights)
+    dense = np.zeros((r.size, unk.n))
+    for i, b in enumerate(blocks):
+        rows = samples.rows(i)
+        dense[3 * rows.start : 3 * rows.stop][:, b.z_index] = j[rows].reshape(-1, N_BLOCK)
+    dense *= unk.scale
+    prior = np.isfinite(sig) & (sig > 0)
+    e = (x - mu)[prior] / sig[prior]
+    assert f == pytest.approx(0.5 * (r.ravel() @ r.ravel() + e @ e), rel=1e-12)
+    expect_grad = dense.T @ r.ravel()
+    expect_grad[prior] += e / sig[prior] * unk.scale[prior]
+    np.testing.assert_allclose(grad, expect_grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+    expect_h = dense.T @ dense + np.diag(
+        np.where(prior, unk.scale / np.where(prior, sig, 1), 0) ** 2
+    )
+    h = np.array(ca.DM(problem.sparsity, vals))
+    np.testing.assert_allclose(np.triu(expect_h), h, rtol=1e-9, atol=1e-9 * np.abs(h).max())
+    # and the gradient is the objective's: central differences of value()
+    for a in (0, 3, 6, unk.moment, unk.offsets):
+        d = np.zeros(unk.n)
+        d[a] = 1e-6
+        fd = (problem.value(xs + d) - problem.value(xs - d)) / 2e-6
+        assert fd == pytest.approx(grad[a], rel=1e-5, abs=1e-6 * np.abs(grad).max())
+
+
+def test_without_a_compiler_the_solve_gives_the_same_answer(monkeypatch):
+    passes, _, layout = simulate(scenario(noise_only), "L-L(5)", seed=5)
+    obs = prepare(passes)
+    compiled = solve(obs, SolveSettings(), layout).sensors[0]
+    monkeypatch.setenv("ARRAYCAL_COMPILE", "0")
+    kernels.cache_clear()
+    try:
+        assert not kernels(COIL).compiled
+        vm = solve(obs, SolveSettings(), layout).sensors[0]
+    finally:
+        monkeypatch.delenv("ARRAYCAL_COMPILE")
+        kernels.cache_clear()
+    np.testing.assert_allclose(vm.pose, compiled.pose, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(vm.sigma, compiled.sigma, rtol=1e-6)
