@@ -6,11 +6,14 @@
    scipy.optimize.least_squares and finite-difference Jacobians, the paper's model in numpy:
    what a user would write from the paper. Same starting points for all.
 2. The joint solve at 25, 50, 100 and 200 sensors: how wall time grows.
+3. The joint solve of 25 sensors on casadi's virtual machine (no C compiler).
 
-Run: ``python benchmarks/bench_solve.py`` (about ten minutes on the 2-core machine).
+Run: ``python benchmarks/bench_solve.py`` (about two minutes on the 2-core machine).
 """
 
+import os
 import sys
+import tempfile
 import time
 import tomllib
 import warnings
@@ -22,7 +25,9 @@ from scipy.optimize import least_squares
 from arraycal.arrays import grid_array, grid_lines, line_pass
 from arraycal.estimate import SolveSettings, solve
 from arraycal.frames import angle_diff_deg, world2body_matrix
+from arraycal.kernels import Kernels, blas_single_threaded
 from arraycal.model import CoilGeometry, predict_coil_field
+from arraycal.nlp import kernels
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
 from arraycal.scenario import _merge, scenario_from_dict
@@ -80,8 +85,21 @@ def timed(label, func, *args):
     return out, dt
 
 
+def compile_time():
+    """Seconds to generate and compile the kernels into an empty cache (first use)."""
+    functions = list(kernels(CoilGeometry()).functions.values())
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["ARRAYCAL_CACHE"] = tmp
+        t = time.perf_counter()
+        Kernels(functions)
+        dt = time.perf_counter() - t
+        del os.environ["ARRAYCAL_CACHE"]
+    return dt
+
+
 def main(sizes=(25, 50, 100, 200)):
     warnings.simplefilter("ignore")
+    print(f"0. compiling the model kernels into an empty cache: {compile_time():.2f} s")
     print("1. 100 sensors, two passes at 5 Hz, H-H(5)")
     sc = grid_scenario(10, 10)
     passes, truth, layout = simulate(sc, "H-H(5)", seed=1)
@@ -90,11 +108,13 @@ def main(sizes=(25, 50, 100, 200)):
     by_sensor = {}
     for o in obs:
         by_sensor.setdefault(o.sensor_id, []).append(o)
-    starts, t_start = timed(
-        "starting poses (grid search + Wahba, all sensors)",
-        lambda: {s: search_start(v) for s, v in by_sensor.items()},
-    )
-    # the joint solves below repeat this search inside solve(); report it once, here
+
+    def search_all():
+        with blas_single_threaded():  # as inside solve()
+            return {s: search_start(v) for s, v in by_sensor.items()}
+
+    starts, t_start = timed("starting poses (grid search + Wahba, all sensors)", search_all)
+    # the joint solves below repeat this search inside solve()
     sol_full, t_full = timed(
         "joint NLP, method full (includes the search)", solve, obs, SolveSettings(), layout
     )
@@ -116,7 +136,10 @@ def main(sizes=(25, 50, 100, 200)):
         for s, v in by_sensor.items()
     }
     poses, t_ls = timed(
-        "sensor by sensor, least_squares + finite differences", sensor_by_sensor, win, starts
+        "sensor by sensor, least_squares + finite differences (same starts, windows)",
+        sensor_by_sensor,
+        win,
+        starts,
     )
     nominal = {
         sid: np.concatenate([layout.pose[layout.index()[sid], :3], np.zeros(3)])
@@ -144,13 +167,12 @@ def main(sizes=(25, 50, 100, 200)):
     e = np.array([pose_errors_of(poses[s], truth.pose[truth.ids.index(s)]) for s in truth.ids])
     print(f"  mean error, least_squares: {e[:, 0].mean():.4f} m, {e[:, 1].mean():.4f} deg")
     print(
-        f"  ratio least_squares / joint paper: {t_ls / (t_paper - t_start):.2f} "
-        f"(search time {t_start:.1f} s taken out of the joint time)"
+        f"  ratio least_squares on all samples from the layout / joint: "
+        f"{t_all / t_paper:.2f} (paper), {t_all / t_full:.2f} (full)"
     )
-    print(f"  ratio least_squares / joint full:  {t_ls / (t_full - t_start):.2f}")
     print(
-        f"  ratio least_squares on all samples / joint paper: {t_all / t_paper:.2f}, "
-        f"/ joint full: {t_all / t_full:.2f}"
+        f"  ratio (search + least_squares on the windows) / joint: "
+        f"{(t_start + t_ls) / t_paper:.2f} (paper), {(t_start + t_ls) / t_full:.2f} (full)"
     )
 
     print("2. joint solve (method full) against array size, two passes at 5 Hz")
@@ -170,6 +192,11 @@ def main(sizes=(25, 50, 100, 200)):
             f"({dt / (nx * ny):.3f} s per sensor, x{dt / (nx * ny) / base:.2f} of the smallest)",
             flush=True,
         )
+    print("3. without a C compiler (casadi's virtual machine), 25 sensors")
+    os.environ["ARRAYCAL_COMPILE"] = "0"
+    kernels.cache_clear()
+    passes, truth, layout = simulate(grid_scenario(5, 5), "H-H(5)", seed=2)
+    timed("joint NLP, method full", solve, prepare(passes), SolveSettings(), layout)
 
 
 if __name__ == "__main__":
