@@ -5,6 +5,8 @@ averaged over the runs of each configuration (the paper's 50).
 """
 
 import json
+import multiprocessing
+import os
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -57,6 +59,11 @@ def run_one(scenario, config, seed, methods):
     return out
 
 
+def _one_thread_each():
+    """Worker start: the runs are spread over the cores, so each worker's kernels keep to one."""
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
 def _task(args):
     path, config, seed, methods = args
     with warnings.catch_warnings():
@@ -91,7 +98,9 @@ def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=
     ]
     results = []
     if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+        # spawned, not forked: OpenMP (the compiled kernels) is not safe to use after a fork
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(workers, context, _one_thread_each) as pool:
             for k, r in enumerate(pool.map(_task, tasks, chunksize=2)):
                 results.append(r)
                 if progress:
