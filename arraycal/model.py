@@ -30,7 +30,7 @@ class CoilGeometry:
 
 def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns, cgb=None):
     """Coil field (3 components, nT) in geographic axes at the sensor position; ``cgb``, if
-    given, is the coil's C_g^b in place of its attitude angles (``coil_pose[3:6]``)."""
+    given, is the coil's C_g^b (a 3 x 3 matrix) in place of its attitude (``coil_pose[3:6]``)."""
     if cgb is None:
         cgb = world2body(*coil_pose[3:6])
     else:

@@ -174,28 +174,22 @@ class Samples:
         coils = list(dict.fromkeys(b.obs.coil for b in blocks))
         order = sorted(range(len(blocks)), key=lambda i: coils.index(blocks[i].obs.coil))
         n = np.array([blocks[i].n for i in order])
-        stops = np.cumsum(n)
-        self.start, self.stop = np.empty(len(blocks), int), np.empty(len(blocks), int)
-        self.start[order], self.stop[order] = stops - n, stops
-        self.n = int(n.sum())
-        self.block = np.repeat(order, n)
+        stop = np.cumsum(n)
+        self.start, self.stop = np.empty_like(stop), np.empty_like(stop)
+        self.start[order], self.stop[order] = stop - n, stop
+        self.n = int(stop[-1])
+        self.block = np.repeat(order, n)  # each sample's block
         self.z_index = np.array([b.z_index for b in blocks])
-
-        def cat(name):
-            return np.concatenate(
-                [
-                    np.asarray(getattr(blocks[i].obs, name), float).reshape(n[j], -1)
-                    for j, i in enumerate(order)
-                ]
-            )
-
-        self.data = [cat(k) for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")]
-        # (kernels, rows) per coil; rows are contiguous, blocks being ordered by coil
-        of_block = np.array([coils.index(b.obs.coil) for b in blocks])
-        self.groups = []
-        for c, coil in enumerate(coils):
-            rows = np.flatnonzero(of_block[self.block] == c)
-            self.groups.append((kernels(coil), slice(int(rows[0]), int(rows[-1]) + 1)))
+        obs = [blocks[i].obs for i in order]
+        self.data = [
+            np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in obs])
+            for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")
+        ]
+        self.groups = []  # (kernels, rows) per coil, in row order
+        for c in coils:
+            mine = [i for i, b in enumerate(blocks) if b.obs.coil == c]
+            rows = slice(int(self.start[mine].min()), int(self.stop[mine].max()))
+            self.groups.append((kernels(c), rows))
 
     def rows(self, i):
         return slice(int(self.start[i]), int(self.stop[i]))
@@ -204,26 +198,14 @@ class Samples:
         """Per-block pieces of a per-sample array (in block order)."""
         return [a[self.rows(i)] for i in range(len(self.blocks))]
 
-    def join(self, pieces):
-        """The inverse of ``split``: per-block arrays (n_b, ...) into one per-sample array."""
-        out = np.empty((self.n, *np.shape(pieces[0])[1:]))
-        for i, p in enumerate(pieces):
-            out[self.rows(i)] = p
-        return out
-
     def _run(self, name, x, *extra):
+        """Kernel ``name`` at x over every sample; ``extra`` per-sample inputs after the data."""
         z = np.asarray(x, float)[self.z_index]
-        outs = None
-        for kern, rows in self.groups:
-            part = kern.run(
-                name, z, self.block[rows], *(d[rows] for d in self.data), *(e[rows] for e in extra)
-            )
-            if outs is None and len(self.groups) == 1:
-                return part
-            outs = outs or [np.empty((self.n, p.shape[1])) for p in part]
-            for o, p in zip(outs, part):
-                o[rows] = p
-        return outs
+        parts = [
+            kern.run(name, z, self.block[rows], *(d[rows] for d in (*self.data, *extra)))
+            for kern, rows in self.groups
+        ]
+        return [p[0] if len(p) == 1 else np.concatenate(p) for p in zip(*parts)]
 
     def residual(self, x, w):
         """Whitened residuals (N, 3); ``w`` (N, 9) the whitening matrices row by row."""

@@ -1,6 +1,8 @@
 """The compiled kernels and the joint NLP's derivatives: conventions and numbers pinned against
 casadi's virtual machine, finite differences, the numpy forward model and a dense assembly."""
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -161,3 +163,17 @@ def test_without_a_compiler_the_solve_gives_the_same_answer(monkeypatch):
         kernels.cache_clear()
     np.testing.assert_allclose(vm.pose, compiled.pose, rtol=0, atol=1e-8)
     np.testing.assert_allclose(vm.sigma, compiled.sigma, rtol=1e-6)
+
+
+def test_blocks_of_two_coils_are_evaluated_each_with_its_own_kernels():
+    unk, blocks, *_ = small_problem()
+    other = replace(blocks[0], obs=replace(blocks[0].obs, coil=CoilGeometry(2.5, 2.0, 150)))
+    mixed = [blocks[0], other, blocks[0]]  # rows are grouped by coil: the third before the second
+    x = np.zeros(unk.n)
+    x[unk.sensor(0)[:3]] = [-5.0, -5.0, -30.0]
+    samples = Samples(mixed)
+    assert samples.start[2] < samples.start[1]
+    joint = samples.split(samples.raw_residual(x))
+    for b, r in zip(mixed, joint):
+        np.testing.assert_array_equal(r, Samples([b]).raw_residual(x))
+    assert np.abs(joint[1] - joint[0]).max() > 1.0
