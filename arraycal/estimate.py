@@ -306,7 +306,7 @@ def prior_model(unk, by_sensor, blocks, opt, layout):
 
 def background_sigma(obs, opt):
     """Prior 1-sigma (nT) of a block's background error: the sensor noise over sqrt(n_off)."""
-    noise = obs.noise.sensor_nT if obs.noise.sensor_nT is not None else 0.5
+    noise = obs.noise_nT if obs.noise_nT is not None else 0.5
     return noise / np.sqrt(max(obs.n_off, 1))
 
 

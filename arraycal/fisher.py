@@ -185,7 +185,7 @@ def observation_information(pairs):
         sl = slice(start, start + m)
         start += m
         cov = navigation_covariance(jn[sl], obs.noise.nav_variance())
-        w = whitening(cov + obs.noise.sensor_nT**2 * np.eye(3)).reshape(-1, 3, 3)
+        w = whitening(cov + obs.noise_nT**2 * np.eye(3)).reshape(-1, 3, 3)
         jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
         out.append(jw.T @ jw)
     return out
@@ -285,7 +285,8 @@ def sensor_prior_information(survey, sigma_hz_m=(np.nan, np.nan), pose_prior_inf
     sig[6:N_SENSOR] = calibration_sigma(noise)
     sig[N_SENSOR] = noise.moment_rel
     sig[N_SENSOR + 1 : N_SENSOR + 5] = pass_sigma(noise)
-    sig[N_SENSOR + 5 :] = noise.sensor_nT / np.sqrt(survey.background_samples(1))
+    reading = np.hypot(noise.sensor_nT, noise.monitor_nT)  # planned with a monitor
+    sig[N_SENSOR + 5 :] = reading / np.sqrt(survey.background_samples(1))
     info = np.diag(np.where(np.isfinite(sig) & (sig > 0), 1.0 / np.square(sig), 0.0))
     if pose_prior_info is not None and np.all(np.isfinite(pose_prior_info)):
         info[:6, :6] += pose_prior_info

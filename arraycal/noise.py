@@ -14,6 +14,8 @@ nav_attitude_deg               0.5      navigation pitch and roll noise, 1-sigma
 nav_heading_bias_deg           0.5      prior 1-sigma of the constant heading bias
 nav_attitude_bias_deg          0.1      prior 1-sigma of the constant pitch and roll biases
 sensor_nT                      (none)   seabed sensor noise; estimated from the data if absent
+monitor_nT                     0.1      monitor station noise, 1-sigma per axis: the fluctuation
+                                        subtracted carries it into every reading's residual
 sensor_scale_rel               0.005    prior 1-sigma of each axis's scale-factor error
 sensor_orthogonality_deg       0.5      prior 1-sigma of each non-orthogonality angle
 moment_rel                     0.01     prior 1-sigma of the coil moment (current source)
@@ -36,6 +38,7 @@ class NoiseSpec:
     nav_heading_bias_deg: float = 0.5
     nav_attitude_bias_deg: float = 0.1
     sensor_nT: float | None = None
+    monitor_nT: float = 0.1
     sensor_scale_rel: float = 0.005
     sensor_orthogonality_deg: float = 0.5
     moment_rel: float = 0.01

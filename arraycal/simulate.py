@@ -64,6 +64,9 @@ def nominal_layout(scenario, config=None, seed=0):
     return _nominal_layout(rng, scenario)
 
 
+_UNIT_SD = {"gaussian": 1.0, "uniform": 1 / np.sqrt(3), "sign": 1.0}  # of _unit_draw
+
+
 def _unit_draw(rng, kind, n):
     """n draws of unit scale: 'gaussian' N(0, 1), 'uniform' in [-1, 1], 'sign' +-1."""
     if kind == "gaussian":
@@ -236,6 +239,7 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
         nav_heading_bias_deg=cfg.nav.heading_bias_deg,
         nav_attitude_bias_deg=cfg.nav.attitude_bias_deg,
         sensor_nT=cfg.mag.noise_nT,
+        monitor_nT=s.monitor_noise_nT * _UNIT_SD[s.monitor_noise_distribution],
         sensor_scale_rel=cfg.mag.scale_rel,
         sensor_orthogonality_deg=cfg.mag.orthogonality_deg,
         moment_rel=s.moment_error_rel or 0.01,

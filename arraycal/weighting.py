@@ -16,7 +16,7 @@ def identity(samples, sigma):
 def initial_noise(blocks_of_sensor, opt):
     if opt.method == "paper":
         return 1.0  # the paper's unit weights: residuals in nT
-    given = blocks_of_sensor[0].obs.noise.sensor_nT
+    given = blocks_of_sensor[0].obs.noise_nT
     return max(given, 0.01) if given is not None else 0.5
 
 
@@ -37,7 +37,7 @@ def reweight(samples, x, sensor_sigma, opt, robust):
     sigma = list(sensor_sigma)
     for k in range(len(sigma)):
         mine = sensor == k
-        if next(b for b in blocks if b.sensor == k).obs.noise.sensor_nT is None:
+        if next(b for b in blocks if b.sensor == k).obs.noise_nT is None:
             r2 = (raw[mine] ** 2).sum(axis=1)
             v = np.trace(nav_cov[mine], axis1=1, axis2=2) / 3
             sigma[k] = robust_noise(r2, v)

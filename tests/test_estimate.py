@@ -1,5 +1,7 @@
 """The estimator as twin experiments: simulate with a known truth, solve, assert the recovery."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -141,3 +143,15 @@ def test_two_passes_combine_each_with_its_own_background():
     ((dp, da),) = errors(both, truth)
     assert np.linalg.norm(dp) < 0.05 and np.abs(da).max() < 0.15
     assert s.sigma_position_m < one.sensors[0].sigma_position_m
+
+
+def test_the_monitors_noise_is_part_of_each_readings_noise():
+    """The subtracted fluctuation carries the monitor's noise into every residual: left out of
+    the weights, ``arraycal reproduce --runs 200 --seed 1`` gave H-H(100) a mean NEES of 7.0,
+    above the 95 % band 5.5-6.5 (now 6.1)."""
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=0)
+    o = prepare(passes)[0]
+    assert o.noise.monitor_nT == pytest.approx(0.1 / np.sqrt(3))  # simulated uniform +-0.1 nT
+    assert o.noise_nT == pytest.approx(np.hypot(0.1, 0.1 / np.sqrt(3)))
+    assert replace(o, has_monitor=False).noise_nT == 0.1
+    assert replace(o, noise=replace(o.noise, sensor_nT=None)).noise_nT is None
