@@ -86,8 +86,15 @@ class Kernels:
         data = [np.ascontiguousarray(np.asarray(d, float).reshape(m, -1)) for d in data]
         if row is not None:
             row = np.ascontiguousarray(row, np.int64)
-        widths = [f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())]
-        out = [np.empty((n, w)) for w in widths]
+        # the C loop trusts these: a wrong width or index would read out of bounds
+        sizes = [f.numel_in(i) for i in range(f.n_in())]
+        if [z.shape[1]] + [d.shape[1] for d in data] != sizes:
+            raise ValueError(f"kernel {name} takes widths {sizes}")
+        if n and (block.min() < 0 or block.max() >= len(z)):
+            raise IndexError(f"kernel {name}: block index outside z")
+        if row is not None and n and (row.min() < 0 or row.max() >= m or row.size != n):
+            raise IndexError(f"kernel {name}: row index outside the data")
+        out = [np.empty((n, f.numel_out(i))) for i in range(f.n_out())]
         if n == 0:
             return out
         if self._lib is not None:

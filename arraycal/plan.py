@@ -41,6 +41,7 @@ from .geometry import PlanLine, SurveyArea
 from .greedy import sensor_information, sensors_served, target_deficit, top_up
 from .io.passdir import Layout
 
+TOP_UP_ROUNDS = 3  # top-ups of one design, while it leaves sensors short
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
 
 
@@ -150,16 +151,14 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     short = sorted((d for d in scored if 0 < d[1] <= few and not d[0]), key=lambda d: d[2])
     short = short[:TOP_UPS]
     for j, d in enumerate(short):
-        lines, info = d[3], d[5]
-        state = sensor_information(info, priors)
-        need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
-        left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
-        extra, _ = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
-        # the greedy counts no transits: drop its last lines until the design fits the budget
-        for k in range(len(extra), max(len(extra) - 4, 0), -1):
-            d = _score(lines, extra[:k], layout, poses, priors, survey, area, settings)
-            if not d[0]:
-                scored.append(d)
+        # again from the lines as sailed (their directions change the information a little)
+        # while sensors are left short
+        for _ in range(TOP_UP_ROUNDS):
+            d = _topped_up(d, layout, poses, priors, survey, area, settings)
+            if d is None:
+                break
+            scored.append(d)
+            if not d[1]:
                 break
         if progress:
             progress(len(designs) + j + 1, len(designs) + TOP_UPS)
@@ -177,6 +176,22 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     plan = Plan("initial", lines, transits, predict(info, layout), survey, settings, poses)
     plan.notes = _missing_notes(plan, layout, area)
     return plan
+
+
+def _topped_up(d, layout, poses, priors, survey, area, settings):
+    """Design ``d`` (a ``_score`` tuple) with greedy lines over the sensors it leaves short,
+    scored; None if no line helps or none fits the budget."""
+    lines, info = d[3], d[5]
+    state = sensor_information(info, priors)
+    need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
+    left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
+    extra, _ = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
+    # the greedy counts no transits: drop its last lines until the design fits the budget
+    for k in range(len(extra), max(len(extra) - 4, 0), -1):
+        new = _score(lines, extra[:k], layout, poses, priors, survey, area, settings)
+        if not new[0]:
+            return new
+    return None
 
 
 def _score(lines, extra, layout, poses, priors, survey, area, settings):
