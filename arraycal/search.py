@@ -13,17 +13,11 @@ from .model import as_components, coil_field_world
 from .nlp import kernels
 
 
-def wahba(w, v):
-    """Rotations R (M, 3, 3) minimising sum_i |w_i - R v_i|^2 and the minimum costs (M,).
-
-    ``w`` (n, 3) readings; ``v`` (M, n, 3) model vectors for M candidates.
-    """
-    return _wahba(np.einsum("ni,mnj->mij", w, v), (w * w).sum(), (v * v).sum(axis=(1, 2)))
-
-
-def _wahba(b, ww, vv, rotations=True):
-    """Wahba's problem from B = sum_i w_i v_i^T (M, 3, 3), sum |w_i|^2 and sum |v_i|^2 (M,):
-    (rotations (M, 3, 3) or None, costs (M,))."""
+def wahba(b, ww, vv, rotations=True):
+    """Wahba's problem for M candidates: the rotations R minimising sum_i |w_i - R v_i|^2 and
+    the minimum costs, from B = sum_i w_i v_i^T (M, 3, 3), sum |w_i|^2 and sum |v_i|^2 (M,).
+    Returns (rotations (M, 3, 3), or None unless ``rotations``; costs (M,)). The SVD solution,
+    with the sign of the last singular vector set to keep R proper."""
     if not rotations:
         s = np.linalg.svd(b, compute_uv=False)
         d = np.sign(np.linalg.det(b))  # = det(U) det(V^T), the singular values being >= 0
@@ -111,7 +105,7 @@ def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
         v = model_vectors(c, coil_pose, at, dmon, coil).reshape(n, m * 3)
         b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)  # sum_i w_i v_i^T per candidate
         vv = np.einsum("nmj,nmj->m", v.reshape(n, m, 3), v.reshape(n, m, 3))
-        r, cost = _wahba(b, (w * w).sum(), vv, rotations)
+        r, cost = wahba(b, (w * w).sum(), vv, rotations)
         costs.append(cost)
         rots.append(r)
     return np.concatenate(costs), np.concatenate(rots) if rotations else None

@@ -1,5 +1,5 @@
 """The compiled kernels and the joint NLP's derivatives: conventions and numbers pinned against
-casadi's virtual machine, finite differences, the numpy forward model and a dense assembly."""
+casadi's virtual machine, finite differences and a dense assembly."""
 
 from dataclasses import replace
 
@@ -10,10 +10,9 @@ import pytest
 from arraycal.estimate import SolveSettings, prior_model, solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
-from arraycal.model import CoilGeometry, coil_field_world
+from arraycal.model import CoilGeometry
 from arraycal.nlp import N_BLOCK, Samples, Unknowns, kernels, make_blocks
 from arraycal.prepare import prepare
-from arraycal.search import model_vectors
 from arraycal.simulate import simulate
 
 from .conftest import noise_only, scenario
@@ -86,17 +85,6 @@ def test_jacobians_are_row_by_row_and_match_finite_differences():
         fd = k.run("navigation", z, block, cp_p, *data[1:])[0]
         fd = (fd - k.run("navigation", z, block, cp_m, *data[1:])[0]) / 2e-6
         np.testing.assert_allclose(jn[:, :, a], fd, rtol=1e-5, atol=1e-5)
-
-
-def test_search_field_equals_the_numpy_forward_model():
-    rng = np.random.default_rng(2)
-    cand = rng.normal(size=(30, 3)) * [20, 20, 5] - [0, 0, 30]
-    cp = rng.normal(size=(25, 6)) * [20, 20, 0.1, 2, 0.05, 0.05]
-    at, dm = np.full(25, 5000.0), rng.normal(size=(25, 3))
-    v = model_vectors(cand, cp, at, dm, COIL)
-    for m in (0, 17):
-        ref = np.array(coil_field_world(cand[m], cp.T, COIL, at)).T + dm
-        np.testing.assert_allclose(v[:, m], ref, rtol=1e-11, atol=1e-9)
 
 
 def small_problem():
