@@ -3,10 +3,10 @@
 Method ``full`` (the default) estimates, with every sensor's pose: its per-axis scale and
 non-orthogonality (self-calibration), the coil moment scale, each pass's navigation attitude
 biases and clock offset (shared by all sensors), each with a prior from the equipment's figures
-(``arraycal.noise``). Samples are weighted by their own covariance, sensor and monitor noise plus
-navigation noise propagated through the model (a sample close under the coil, where the gradient is steep,
-is noisier), with a Huber loss on the whitened residuals; both by iteratively reweighted
-Gauss-Newton on one NLP.
+(``arraycal.noise``). Samples are weighted by their own covariance, sensor and monitor noise
+plus navigation noise propagated through the model (a sample close under the coil, where the
+gradient is steep, is noisier), with a Huber loss on the whitened residuals; both by
+iteratively reweighted Gauss-Newton on one NLP.
 
 Method ``paper`` is eqs. 9-10 of the paper: pose only, unit weights, no priors.
 

@@ -1,9 +1,10 @@
 """Fisher information and the Cramer-Rao bound of a survey, before it is sailed.
 
 The information comes from the estimator's own pieces: the same forward model and residual
-(``arraycal.nlp``), the same whitening (sensor and monitor noise plus navigation noise propagated
-through the model, at the nominal track), the same priors and the same marginalisation of the self-calibration
-and shared parameters (``arraycal.covariance``). For planned lines the coil is taken level, on the
+(``arraycal.nlp``), the same whitening (sensor and monitor noise plus navigation noise
+propagated through the model, at the nominal track), the same priors and the same
+marginalisation of the self-calibration and shared parameters (``arraycal.covariance``). For
+planned lines the coil is taken level, on the
 line at the planned speed, heading along it; sensors at their nominal pose, level with heading 0
 where the attitude is unknown (with isotropic sensor noise the position information hardly
 depends on it).

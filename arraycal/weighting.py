@@ -1,6 +1,7 @@
 """Per-sample weights of the full method: sensor (and monitor) noise plus the navigation noise
-propagated through the model (a sample under the coil, where the gradient is steep, counts for less), the
-sensor noise estimated robustly where pass.toml does not give it, and Huber weights."""
+propagated through the model (a sample under the coil, where the gradient is steep, counts for
+less), the sensor noise estimated robustly where pass.toml does not give it, and Huber
+weights."""
 
 import numpy as np
 
