@@ -4,10 +4,9 @@ The information comes from the estimator's own pieces: the same forward model an
 (``arraycal.nlp``), the same whitening (sensor and monitor noise plus navigation noise
 propagated through the model, at the nominal track), the same priors and the same
 marginalisation of the self-calibration and shared parameters (``arraycal.covariance``). For
-planned lines the coil is taken level, on the
-line at the planned speed, heading along it; sensors at their nominal pose, level with heading 0
-where the attitude is unknown (with isotropic sensor noise the position information hardly
-depends on it).
+planned lines the coil is taken level, on the line at the planned speed, heading along it;
+sensors at their nominal pose, level with heading 0 where the attitude is unknown (with
+isotropic sensor noise the position information hardly depends on it).
 
 The predicted covariance is the inverse of the information: a lower bound on the estimator's
 covariance, reached when the errors are those of the noise model. Unmodelled systematic errors
