@@ -18,18 +18,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .covariance import posterior
-from .estimate import (
-    SolveSettings,
-    calibration_sigma,
-    free_unknowns,
-    pass_sigma,
-    prior_model,
-    window_radius_m,
-)
+from .estimate import SolveSettings, window_radius_m
 from .model import CoilGeometry
 from .nlp import N_BLOCK, N_SENSOR, Block, Unknowns, kernels, navigation_covariance, whitening
 from .noise import NoiseSpec
 from .prepare import Observations
+from .priors import calibration_sigma, free_unknowns, pass_sigma, prior_model
 
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
 # The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.

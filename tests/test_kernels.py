@@ -7,12 +7,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from arraycal.estimate import SolveSettings, prior_model, solve
+from arraycal.estimate import SolveSettings, solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
 from arraycal.model import CoilGeometry
 from arraycal.nlp import N_BLOCK, Samples, Unknowns, kernels, make_blocks
 from arraycal.prepare import prepare
+from arraycal.priors import prior_model
 from arraycal.simulate import simulate
 
 from .conftest import noise_only, scenario
