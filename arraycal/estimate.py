@@ -131,6 +131,7 @@ class Solution:
     settings: SolveSettings
     shared: dict = field(default_factory=dict)
     irls_iterations: int = 0
+    navigation_noise: dict = field(default_factory=dict)  # per pass: 1-sigma the weights used
 
     def by_id(self):
         return {s.sensor_id: s for s in self.sensors}
@@ -186,8 +187,9 @@ def _solve(observations, settings, layout, progress):
     sensor_sigma = [initial_noise(bs, opt) for bs in by_sensor]
     weights = identity(samples, sensor_sigma)
     if opt.nav_weighting:
-        weights, _, _ = reweight(samples, x0, sensor_sigma, opt, robust=False)
+        weights, _, _, nav_factor = reweight(samples, x0, sensor_sigma, opt, robust=False)
     status, iterations, irls = "unknown", 0, 0
+    nav_factor = np.ones((len(unk.pass_names), 2))
     x = x0
     down = np.zeros(len(ids), int)
     for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
@@ -197,7 +199,7 @@ def _solve(observations, settings, layout, progress):
             progress(irls, None)
         if opt.method == "paper" or status not in _GOOD_STATUS:
             break
-        new, sensor_sigma, down = reweight(samples, x, sensor_sigma, opt, opt.robust)
+        new, sensor_sigma, down, nav_factor = reweight(samples, x, sensor_sigma, opt, opt.robust)
         change = max(
             np.abs(a - b).max() / (np.abs(b).max() + 1e-30)
             for a, b in zip(samples.split(new), samples.split(weights))
@@ -238,7 +240,8 @@ def _solve(observations, settings, layout, progress):
     ]
     results += _no_data(layout, ids)
     shared = _shared_report(unk, x, post, sig, free)
-    return Solution(results, status, iterations, settings, shared, irls)
+    nav = _navigation_noise(unk, blocks, nav_factor) if opt.nav_weighting else {}
+    return Solution(results, status, iterations, settings, shared, irls, nav)
 
 
 def _window(observations, starts, opt):
@@ -425,6 +428,24 @@ def _shared_report(unk, x, post, sig, free):
             " 'shared'); their estimates are their priors",
             stacklevel=3,
         )
+    return out
+
+
+def _navigation_noise(unk, blocks, factor):
+    """Per pass, the navigation noise (1-sigma) the weights used, and whether it was estimated
+    from the residuals (pass.toml did not give it) or given."""
+    out = {}
+    for j, name in enumerate(unk.pass_names):
+        noise = next(b.obs.noise for b in blocks if b.pass_index == j)
+        sd = np.sqrt(noise.nav_variance() * np.repeat(factor[j], 3))
+        given = noise.nav_given
+        out[name] = {
+            "position_m": float(sd[0]),
+            "heading_deg": float(np.degrees(sd[3])),
+            "attitude_deg": float(np.degrees(sd[4])),
+            "position_source": "pass.toml" if given[0] else "estimated from the residuals",
+            "attitude_source": "pass.toml" if given[1] else "estimated from the residuals",
+        }
     return out
 
 

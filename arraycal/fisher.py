@@ -28,7 +28,7 @@ from .priors import calibration_sigma, free_unknowns, pass_sigma, prior_model
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
 # The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.
 GRADES = {
-    "low": NoiseSpec(sensor_nT=0.5),
+    "low": NoiseSpec(nav_position_m=0.05, nav_heading_deg=0.5, nav_attitude_deg=0.5, sensor_nT=0.5),
     "high": NoiseSpec(
         nav_position_m=0.05,
         nav_heading_deg=0.1,

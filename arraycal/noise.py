@@ -8,9 +8,9 @@ nobody described.
 =============================  =======  ===================================================
 key                            default  meaning
 =============================  =======  ===================================================
-nav_position_m                 0.05     navigation position noise, 1-sigma per axis
-nav_heading_deg                0.5      navigation heading noise, 1-sigma
-nav_attitude_deg               0.5      navigation pitch and roll noise, 1-sigma
+nav_position_m                 (0.05)   navigation position noise, 1-sigma per axis
+nav_heading_deg                (0.5)    navigation heading noise, 1-sigma
+nav_attitude_deg               (0.5)    navigation pitch and roll noise, 1-sigma
 nav_heading_bias_deg           0.5      prior 1-sigma of the constant heading bias
 nav_attitude_bias_deg          0.1      prior 1-sigma of the constant pitch and roll biases
 sensor_nT                      (none)   seabed sensor noise; estimated from the data if absent
@@ -21,6 +21,11 @@ sensor_orthogonality_deg       0.5      prior 1-sigma of each non-orthogonality 
 moment_rel                     0.01     prior 1-sigma of the coil moment (current source)
 time_offset_s                  1.0      prior 1-sigma of the sensor-to-navigation clock offset
 =============================  =======  ===================================================
+
+Navigation noise that pass.toml does not give (``nav_position_m`` absent, or both attitude keys)
+is estimated by the solver from the residuals (``arraycal.weighting``): the figures in brackets,
+scaled by a factor the data determine, for position and attitude apart; planning uses them as
+they are.
 """
 
 from dataclasses import dataclass, fields
@@ -32,9 +37,9 @@ from .errors import InputError
 
 @dataclass(frozen=True)
 class NoiseSpec:
-    nav_position_m: float = 0.05
-    nav_heading_deg: float = 0.5
-    nav_attitude_deg: float = 0.5
+    nav_position_m: float | None = None
+    nav_heading_deg: float | None = None
+    nav_attitude_deg: float | None = None
     nav_heading_bias_deg: float = 0.5
     nav_attitude_bias_deg: float = 0.1
     sensor_nT: float | None = None
@@ -65,10 +70,23 @@ class NoiseSpec:
         }
 
     def nav_variance(self):
-        """Variance (6,) of the navigation noise, m^2 and rad^2 (x, y, z, heading, pitch, roll)."""
-        p, h, a = (
-            self.nav_position_m,
-            np.radians(self.nav_heading_deg),
-            np.radians(self.nav_attitude_deg),
+        """Variance (6,) of the navigation noise, m^2 and rad^2 (x, y, z, heading, pitch, roll),
+        the defaults in brackets above where not given."""
+        p = _or(self.nav_position_m, 0.05)
+        h, a = (
+            np.radians(_or(self.nav_heading_deg, 0.5)),
+            np.radians(_or(self.nav_attitude_deg, 0.5)),
         )
         return np.array([p, p, p, h, a, a]) ** 2
+
+    @property
+    def nav_given(self):
+        """(position, attitude): whether pass.toml gives each part of the navigation noise."""
+        return (
+            self.nav_position_m is not None,
+            self.nav_heading_deg is not None or self.nav_attitude_deg is not None,
+        )
+
+
+def _or(value, default):
+    return default if value is None else value

@@ -4,6 +4,7 @@ less), the sensor noise estimated robustly where pass.toml does not give it, and
 weights."""
 
 import numpy as np
+from scipy.optimize import nnls
 
 from .nlp import navigation_covariance, whitening
 
@@ -24,32 +25,106 @@ def initial_noise(blocks_of_sensor, opt):
 def reweight(samples, x, sensor_sigma, opt, robust):
     """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
 
-    Returns the whitening matrices (N, 9), the sensor noise per sensor (estimated robustly where
-    pass.toml does not give it) and the number of down-weighted samples per sensor.
+    Noise that pass.toml does not give is estimated from the residuals at x: each sensor's noise
+    (``robust_noise``), and where the navigation noise is not given either, with it, per pass,
+    factors on its position and attitude parts (``variance_components``). Returns the whitening
+    matrices (N, 9), the sensor noise per sensor, the number of down-weighted samples per
+    sensor, and the navigation noise factors (passes, 2) (1 where given).
     """
     blocks = samples.blocks
     sensor = _sensor_of(samples)
+    pass_of = np.array([b.pass_index for b in blocks])[samples.block]
+    n_pass = int(pass_of.max()) + 1
     if opt.nav_weighting:
         raw, jn = samples.navigation(x)
         variance = np.array([b.obs.noise.nav_variance() for b in blocks])[samples.block]
-        nav_cov = navigation_covariance(jn, variance)
+        parts = [
+            navigation_covariance(jn[:, :, c], variance[:, c]) for c in (slice(0, 3), slice(3, 6))
+        ]
     else:
-        raw, nav_cov = samples.raw_residual(x), np.zeros((samples.n, 3, 3))
-    sigma = list(sensor_sigma)
-    for k in range(len(sigma)):
+        raw = samples.raw_residual(x)
+        parts = [np.zeros((samples.n, 3, 3))] * 2
+    r2 = (raw**2).sum(axis=1)
+    traces = np.stack([np.trace(p, axis1=1, axis2=2) for p in parts], axis=1)  # (N, 2)
+    known = np.ones((n_pass, 2), bool)
+    for b in blocks:
+        known[b.pass_index] &= b.obs.noise.nav_given
+    known |= not opt.nav_weighting
+    estimated = [
+        next(b for b in blocks if b.sensor == k).obs.noise_nT is None
+        for k in range(len(sensor_sigma))
+    ]
+    sigma, factor = list(sensor_sigma), np.ones((n_pass, 2))
+    v = traces.sum(axis=1) / 3
+    for k in np.flatnonzero(estimated):
         mine = sensor == k
-        if next(b for b in blocks if b.sensor == k).obs.noise_nT is None:
-            r2 = (raw[mine] ** 2).sum(axis=1)
-            v = np.trace(nav_cov[mine], axis1=1, axis2=2) / 3
-            sigma[k] = robust_noise(r2, v)
+        sigma[k] = robust_noise(r2[mine], v[mine])
+    if not known.all():
+        win = _windows(samples)
+        u = raw[win].sum(axis=1) / np.sqrt(WINDOW)  # (W, 3)
+        sigma, factor = variance_components(
+            (u**2).sum(axis=1),
+            sensor[win[:, 0]],
+            pass_of[win[:, 0]],
+            traces[win].mean(axis=1),
+            sigma,
+            estimated,
+            known,
+        )
     s2 = np.square(sigma)[sensor]
+    nav_cov = sum(factor[pass_of, i, None, None] * parts[i] for i in range(2))
     w0 = whitening(nav_cov + s2[:, None, None] * np.eye(3)).reshape(-1, 3, 3)
     e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
     omega = (
         np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
     )
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
-    return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down
+    return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
+
+
+WINDOW = 8  # consecutive samples summed for the variance components
+
+
+def _windows(samples):
+    """Row indices (W, WINDOW) of runs of WINDOW consecutive samples within each block."""
+    out = []
+    for i in range(len(samples.blocks)):
+        rows = np.arange(samples.start[i], samples.stop[i])
+        m = rows.size // WINDOW * WINDOW
+        out.append(rows[:m].reshape(-1, WINDOW))
+    return np.concatenate(out) if out else np.zeros((0, WINDOW), int)
+
+
+def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, rounds=12):
+    """Sensor noise (where ``estimated``) and navigation-noise factors (where not ``known``)
+    fitted together to squared residuals: E r2_i = 3 s_k^2 + f_p A_i + f_a C_i, with ``traces``
+    (N, 2) = (A, C) the traces of the position and attitude parts of the navigation covariance
+    at factor 1, ``sensor`` and ``pass_of`` (N,) each residual's. ``reweight`` gives it the
+    residuals summed over WINDOW consecutive samples (over sqrt(WINDOW)), whose variance is that
+    of the noise at the low frequencies the coil's signal lives at: navigation noise interpolated
+    between epochs, or correlated from epoch to epoch, is smaller sample by sample than it
+    counts in the estimate. Iteratively reweighted least squares (weights 1 / (E r2_i)^2: the
+    spread of r2 grows with its mean), every component non-negative, residuals beyond 6 times
+    their expectation (spikes) left out. Returns the sensor noise per sensor and the factors
+    (passes, 2), 1 where known."""
+    s2 = np.square(np.asarray(sigma, float))
+    factor = np.ones(known.shape)
+    for _ in range(rounds):
+        pred = 3 * s2[sensor] + (traces * factor[pass_of]).sum(axis=1)
+        keep = r2 < 6 * pred
+        w = np.where(keep, 1.0 / pred**2, 0.0)
+        nav = (traces * factor[pass_of]).sum(axis=1)
+        for k in np.flatnonzero(estimated):
+            mine = sensor == k
+            s2[k] = max(np.sum(w[mine] * (r2[mine] - nav[mine])) / (3 * np.sum(w[mine])), 1e-4)
+        for j in range(len(known)):
+            free = ~known[j]
+            if free.any():
+                rows = (pass_of == j) & keep
+                sw = np.sqrt(w[rows])
+                y = r2[rows] - 3 * s2[sensor[rows]] - traces[rows][:, ~free] @ factor[j, ~free]
+                factor[j, free] = nnls(traces[rows][:, free] * sw[:, None], y * sw)[0]
+    return list(np.sqrt(s2)), factor
 
 
 def _sensor_of(samples):

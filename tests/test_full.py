@@ -2,6 +2,7 @@
 robustness, no prior needed, and a Monte Carlo check of the reported covariance (NEES)."""
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from scipy.stats import chi2
 
 from arraycal.api import solve_passes
 from arraycal.estimate import SolveSettings, solve
+from arraycal.noise import NoiseSpec
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
 from arraycal.scenario import load_scenario
@@ -150,3 +152,24 @@ def test_array_determines_the_shared_errors_better_than_any_single_sensor(array2
         for key in ("pitch_bias_deg", "roll_bias_deg", "heading_bias_deg"):
             assert joint[key]["sigma"] < single.shared["pass pass1"][key]["sigma"]
     assert sol.shared["moment_scale_error"]["sigma"] < 0.01
+
+
+def test_navigation_noise_not_given_is_estimated_from_the_residuals():
+    """A pass.toml with no [noise] (the file contract alone): the high-grade navigation noise
+    is estimated rather than taken at the low-grade defaults, and the accuracy stays near what
+    the figures would give (over 50 runs: 0.0145 m / 0.033 deg against 0.0217 / 0.060)."""
+    sc = scenario()
+    assumed = NoiseSpec(nav_position_m=0.05, nav_heading_deg=0.5, nav_attitude_deg=0.5)
+    errs = {"estimated": [], "assumed": []}
+    for seed in range(8):
+        passes, truth, _ = simulate(sc, "H-H(5)", seed=seed)
+        for name, noise in (("estimated", NoiseSpec()), ("assumed", assumed)):
+            sol = solve_passes([replace(p, noise=noise) for p in passes], SolveSettings())
+            errs[name].append(pose_errors(sol.sensors[0], truth.pose[0])[:2])
+            source = sol.navigation_noise["pass1"]["attitude_source"]
+            assert (source == "pass.toml") == (name == "assumed")
+            if name == "estimated":  # with it the reading noise (sensor 0.1, monitor 0.058 nT)
+                reading = np.hypot(0.1, 0.1 / np.sqrt(3))
+                assert sol.sensors[0].noise_nT == pytest.approx(reading, rel=0.25)
+    e, a = np.mean(errs["estimated"], axis=0), np.mean(errs["assumed"], axis=0)
+    assert e[0] < 0.8 * a[0] and e[1] < 0.8 * a[1], (e, a)

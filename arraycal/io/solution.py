@@ -75,6 +75,7 @@ def write_solution(solution, out, inputs, site=None):
         "settings": dataclasses.asdict(solution.settings),
         "inputs": inputs,
         "shared": solution.shared,
+        "navigation_noise": solution.navigation_noise,
         "site": dataclasses.asdict(site) if site is not None else None,
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
