@@ -82,7 +82,7 @@ def reweight(samples, x, sensor_sigma, opt, robust):
     return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
 
 
-WINDOW = 8  # consecutive samples summed for the variance components
+WINDOW = 2  # consecutive samples summed for the variance components
 
 
 def _windows(samples):
