@@ -100,10 +100,11 @@ def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, ro
     fitted together to squared residuals: E r2_i = 3 s_k^2 + f_p A_i + f_a C_i, with ``traces``
     (N, 2) = (A, C) the traces of the position and attitude parts of the navigation covariance
     at factor 1, ``sensor`` and ``pass_of`` (N,) each residual's. ``reweight`` gives it the
-    residuals summed over WINDOW consecutive samples (over sqrt(WINDOW)), whose variance is that
-    of the noise at the low frequencies the coil's signal lives at: navigation noise interpolated
-    between epochs, or correlated from epoch to epoch, is smaller sample by sample than it
-    counts in the estimate. Iteratively reweighted least squares (weights 1 / (E r2_i)^2: the
+    residuals summed over WINDOW consecutive samples (over sqrt(WINDOW)), whose variance counts
+    the correlation of neighbouring samples as the estimate feels it: navigation noise
+    interpolated between epochs is half as large sample by sample as it counts in the estimate
+    (``benchmarks/README.md``: single samples gave overconfident covariances; longer windows a
+    poorly determined split between sensor and navigation noise). Iteratively reweighted least squares (weights 1 / (E r2_i)^2: the
     spread of r2 grows with its mean), every component non-negative, residuals beyond 6 times
     their expectation (spikes) left out. Returns the sensor noise per sensor and the factors
     (passes, 2), 1 where known."""
