@@ -104,10 +104,10 @@ def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, ro
     the correlation of neighbouring samples as the estimate feels it: navigation noise
     interpolated between epochs is half as large sample by sample as it counts in the estimate
     (``benchmarks/README.md``: single samples gave overconfident covariances; longer windows a
-    poorly determined split between sensor and navigation noise). Iteratively reweighted least squares (weights 1 / (E r2_i)^2: the
-    spread of r2 grows with its mean), every component non-negative, residuals beyond 6 times
-    their expectation (spikes) left out. Returns the sensor noise per sensor and the factors
-    (passes, 2), 1 where known."""
+    poorly determined split between sensor and navigation noise). Iteratively reweighted least
+    squares (weights 1 / (E r2_i)^2: the spread of r2 grows with its mean), every component
+    non-negative, residuals beyond 6 times their expectation (spikes) left out. Returns the
+    sensor noise per sensor and the factors (passes, 2), 1 where known."""
     s2 = np.square(np.asarray(sigma, float))
     factor = np.ones(known.shape)
     for _ in range(rounds):
