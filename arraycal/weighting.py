@@ -1,12 +1,14 @@
 """Per-sample weights of the full method: sensor (and monitor) noise plus the navigation noise
 propagated through the model (a sample under the coil, where the gradient is steep, counts for
-less), the sensor noise estimated robustly where pass.toml does not give it, and Huber
-weights."""
+less), the sensor noise, and with it the navigation noise, estimated from the residuals where
+pass.toml does not give them, and Huber weights."""
 
 import numpy as np
 from scipy.optimize import nnls
 
 from .nlp import navigation_covariance, whitening
+
+WINDOW = 2  # consecutive samples summed for the variance components
 
 
 def identity(samples, sigma):
@@ -80,9 +82,6 @@ def reweight(samples, x, sensor_sigma, opt, robust):
     )
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
     return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
-
-
-WINDOW = 2  # consecutive samples summed for the variance components
 
 
 def _windows(samples):
