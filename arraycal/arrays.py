@@ -79,3 +79,20 @@ def grid_lines(nx, ny, spacing_m=25.0, along="y", margin_m=40.0):
         p0, p1 = (lo, hi) if k % 2 == 0 else (hi, lo)
         lines.append(((c, p0), (c, p1)) if along == "y" else ((p0, c), (p1, c)))
     return lines
+
+
+def sensor_under_diagonals(rng, k, half_m=35.0, off_m=8.0, depth_m=(15.0, 45.0), tilt_deg=30.0):
+    """A ``[[sensors]]`` table ``R{k}`` near the paper's crossing diagonal tracks (along the
+    one through (1, 1) for odd k, the other for even k), within ``off_m`` of it, ``depth_m``
+    below, any heading and a tilt up to ``tilt_deg`` in any direction, drawn from ``rng``."""
+    s, diag = rng.uniform(-half_m, half_m), 1 if k % 2 else -1
+    tilt, az = rng.uniform(0, tilt_deg), rng.uniform(0, 2 * np.pi)
+    return {
+        "id": f"R{k}",
+        "x_m": s + rng.uniform(-off_m, off_m),
+        "y_m": diag * s + rng.uniform(-off_m, off_m),
+        "z_m": -rng.uniform(*depth_m),
+        "heading_deg": rng.uniform(0, 360),
+        "pitch_deg": tilt * np.cos(az),
+        "roll_deg": tilt * np.sin(az),
+    }

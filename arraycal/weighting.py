@@ -114,9 +114,10 @@ def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, ro
         keep = r2 < 6 * pred
         w = np.where(keep, 1.0 / pred**2, 0.0)
         nav = (traces * factor[pass_of]).sum(axis=1)
-        for k in np.flatnonzero(estimated):
-            mine = sensor == k
-            s2[k] = max(np.sum(w[mine] * (r2[mine] - nav[mine])) / (3 * np.sum(w[mine])), 1e-4)
+        num = np.bincount(sensor, w * (r2 - nav), len(s2))
+        den = 3 * np.bincount(sensor, w, len(s2))
+        fit = np.maximum(num / np.where(den > 0, den, 1.0), 1e-4)
+        s2 = np.where(estimated, fit, s2)
         for j in range(len(known)):
             free = ~known[j]
             if free.any():

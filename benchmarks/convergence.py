@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from arraycal.arrays import sensor_under_diagonals
 from arraycal.estimate import solve
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
@@ -29,27 +30,13 @@ CONFIGS = ("L-L(5)", "H-H(5)", "H-L(5)")
 NEES_LIMIT = 27.86  # chi-square(6) 99.99 %
 
 
-def random_sensor(rng, k):
-    s, diag = rng.uniform(-45, 45), 1 if k % 2 else -1
-    tilt, az = rng.uniform(0, 30), rng.uniform(0, 2 * np.pi)
-    return {
-        "id": f"R{k}",
-        "x_m": s + rng.uniform(-10, 10),
-        "y_m": diag * s + rng.uniform(-10, 10),
-        "z_m": -rng.uniform(8, 60),
-        "heading_deg": rng.uniform(0, 360),
-        "pitch_deg": tilt * np.cos(az),
-        "roll_deg": tilt * np.sin(az),
-    }
-
-
 def main(runs=240):
     warnings.simplefilter("ignore")
     base = tomllib.loads(PAPER.read_text())
     rng = np.random.default_rng(7)
     found, weak, worst = 0, 0, 0.0
     for k in range(runs):
-        sensor = random_sensor(rng, k)
+        sensor = sensor_under_diagonals(rng, k, 45.0, 10.0, (8.0, 60.0))
         sc = scenario_from_dict(_merge(base, {"sensors": [sensor]}), PAPER)
         passes, truth, _ = simulate(sc, CONFIGS[k % 3], seed=1000 + k)
         sol = solve(prepare(passes))

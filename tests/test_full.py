@@ -9,6 +9,7 @@ import pytest
 from scipy.stats import chi2
 
 from arraycal.api import solve_passes
+from arraycal.arrays import sensor_under_diagonals
 from arraycal.estimate import SolveSettings, solve
 from arraycal.noise import NoiseSpec
 from arraycal.prepare import prepare
@@ -65,22 +66,7 @@ def test_nees_is_inside_the_chi_square_band():
 
 def test_converges_from_no_prior_for_any_attitude():
     rng = np.random.default_rng(11)
-    sensors = []
-    for k in range(12):
-        s = rng.uniform(-35, 35)
-        diag = 1 if k % 2 else -1
-        tilt, az = rng.uniform(0, 30), rng.uniform(0, 2 * np.pi)
-        sensors.append(
-            {
-                "id": f"R{k}",
-                "x_m": s + rng.uniform(-8, 8),
-                "y_m": diag * s + rng.uniform(-8, 8),
-                "z_m": -rng.uniform(15, 45),
-                "heading_deg": rng.uniform(0, 360),
-                "pitch_deg": tilt * np.cos(az),
-                "roll_deg": tilt * np.sin(az),
-            }
-        )
+    sensors = [sensor_under_diagonals(rng, k) for k in range(12)]
     for k, sensor in enumerate(sensors):
         passes, truth, _ = simulate(
             scenario(lambda d, s=sensor: d.update(sensors=[s])), "H-H(5)", seed=k
@@ -157,10 +143,12 @@ def test_array_determines_the_shared_errors_better_than_any_single_sensor(array2
 def test_navigation_noise_not_given_is_estimated_from_the_residuals():
     """A pass.toml with no [noise] (the file contract alone): the high-grade navigation noise
     is estimated rather than taken at the low-grade defaults, and the accuracy stays near what
-    the figures would give (over 50 runs: 0.0145 m / 0.033 deg against 0.0217 / 0.060)."""
+    the figures would give (`benchmarks/contract_only.py`, 50 runs: 0.0138 m / 0.034 deg
+    against 0.0217 / 0.060 with the defaults)."""
     sc = scenario()
     assumed = NoiseSpec(nav_position_m=0.05, nav_heading_deg=0.5, nav_attitude_deg=0.5)
     errs = {"estimated": [], "assumed": []}
+    reading, estimates = np.hypot(0.1, 0.1 / np.sqrt(3)), []
     for seed in range(8):
         passes, truth, _ = simulate(sc, "H-H(5)", seed=seed)
         for name, noise in (("estimated", NoiseSpec()), ("assumed", assumed)):
@@ -169,7 +157,9 @@ def test_navigation_noise_not_given_is_estimated_from_the_residuals():
             source = sol.navigation_noise["pass1"]["attitude_source"]
             assert (source == "pass.toml") == (name == "assumed")
             if name == "estimated":  # with it the reading noise (sensor 0.1, monitor 0.058 nT)
-                reading = np.hypot(0.1, 0.1 / np.sqrt(3))
+                # one sensor's run: its part trades with the navigation part by up to ~25 %
                 assert sol.sensors[0].noise_nT == pytest.approx(reading, rel=0.25)
+                estimates.append(sol.sensors[0].noise_nT)
+    assert np.mean(estimates) == pytest.approx(reading, rel=0.1)  # and over the runs, closely
     e, a = np.mean(errs["estimated"], axis=0), np.mean(errs["assumed"], axis=0)
     assert e[0] < 0.8 * a[0] and e[1] < 0.8 * a[1], (e, a)
