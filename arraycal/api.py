@@ -9,11 +9,12 @@ import numpy as np
 
 from . import __version__
 from .arrays import line_pass
+from .data import Layout
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
 from .geodesy import Site
 from .io.atomic import prepare_output_dir, write_text
-from .io.passdir import Layout, read_layout, read_pass, write_layout, write_pass
+from .io.passdir import read_layout, read_pass, write_layout, write_pass
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .data import Layout
 from .errors import InputError
 from .fisher import (
     Prediction,
@@ -39,7 +40,6 @@ from .fisher import (
 )
 from .geometry import PlanLine, SurveyArea
 from .greedy import sensor_information, sensors_served, target_deficit, top_up
-from .io.passdir import Layout
 
 TOP_UP_ROUNDS = 3  # top-ups of one design, while it leaves sensors short
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines

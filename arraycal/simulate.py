@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .io.passdir import Layout, Nav, Pass, Series
+from .data import Layout, Nav, Pass, Series
 from .model import as_components, coil_field_sensor, distort, world2sensor
 from .noise import NoiseSpec
 

@@ -24,8 +24,9 @@ import numpy as np
 import arraycal.fisher as fisher
 from arraycal.api import simulate_to_dir, solve_dirs
 from arraycal.arrays import grid_array
+from arraycal.data import Layout
 from arraycal.fisher import GRADES, Survey, line_information, predict
-from arraycal.io.passdir import Layout, write_layout
+from arraycal.io.passdir import write_layout
 from arraycal.io.planfile import read_plan_config, write_plan
 from arraycal.loop import closed_loop
 from arraycal.plan import PlanSettings, followup_plan, initial_plan, lawnmower

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from arraycal.api import solve_passes
+from arraycal.data import Layout
 from arraycal.fisher import Survey, line_information, predict
-from arraycal.io.passdir import Layout
 from arraycal.scenario import load_scenario
 from arraycal.simulate import simulate
 

@@ -105,7 +105,7 @@ def test_data_from_another_program_at_other_rates_is_solved_to_paper_accuracy(tm
 
 
 def test_switching_edges_are_left_out():
-    from arraycal.io.passdir import Nav
+    from arraycal.data import Nav
 
     t = np.arange(0, 10.01, 0.2)
     cur = np.where((t >= 4) & (t <= 6), 25.0, 0.0)

@@ -10,8 +10,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from arraycal.api import solve_passes
+from arraycal.data import Series
 from arraycal.errors import InputError
-from arraycal.io.passdir import Series, read_layout, read_nav, read_pass, write_pass
+from arraycal.io.passdir import read_layout, read_pass, write_pass
+from arraycal.io.streams import read_nav
 from arraycal.reproduce import pose_errors
 from arraycal.simulate import simulate
 

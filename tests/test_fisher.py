@@ -10,9 +10,9 @@ import pytest
 import arraycal.fisher as fisher
 from arraycal.api import solve_passes
 from arraycal.arrays import line_pass
+from arraycal.data import Layout
 from arraycal.estimate import SolveSettings
 from arraycal.fisher import GRADES, Survey, line_information, predict, quick_cov
-from arraycal.io.passdir import Layout
 from arraycal.scenario import pass_plan
 from arraycal.simulate import simulate
 

@@ -28,11 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..data import Nav, Series
 from ..errors import InputError
 from ..frames import matrix2angles, world2body_matrix
 from ..geodesy import Site, geodetic2enu
 from .iaga import parse_utc, read_iaga2002
 from .rtklib import QUALITY, read_attitude, read_pos
+from .streams import read_monitor, read_nav
 
 STREAMS = ("nav", "attitude", "monitor", "sensors")
 
@@ -68,17 +70,15 @@ def _file(d, table, default):
     return d / name
 
 
-def navigation(d, meta, read_nav_csv):
+def navigation(d, meta):
     """Coil navigation of pass directory ``d`` (a ``Nav``) from whatever ``[nav]`` names, on the
     survey clock, in site ENU, at the coil centre in the coil's axes."""
-    from .passdir import Nav
-
     toml = d / "pass.toml"
     table = meta.get("nav", {})
     fmt = table.get("format", "csv")
     site, offsets = site_of(meta, toml), time_offsets(meta, toml)
     if fmt == "csv":
-        nav = read_nav_csv(_file(d, table, "nav.csv"), site)
+        nav = read_nav(_file(d, table, "nav.csv"), site)
         nav = Nav(nav.time_s + offsets["nav"], nav.pose, nav.current_A)
     elif fmt == "rtklib":
         nav = _rtklib(d, table, meta, site, offsets, toml)
@@ -88,8 +88,6 @@ def navigation(d, meta, read_nav_csv):
 
 
 def _rtklib(d, table, meta, site, offsets, toml):
-    from .passdir import Nav
-
     if site is None:
         raise InputError("[nav] format = 'rtklib' needs [site] (the local frame's origin)", toml)
     if "attitude" not in table:
@@ -134,8 +132,6 @@ def _rtklib(d, table, meta, site, offsets, toml):
 def _mounted(nav, coil, toml):
     """The navigation reference point moved to the coil centre by the lever arm (body axes,
     turned with each epoch's attitude) and the attitude turned by the mounting angles."""
-    from .passdir import Nav
-
     lever = _vector(coil, "lever_arm_m", toml)
     mount = np.radians(_vector(coil, "mounting_deg", toml))
     if not lever.any() and not mount.any():
@@ -160,12 +156,10 @@ def _vector(table, key, toml):
     return arr
 
 
-def monitor(d, meta, read_monitor_csv, override=None):
+def monitor(d, meta, override=None):
     """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None. A file given
     on the command line (``override``) replaces it; its format is IAGA-2002 if its first line
     says so, else the contract's CSV."""
-    from .passdir import Series
-
     toml = d / "pass.toml"
     table = meta.get("monitor", {})
     fmt = table.get("format", "csv")
@@ -176,7 +170,7 @@ def monitor(d, meta, read_monitor_csv, override=None):
     elif "file" not in table and not path.exists():
         return None
     if fmt == "csv":
-        series = read_monitor_csv(path)
+        series = read_monitor(path)
     elif fmt == "iaga2002":
         series = Series(*read_iaga2002(path, _origin(meta, toml, path.name)))
     else:

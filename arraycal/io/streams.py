@@ -1,0 +1,115 @@
+"""The contract's stream files: nav.csv, sensors.csv and monitor.csv, read and checked."""
+
+import numpy as np
+
+from ..data import Nav, Series
+from ..errors import InputError
+from ..geodesy import geodetic2enu
+from .csvfile import read_table
+
+NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
+SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
+MONITOR_COLUMNS = ("time_s", "be_nT", "bn_nT", "bu_nT")
+POSE_COLUMNS = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
+GEODETIC_NAV = ("lat_deg", "lon_deg", "height_m")
+GEODETIC_LAYOUT = ("lat_deg", "lon_deg", "depth_m")
+# a geomagnetic field reading lies well inside this band (nT); outside it a unit is wrong
+_PLAUSIBLE_FIELD_NT = (1_000.0, 200_000.0)
+
+
+def _increasing(t, table, what):
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        k = bad[0] + 1
+        kind = "duplicate" if t[k] == t[k - 1] else "backwards"
+        raise InputError(
+            f"{kind} time_s {t[k]!r} after {t[k - 1]!r}{what}",
+            table.path,
+            int(table.lines[k]),
+            "time_s",
+        )
+
+
+def _plausible_field(b, table):
+    mag = np.median(np.linalg.norm(b, axis=1))
+    lo, hi = _PLAUSIBLE_FIELD_NT
+    if not lo <= mag <= hi:
+        raise InputError(
+            f"median field magnitude {mag:.4g} nT is implausible for a geomagnetic "
+            f"reading (expected {lo:.0f} to {hi:.0f} nT): wrong unit "
+            "(microtesla or tesla given as nanotesla)?",
+            table.path,
+        )
+
+
+def read_nav(path, site=None):
+    """nav.csv: site ENU ``x_m, y_m, z_m``, or with a ``site`` (geodesy.Site) WGS84
+    ``lat_deg, lon_deg, height_m`` instead."""
+    t = read_table(path)
+    geodetic = site is not None and all(t.has(c) for c in GEODETIC_NAV) and not t.has("x_m")
+    t.require((*NAV_COLUMNS[:1], *NAV_COLUMNS[4:]) if geodetic else NAV_COLUMNS)
+    time = t.number("time_s")
+    _increasing(time, t, "")
+    if geodetic:
+        lat, lon, h = (t.number(c) for c in GEODETIC_NAV)
+        xyz = np.column_stack(geodetic2enu(site, lat, lon, h))
+        pose = np.column_stack([xyz, t.numbers(POSE_COLUMNS[3:])])
+    else:
+        pose = t.numbers(POSE_COLUMNS)
+    # a boat at sea rolls and pitches by degrees: attitudes that never leave +-0.5 with headings
+    # inside +-2 pi are radians written where degrees are due
+    if (
+        len(time) > 20
+        and np.abs(pose[:, 3]).max() <= 2 * np.pi + 1e-6
+        and np.abs(pose[:, 4:]).max() < 0.5
+        and np.ptp(pose[:, 3]) > 0.05
+    ):
+        raise InputError(
+            "heading, pitch and roll look like radians (headings within +-2 pi, "
+            "pitch and roll within +-0.5): the contract wants degrees",
+            path,
+            column="heading_deg",
+        )
+    pose[:, 3:] = np.radians(pose[:, 3:])
+    current = t.number("current_A")
+    if not np.any(current != 0):
+        raise InputError(
+            "current_A is 0 throughout: the coil was never on", path, column="current_A"
+        )
+    return Nav(time, pose, current)
+
+
+def read_sensors(path, dead=None):
+    """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
+    (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
+    implausibly, the file's unit is wrong and it is refused."""
+    t = read_table(path, SENSOR_COLUMNS)
+    ids, time, b = t.text("sensor_id"), t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
+    sensors, problems = {}, {}
+    for sid in dict.fromkeys(ids):
+        rows = np.flatnonzero(ids == sid)
+        sub = type(t)(t.path, {}, t.lines[rows])
+        _increasing(time[rows], sub, f" for sensor '{sid}'")
+        try:
+            _plausible_field(b[rows], sub)
+        except InputError as err:
+            problems[str(sid)] = str(err)
+            continue
+        if len(rows) > 2 and np.all(np.ptp(b[rows], axis=0) == 0):
+            problems[str(sid)] = f"{path}: sensor '{sid}' output is constant: a dead channel"
+            continue
+        sensors[str(sid)] = Series(time[rows], b[rows])
+    if not sensors:
+        raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
+    if dead is not None:
+        dead.update(problems)
+    return sensors
+
+
+def read_monitor(path):
+    t = read_table(path, MONITOR_COLUMNS)
+    time = t.number("time_s")
+    _increasing(time, t, "")
+    b = t.numbers(("be_nT", "bn_nT", "bu_nT"))
+    _plausible_field(b, t)
+    return Series(time, b)
