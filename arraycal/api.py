@@ -11,7 +11,8 @@ from . import __version__
 from .arrays import line_pass
 from .data import Layout
 from .errors import InputError
-from .estimate import SensorResult, SolveSettings, solve
+from .estimate import solve
+from .frames import pose_m_deg
 from .geodesy import Site
 from .io.atomic import prepare_output_dir, write_text
 from .io.passdir import read_layout, read_pass, write_layout, write_pass
@@ -20,7 +21,9 @@ from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan
 from .prepare import prepare
 from .report import write_report
+from .results import SensorResult
 from .scenario import load_scenario, pass_plan
+from .settings import SolveSettings
 from .simulate import simulate
 
 
@@ -71,7 +74,7 @@ def simulate_to_dir(
         "nav_bias_deg": {k: np.degrees(v) for k, v in truth.nav_bias_rad.items()},
         "sensors": {
             sid: {
-                "pose_m_deg": np.concatenate([p[:3], np.degrees(p[3:])]),
+                "pose_m_deg": pose_m_deg(p),
                 "scale_rel": e["scale"],
                 "nonorth_deg": np.degrees(e["nonorth"]),
                 "linearity_rel": e["linearity"],
@@ -166,20 +169,30 @@ def solve_passes(passes, settings=None, layout=None, rounds=3, progress=None):
     ``Solution.shared`` is the total.
     """
     offsets = {p.name: 0.0 for p in passes}
-    for _ in range(rounds):
+    for last in range(rounds):
         sol = solve(prepare(passes, time_offsets=offsets), settings, layout, progress)
-        taus = {n: sol.shared.get(f"pass {n}", {}).get("time_offset_s", {}) for n in offsets}
-        if not sol.converged or all(
-            not t.get("estimated") or abs(t["value"]) < 0.01 for t in taus.values()
+        taus = {p.pass_name: p.time_offset for p in sol.passes}
+        if (
+            last == rounds - 1
+            or not sol.converged
+            or all(not t.estimated or abs(t.value) < 0.01 for t in taus.values())
         ):
             break
-        offsets = {
-            n: offsets[n] + (taus[n]["value"] if taus[n].get("estimated") else 0.0) for n in offsets
-        }
-    for n, t in taus.items():
-        if t.get("estimated"):
-            t["value"] += offsets[n]
-            t["applied_by_reinterpolation_s"] = offsets[n]
+        for n, t in taus.items():
+            offsets[n] += t.value if t.estimated else 0.0
+    sol.passes = [
+        dataclasses.replace(
+            p,
+            time_offset=dataclasses.replace(
+                p.time_offset,
+                value=p.time_offset.value + offsets[p.pass_name],
+                applied_by_reinterpolation=offsets[p.pass_name],
+            ),
+        )
+        if p.time_offset.estimated
+        else p
+        for p in sol.passes
+    ]
     return _with_dead_sensors(sol, passes)
 
 
@@ -196,7 +209,7 @@ def _with_dead_sensors(sol, passes):
     keep = [s for s in sol.sensors if s.sensor_id not in dead]
     nan6 = np.full((6, 6), np.nan)
     for sid, why in dead.items():
-        keep.append(SensorResult(sid, np.full(6, np.nan), nan6, np.nan, 0, "failed", why))
+        keep.append(SensorResult(sid, np.full(6, np.nan), nan6, status="failed", note=why))
     sol.sensors = keep
     return sol
 
@@ -216,8 +229,8 @@ def plan_to_dir(
     Without ``solution_path`` the initial survey; with it (an earlier solution.json) the
     follow-up lines for the sensors it left short of the target. ``config_path`` is a plan.toml
     (area, keep-outs, equipment, target, overheads, site); ``grade`` and ``overrides`` (field
-    names of ``PlanSettings`` or ``fisher.Survey``) take precedence. With ``report``, also
-    ``report.html``. Returns ``(plan, summary)``.
+    names of ``PlanSettings`` or ``Survey``) take precedence. With ``report``, also
+    ``report.html``. Returns the ``Plan``.
     """
     inputs = [layout_path] + [p for p in (config_path, solution_path) if p]
     config = read_plan_config(config_path, grade, **overrides)
@@ -231,13 +244,7 @@ def plan_to_dir(
     from .plots import plan_map, save_figure
 
     save_figure(plan_map(plan, layout, config.area), out / "plan_map.png")
-    summary = write_plan(
-        plan,
-        out,
-        layout,
-        config,
-        {str(p): file_digest(p) for p in inputs},
-    )
+    write_plan(plan, out, config, {str(p): file_digest(p) for p in inputs})
     if report:
         write_report(out)
-    return plan, summary
+    return plan

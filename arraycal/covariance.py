@@ -16,9 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .nlp import N_BLOCK_SHARED, N_SENSOR
-
-N_KEPT = N_SENSOR + N_BLOCK_SHARED  # a block's unknowns other than its background error
+from .nlp import N_KEPT, N_SENSOR
 
 
 @dataclass
@@ -30,25 +28,19 @@ class Posterior:
     n_residuals: np.ndarray  # (K,)
 
 
-def posterior(
-    blocks,
-    normals,
-    unknowns,
-    prior_sigma,
-    free,
-    variance_factor,
-    min_information,
-    pose_prior_info=None,
-):
+def posterior(problem, normals, variance_factor, min_information, pose_prior_info=None):
     """Covariances from the blocks' information.
 
-    ``normals[i]`` is block i's Gauss-Newton normal matrix J^T J (17, 17) of its whitened
-    residuals and their sum of squares; ``prior_sigma`` (n,) is inf where there is no prior;
-    ``free`` (n,) marks estimated unknowns; ``variance_factor(chi2, dof)`` gives the factor by
+    ``problem`` (``arraycal.problem.Problem``) gives the blocks, the unknowns, the priors
+    (sigma inf where there is none) and the free unknowns; ``normals[i]`` is block i's
+    Gauss-Newton normal matrix J^T J (20, 20) of its whitened residuals and their sum of
+    squares; ``variance_factor(chi2, dof)`` gives the factor by
     which a sensor's data variance is scaled; ``pose_prior_info`` (optional, K x (6, 6)) is prior
     information on each sensor's pose (the inverse of an earlier solve's covariance, zeros where
     there is none), added to the diagonal priors.
     """
+    blocks, unknowns = problem.blocks, problem.unknowns
+    prior_sigma, free = problem.sigma, problem.free
     k_n = len(unknowns.sensor_ids)
     shared = unknowns.shared()
     n_s = shared.size

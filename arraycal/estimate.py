@@ -17,128 +17,31 @@ or nearly so, is ``unobservable`` with no sigma.
 """
 
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from .covariance import posterior
 from .errors import InputError
+from .frames import pose_m_deg
 from .joint import JointNLP
 from .kernels import blas_single_threaded
-from .nlp import N_SENSOR, PASS_NAMES, Samples, Unknowns, make_blocks
-from .priors import bounds, free_unknowns, prior_model
+from .nlp import PASS_NAMES, Samples
+from .problem import Problem
+from .results import (
+    GOOD_STATUS,
+    Fit,
+    NavigationNoise,
+    PassParameters,
+    SensorResult,
+    SharedParameter,
+    Solution,
+)
 from .search import search_minima
+from .settings import SolveSettings
 from .weighting import identity, initial_noise, reweight
 
-_GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 METHODS = ("full", "paper")
-
-
-@dataclass(frozen=True)
-class SolveSettings:
-    """Settings of ``solve``. Targets are on 1-sigma: 3-D position sigma and largest angle sigma."""
-
-    method: str = "full"
-    start: str = "search"  # 'search' (grid + Wahba), 'layout', or 'paper' (fixed start below)
-    paper_start: tuple = (0.0, 0.0, -31.0, 0.0, 0.0, 0.0)  # m, deg
-    self_calibration: bool = True
-    moment_scale: bool = True
-    nav_bias: bool = True
-    time_offset: bool = True
-    nav_weighting: bool = True
-    background_offset: bool = True  # estimate each block's background error (nlp docstring)
-    robust: bool = True
-    huber_threshold: float = 3.5  # on the norm of a sample's whitened 3-vector
-    layout_prior: bool = True
-    window_depths: float = 2.0  # samples farther than this many depths are left out (0: none)
-    irls_iterations: int = 8
-    ambiguity_chi2: float = 9.0  # another minimum this close in chi-square makes a sensor weak
-    target_position_m: float = 0.05
-    target_attitude_deg: float = 0.2
-    max_iter: int = 500
-    tol: float = 1e-7
-    verbose: bool = False
-    min_information: float = 1e-10
-    unobservable_position_m: float = 10.0
-    unobservable_attitude_deg: float = 30.0
-
-    def effective(self):
-        """The settings with the extras the method does not use switched off."""
-        if self.method == "paper":
-            return replace(
-                self,
-                self_calibration=False,
-                moment_scale=False,
-                nav_bias=False,
-                time_offset=False,
-                nav_weighting=False,
-                background_offset=False,
-                robust=False,
-                layout_prior=False,
-            )
-        return self
-
-
-@dataclass
-class Fit:
-    """The samples a sensor was fitted to in one pass: ``time_s`` (n,), the measured reading
-    less its background and the model's, ``measured_nT`` and ``modelled_nT`` (n, 3), sensor
-    axes."""
-
-    pass_name: str
-    time_s: np.ndarray
-    measured_nT: np.ndarray
-    modelled_nT: np.ndarray
-
-
-@dataclass
-class SensorResult:
-    """Estimate for one sensor: pose (6,) m/rad, covariance (6, 6) m/rad (NaN if unobservable),
-    self-calibration (6,) = scale (3, relative) and non-orthogonality (3, rad) with its sigma."""
-
-    sensor_id: str
-    pose: np.ndarray
-    cov: np.ndarray
-    rms_nT: float
-    samples: int
-    status: str
-    note: str = ""
-    passes: list = field(default_factory=list)
-    calibration: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    calibration_sigma: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
-    noise_nT: float = np.nan
-    downweighted: int = 0
-    chi2_per_dof: float = np.nan
-    alternatives: list = field(default_factory=list)  # [(pose (6,), delta chi-square)]
-    fits: list = field(default_factory=list)  # Fit per pass
-
-    @property
-    def sigma(self):
-        """1-sigma (6,) in m and rad."""
-        return np.sqrt(np.diag(self.cov))
-
-    @property
-    def sigma_position_m(self):
-        """3-D position sigma: square root of the trace of the position covariance."""
-        return float(np.sqrt(np.trace(self.cov[:3, :3])))
-
-
-@dataclass
-class Solution:
-    sensors: list
-    return_status: str
-    iterations: int
-    settings: SolveSettings
-    shared: dict = field(default_factory=dict)
-    irls_iterations: int = 0
-    navigation_noise: dict = field(default_factory=dict)  # per pass: 1-sigma the weights used
-
-    def by_id(self):
-        return {s.sensor_id: s for s in self.sensors}
-
-    @property
-    def converged(self):
-        return self.return_status in _GOOD_STATUS
 
 
 def solve(observations, settings=None, layout=None, progress=None):
@@ -167,29 +70,25 @@ def _solve(observations, settings, layout, progress):
         for sid in ids
     }
     starts = {sid: found[0][0] for sid, found in searched.items()}
-    observations = _window(observations, starts, opt)
-    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in observations), len(observations))
-    blocks = make_blocks(observations, unk)
-    by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
-
+    problem = Problem.build(_window(observations, starts, opt), opt, layout=layout)
+    unk, free, mu = problem.unknowns, problem.free, problem.mean
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
         x0[unk.sensor(k)[:6]] = starts[sid]
-    mu, sig = prior_model(unk, by_sensor, blocks, opt, layout)
-    lbx, ubx = bounds(unk, by_sensor)
-    free = free_unknowns(unk, opt, sig)
-    lbx = np.where(free, lbx, mu)
-    ubx = np.where(free, ubx, mu)
+    lbx = np.where(free, problem.lower, mu)
+    ubx = np.where(free, problem.upper, mu)
     x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
-    samples = Samples(blocks)
-    nlp = JointNLP(samples, unk, np.where(free, mu, 0.0), np.where(free, sig, np.inf), opt)
+    samples = Samples(problem.blocks)
+    nlp = JointNLP(
+        samples, unk, np.where(free, mu, 0.0), np.where(free, problem.sigma, np.inf), opt
+    )
 
-    sensor_sigma = [initial_noise(bs, opt) for bs in by_sensor]
+    sensor_sigma = [initial_noise(bs, opt) for bs in problem.by_sensor]
     weights = identity(samples, sensor_sigma)
+    nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
         weights, _, _, nav_factor = reweight(samples, x0, sensor_sigma, opt, robust=False)
     status, iterations, irls = "unknown", 0, 0
-    nav_factor = np.ones((len(unk.pass_names), 2))
     x = x0
     down = np.zeros(len(ids), int)
     for irls in range(1, opt.irls_iterations + 1):  # noqa: B007  (irls is reported)
@@ -197,7 +96,7 @@ def _solve(observations, settings, layout, progress):
         iterations += its
         if progress:
             progress(irls, None)
-        if opt.method == "paper" or status not in _GOOD_STATUS:
+        if opt.method == "paper" or status not in GOOD_STATUS:
             break
         new, sensor_sigma, down, nav_factor = reweight(samples, x, sensor_sigma, opt, opt.robust)
         change = max(
@@ -218,30 +117,27 @@ def _solve(observations, settings, layout, progress):
             return max(1.0, chi2 / dof)
 
     h, _, sq = samples.normals(*samples.linearised(x, weights))
-    post = posterior(blocks, list(zip(h, sq)), unk, sig, free, factor, opt.min_information)
+    post = posterior(problem, list(zip(h, sq)), factor, opt.min_information)
     raws = samples.split(samples.raw_residual(x))
-    converged = status in _GOOD_STATUS
+    converged = status in GOOD_STATUS
     results = [
         _sensor_result(
-            sid,
+            problem,
             k,
             x,
-            unk,
-            by_sensor[k],
             post,
-            opt,
-            converged,
-            sensor_sigma[k],
-            down[k],
-            searched[sid][1:],
-            [raws[i] for i, b in enumerate(blocks) if b.sensor == k],
+            opt=opt,
+            converged=converged,
+            noise=sensor_sigma[k],
+            down=down[k],
+            others=searched[sid][1:],
+            raws=[raws[i] for i, b in enumerate(problem.blocks) if b.sensor == k],
         )
         for k, sid in enumerate(ids)
     ]
     results += _no_data(layout, ids)
-    shared = _shared_report(unk, x, post, sig, free)
-    nav = _navigation_noise(unk, blocks, nav_factor) if opt.nav_weighting else {}
-    return Solution(results, status, iterations, settings, shared, irls, nav)
+    moment, passes = _shared_report(problem, x, post, nav_factor if opt.nav_weighting else None)
+    return Solution(results, status, iterations, settings, moment, passes, irls)
 
 
 def _window(observations, starts, opt):
@@ -284,8 +180,12 @@ def _start(obs_list, sid, settings, layout):
     return search_minima(obs_list, near=near)
 
 
-def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, others, raws):
-    idx = unk.sensor(k)
+def _sensor_result(problem, k, x, post, *, opt, converged, noise, down, others, raws):
+    """Sensor k's result: its pose, covariance and status, from the solution ``x``, the
+    posterior ``post``, its noise estimate, down-weighted samples, the search's other minima
+    and its raw residuals per block."""
+    idx = problem.unknowns.sensor(k)
+    blocks_k = problem.by_sensor[k]
     pose = x[idx[:6]].copy()
     pose[3] = np.mod(pose[3], 2 * np.pi)
     pose[5] = np.mod(pose[5] + np.pi, 2 * np.pi) - np.pi
@@ -294,19 +194,17 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
     n = 3 * sum(len(b.obs) for b in blocks_k)
     cov12 = post.sensor_cov[k]
     res = SensorResult(
-        sid,
+        problem.sensor_ids[k],
         pose,
         cov12[:6, :6],
-        float(np.sqrt(sq / n)),
-        n // 3,
-        "ok",
-        "",
-        [b.obs.pass_name for b in blocks_k],
-        x[idx[6:]].copy(),
-        np.sqrt(np.diag(cov12))[6:],
-        float(noise),
-        int(down),
-        float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
+        rms_nT=float(np.sqrt(sq / n)),
+        samples=n // 3,
+        passes=[b.obs.pass_name for b in blocks_k],
+        calibration=x[idx[6:]].copy(),
+        calibration_sigma=np.sqrt(np.diag(cov12))[6:],
+        noise_nT=float(noise),
+        downweighted=int(down),
+        chi2_per_dof=float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
     )
     res.alternatives = _distinct_minima([b.obs for b in blocks_k], pose, others, opt)
     res.fits = [
@@ -324,7 +222,7 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
             note=f"information matrix is singular (normalised eigenvalue "
             f"{post.min_information[k]:.1e}): the data cannot determine it",
         )
-    sig_att = np.degrees(res.sigma[3:]).max()
+    sig_att = res.sigma_attitude_deg
     if (
         res.sigma_position_m > opt.unobservable_position_m
         or sig_att > opt.unobservable_attitude_deg
@@ -345,7 +243,7 @@ def _sensor_result(sid, k, x, unk, blocks_k, post, opt, converged, noise, down, 
             f"fits within delta chi-square {d:.1f}; a pass closer over the sensor "
             "would separate them",
         )
-    if res.sigma_position_m > opt.target_position_m or sig_att > opt.target_attitude_deg:
+    if not opt.target.meets(res.sigma_position_m, sig_att):
         return replace(
             res,
             status="weak",
@@ -373,7 +271,7 @@ def _distinct_minima(obs, pose, others, opt):
             method="paper",
             start="paper",
             ambiguity_chi2=0.0,
-            paper_start=tuple(np.concatenate([start[:3], np.degrees(start[3:])])),
+            paper_start=tuple(pose_m_deg(start)),
         )
         s = solve(obs, st).sensors[0]
         return s.pose, s.rms_nT**2 * 3 * s.samples
@@ -389,93 +287,78 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _shared_report(unk, x, post, sig, free):
-    """Shared parameters with sigma, prior sigma, and whether the data determined them."""
+def _shared_report(problem, x, post, nav_factor):
+    """The moment scale's ``SharedParameter`` and each pass's ``PassParameters`` (with the
+    navigation noise its weights used, where ``nav_factor`` (passes, 2) is given)."""
+    unk, sig, free = problem.unknowns, problem.sigma, problem.free
     shared = unk.shared()
     sd = np.sqrt(np.diag(post.shared_cov))
 
     def entry(i, to_unit, unit):
         j = int(np.flatnonzero(shared == i)[0])
         if not free[i]:
-            return {"value": 0.0, "unit": unit, "estimated": False}
+            return SharedParameter(unit, estimated=False)
         prior = sig[i] * to_unit
         s = sd[j] * to_unit
-        determined = bool(np.isfinite(s) and s < 0.7 * prior)
-        return {
-            "value": float(x[i] * to_unit),
-            "sigma": float(s),
-            "prior_sigma": float(prior),
-            "unit": unit,
-            "estimated": True,
-            "determined": determined,
-            **(
-                {}
-                if determined
-                else {"note": "not determined by the data: the estimate is the prior's"}
-            ),
-        }
+        return SharedParameter(
+            unit,
+            estimated=True,
+            value=float(x[i] * to_unit),
+            sigma=float(s),
+            prior_sigma=float(prior),
+            determined=bool(np.isfinite(s) and s < 0.7 * prior),
+        )
 
-    out = {"moment_scale_error": entry(unk.moment, 1.0, "relative")}
+    moment = entry(unk.moment, 1.0, "relative")
+    passes = []
     for j, name in enumerate(unk.pass_names):
         idx = unk.passes(j)
-        out[f"pass {name}"] = {
-            PASS_NAMES[m].replace("_bias", "_bias_deg"): entry(idx[m], 180 / np.pi, "deg")
-            for m in range(3)
-        } | {"time_offset_s": entry(idx[3], 1.0, "s")}
-    if any(not v.get("determined", True) for v in _leaves(out)):
+        deg = [entry(idx[m], 180 / np.pi, "deg") for m in range(len(PASS_NAMES) - 1)]
+        nav = (
+            None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
+        )
+        passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
+    if any(
+        p.estimated and not p.determined
+        for p in [moment] + [q for p in passes for q in p.parameters]
+    ):
         warnings.warn(
             "some shared parameters are not determined by the data (see solution.json"
             " 'shared'); their estimates are their priors",
             stacklevel=3,
         )
-    return out
+    return moment, passes
 
 
-def _navigation_noise(unk, blocks, factor):
-    """Per pass, the navigation noise (1-sigma) the weights used, and whether it was estimated
-    from the residuals (pass.toml did not give it) or given."""
-    out = {}
-    for j, name in enumerate(unk.pass_names):
-        noise = next(b.obs.noise for b in blocks if b.pass_index == j)
-        sd = np.sqrt(noise.nav_variance() * np.repeat(factor[j], 3))
-        given = noise.nav_given
-        out[name] = {
-            "position_m": float(sd[0]),
-            "heading_deg": float(np.degrees(sd[3])),
-            "attitude_deg": float(np.degrees(sd[4])),
-            "position_source": "pass.toml" if given[0] else "estimated from the residuals",
-            "attitude_source": "pass.toml" if given[1] else "estimated from the residuals",
-        }
-    return out
-
-
-def _leaves(d):
-    for v in d.values():
-        if "value" in v:
-            yield v
-        else:
-            yield from _leaves(v)
+def _navigation_noise(noise, factor):
+    """The navigation noise (1-sigma) a pass's weights used: its ``NoiseSpec``'s figures scaled
+    by the variance factors (position, attitude) estimated where pass.toml did not give them."""
+    sd = np.sqrt(noise.nav_variance() * np.repeat(factor, 3))
+    given = noise.nav_given
+    return NavigationNoise(
+        position_m=float(sd[0]),
+        heading_deg=float(np.degrees(sd[3])),
+        attitude_deg=float(np.degrees(sd[4])),
+        position_estimated=not given[0],
+        attitude_estimated=not given[1],
+    )
 
 
 def _no_data(layout, ids):
     if layout is None:
         return []
-    out = []
-    for sid in layout.ids:
-        if sid not in ids:
-            pose = layout.pose[layout.index()[sid]].copy()
-            out.append(
-                SensorResult(
-                    sid,
-                    pose,
-                    np.full((6, 6), np.nan),
-                    np.nan,
-                    0,
-                    "unobservable",
-                    "no coil-on samples for this sensor in any pass",
-                )
-            )
-    return out
+    nan6 = np.full((6, 6), np.nan)
+    return [
+        SensorResult(
+            sid,
+            layout.pose[layout.index()[sid]].copy(),
+            nan6,
+            status="unobservable",
+            note="no coil-on samples for this sensor in any pass",
+        )
+        for sid in layout.ids
+        if sid not in ids
+    ]
 
 
-__all__ = ["N_SENSOR", "SensorResult", "Solution", "SolveSettings", "solve"]
+__all__ = ["METHODS", "solve", "window_radius_m"]

@@ -13,59 +13,20 @@ covariance, reached when the errors are those of the noise model. Unmodelled sys
 (sensor non-linearity, an imperfect monitor) make the real spread larger.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from .covariance import posterior
-from .estimate import SolveSettings, window_radius_m
-from .model import CoilGeometry
-from .nlp import N_BLOCK, N_SENSOR, Block, Unknowns, kernels, navigation_covariance, whitening
-from .noise import NoiseSpec
+from .estimate import window_radius_m
+from .nlp import N_BLOCK, kernels, navigation_covariance
 from .prepare import Observations
-from .priors import calibration_sigma, free_unknowns, pass_sigma, prior_model
+from .problem import Problem, block_prior_sigma
+from .results import Prediction
+from .settings import SolveSettings
+from .weighting import reading_whitening
 
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
-# The paper's two equipment grades (Tables 1-2, with the 1 % current source) as noise figures.
-GRADES = {
-    "low": NoiseSpec(nav_position_m=0.05, nav_heading_deg=0.5, nav_attitude_deg=0.5, sensor_nT=0.5),
-    "high": NoiseSpec(
-        nav_position_m=0.05,
-        nav_heading_deg=0.1,
-        nav_attitude_deg=0.1,
-        nav_heading_bias_deg=0.1,
-        nav_attitude_bias_deg=0.02,
-        sensor_nT=0.1,
-        sensor_scale_rel=0.001,
-        sensor_orthogonality_deg=0.1,
-    ),
-}
-
-
-@dataclass(frozen=True)
-class Survey:
-    """How lines are sailed and what the equipment is: coil, current, noise, speed, rates."""
-
-    coil: CoilGeometry = field(default_factory=CoilGeometry)
-    current_A: float = 25.0
-    noise: NoiseSpec = GRADES["low"]
-    speed_mps: float = 2.0
-    sample_hz: float = 5.0
-    coil_z_m: float = 0.0
-    background_s: float = 20.0  # coil-off record before and after each line
-
-    def background_samples(self, lines):
-        """Coil-off samples a pass of ``lines`` lines records (before and after each)."""
-        return int((lines + 1) * self.background_s * self.sample_hz)
-
-    @property
-    def step_m(self):
-        """Distance between samples along a line."""
-        return self.speed_mps / self.sample_hz
-
-    @property
-    def ampere_turns(self):
-        return self.coil.turns * self.current_A
 
 
 def line_observations(line, sensor_id, pose, survey, pass_name="plan", settings=None, step_m=None):
@@ -179,38 +140,10 @@ def observation_information(pairs):
         sl = slice(start, start + m)
         start += m
         cov = navigation_covariance(jn[sl], obs.noise.nav_variance())
-        w = whitening(cov + obs.noise_nT**2 * np.eye(3)).reshape(-1, 3, 3)
+        w = reading_whitening(cov, obs.noise_nT).reshape(-1, 3, 3)
         jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
         out.append(jw.T @ jw)
     return out
-
-
-@dataclass
-class Prediction:
-    """Predicted 1-sigma per sensor: ``cov`` (K, 6, 6) m/rad (NaN where nothing is predicted)."""
-
-    sensor_ids: list
-    cov: np.ndarray
-
-    @property
-    def sigma(self):
-        """(K, 6) m and rad."""
-        return np.sqrt(np.einsum("kii->ki", self.cov))
-
-    @property
-    def sigma_position_m(self):
-        return np.sqrt(np.einsum("kii->k", self.cov[:, :3, :3]))
-
-    @property
-    def sigma_attitude_deg(self):
-        return np.degrees(self.sigma[:, 3:].max(axis=1))
-
-    def meets(self, target_position_m, target_attitude_deg):
-        """(K,) bool: predicted sigma within both targets (False where nothing is predicted)."""
-        with np.errstate(invalid="ignore"):
-            return (self.sigma_position_m <= target_position_m) & (
-                self.sigma_attitude_deg <= target_attitude_deg
-            )
 
 
 def predict(information, layout, settings=None, pose_prior_info=None):
@@ -234,7 +167,6 @@ def predict(information, layout, settings=None, pose_prior_info=None):
                 cov[k] = np.linalg.inv(pose_prior_info[k])
     if not seen:
         return Prediction(ids, cov)
-    row = {k: i for i, k in enumerate(seen)}
     passes = list(dict.fromkeys(obs.pass_name for _, obs, _ in pairs))
     lines = {
         p: sum(any(o.pass_name == p for o, _ in info.values()) for info in information)
@@ -245,22 +177,17 @@ def predict(information, layout, settings=None, pose_prior_info=None):
     for k, obs, normal in pairs:
         key = (k, obs.pass_name)
         groups[key] = (obs, groups[key][1] + normal) if key in groups else (obs, normal)
-    unk = Unknowns([ids[k] for k in seen], passes, len(groups))
-    blocks, normals = [], []
-    for b, ((k, p), (obs, normal)) in enumerate(groups.items()):
-        # a line's observations count its own two backgrounds; the pass records lines + 1
-        obs = replace(obs, n_off=int(obs.n_off * (lines[p] + 1) / 2))
-        blocks.append(
-            Block(row[k], passes.index(p), obs, unk.block_index(row[k], passes.index(p), b))
-        )
-        normals.append((normal, 0.0))
-    by_sensor = [[b for b in blocks if b.sensor == i] for i in range(len(seen))]
-    mu, sig = prior_model(unk, by_sensor, blocks, settings, layout)
-    free = free_unknowns(unk, settings, sig)
-    prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]
-    post = posterior(
-        blocks, normals, unk, sig, free, lambda chi2, dof: 1.0, settings.min_information, prior
+    # a line's observations count its own two backgrounds; the pass records lines + 1
+    observations = [
+        replace(obs, n_off=int(obs.n_off * (lines[p] + 1) / 2))
+        for (_, p), (obs, _) in groups.items()
+    ]
+    problem = Problem.build(
+        observations, settings, layout=layout, sensor_ids=[ids[k] for k in seen]
     )
+    normals = [(normal, 0.0) for _, normal in groups.values()]
+    prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]
+    post = posterior(problem, normals, lambda chi2, dof: 1.0, settings.min_information, prior)
     for i, k in enumerate(seen):
         cov[k] = post.sensor_cov[i][:6, :6]
     return Prediction(ids, cov)
@@ -272,26 +199,24 @@ def sensor_prior_information(survey, sigma_hz_m=(np.nan, np.nan), pose_prior_inf
     backgrounds: a bound, a pass of several lines records more), the layout's on position, and
     an earlier solve's pose information."""
     noise = survey.noise
-    sig = np.full(N_BLOCK, np.inf)
-    sh, sz = sigma_hz_m
-    if np.isfinite(sh) and np.isfinite(sz):
-        sig[:3] = [sh, sh, sz]
-    sig[6:N_SENSOR] = calibration_sigma(noise)
-    sig[N_SENSOR] = noise.moment_rel
-    sig[N_SENSOR + 1 : N_SENSOR + 5] = pass_sigma(noise)
     reading = np.hypot(noise.sensor_nT, noise.monitor_nT)  # planned with a monitor
-    sig[N_SENSOR + 5 :] = reading / np.sqrt(survey.background_samples(1))
+    sig = block_prior_sigma(
+        noise,
+        background_nT=reading / np.sqrt(survey.background_samples(1)),
+        sigma_hz_m=sigma_hz_m,
+    )
     info = np.diag(np.where(np.isfinite(sig) & (sig > 0), 1.0 / np.square(sig), 0.0))
     if pose_prior_info is not None and np.all(np.isfinite(pose_prior_info)):
         info[:6, :6] += pose_prior_info
     return info
 
 
-def quick_cov(information):
+def quick_cov(information, min_information=SolveSettings.min_information):
     """Pose covariance (6, 6) of one sensor from its block information (20, 20) alone: the
     shared parameters marginalised with that sensor's data and their priors only, so a little
-    larger than the joint bound of ``predict`` (which pools every sensor). NaN if singular.
-    Also takes a stack (N, 20, 20) and returns (N, 6, 6)."""
+    larger than the joint bound of ``predict`` (which pools every sensor). NaN where singular:
+    the smallest eigenvalue of the normalised matrix below ``min_information``, as ``solve``
+    judges. Also takes a stack (N, 20, 20) and returns (N, 6, 6)."""
     m = np.asarray(information, float)
     stack = m.reshape(-1, *m.shape[-2:])
     d = np.sqrt(np.maximum(np.einsum("nii->ni", stack), 0.0))
@@ -301,11 +226,11 @@ def quick_cov(information):
         dd = d[ok][:, :, None] * d[ok][:, None, :]
         scaled = stack[ok] / dd
         # Cholesky: the smallest pivot squared bounds the smallest eigenvalue from above, so a
-        # pivot below 1e-5 (eigenvalue below 1e-10 of the normalised matrix) is singular
+        # pivot below sqrt(min_information) is singular
         try:
             chol = np.linalg.cholesky(scaled)
-            good = np.einsum("nii->ni", chol).min(axis=1) >= 1e-5
+            good = np.einsum("nii->ni", chol).min(axis=1) >= np.sqrt(min_information)
         except np.linalg.LinAlgError:
-            good = np.array([np.linalg.eigvalsh(a)[0] >= 1e-10 for a in scaled])
+            good = np.array([np.linalg.eigvalsh(a)[0] >= min_information for a in scaled])
         out[ok[good]] = (np.linalg.inv(scaled[good]) / dd[good])[:, :6, :6]
     return out.reshape(*m.shape[:-2], 6, 6)

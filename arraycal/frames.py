@@ -74,3 +74,16 @@ def wrap_deg(angle_deg, low=0.0):
 def angle_diff_deg(a_deg, b_deg):
     """Smallest signed difference a - b in degrees, in [-180, 180)."""
     return wrap_deg(np.asarray(a_deg, float) - np.asarray(b_deg, float), -180.0)
+
+
+def pose_m_deg(pose):
+    """A pose (or its sigma) (..., 6) in m and rad as m and deg: the files' and the CLI's
+    units."""
+    pose = np.asarray(pose, float)
+    return np.concatenate([pose[..., :3], np.degrees(pose[..., 3:])], axis=-1)
+
+
+def cov_m_deg(cov):
+    """A pose covariance (..., 6, 6) in m and rad as m and deg."""
+    d = np.array([1, 1, 1] + [180 / np.pi] * 3)
+    return np.asarray(cov) * np.outer(d, d)

@@ -22,15 +22,12 @@ def sensor_information(info, priors):
 
 
 def target_deficit(cov, settings):
-    """Target deficit of a pose covariance (6, 6), or of a stack (N, 6, 6) elementwise."""
+    """Target deficit (``Target.deficit``) of a pose covariance (6, 6), or of a stack
+    (N, 6, 6) elementwise, against ``settings.target``."""
     cov = np.asarray(cov, float)
     sp = np.sqrt(np.einsum("...ii->...", cov[..., :3, :3]))
     sa = np.degrees(np.sqrt(np.einsum("...ii->...i", cov[..., 3:, 3:])).max(axis=-1))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d = np.maximum(0.0, np.log(sp / settings.target_position_m)) + np.maximum(
-            0.0, np.log(sa / settings.target_attitude_deg)
-        )
-    return np.where(np.isfinite(d), d, UNOBSERVABLE_DEFICIT)
+    return settings.target.deficit(sp, sa, unobservable=UNOBSERVABLE_DEFICIT)
 
 
 def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, progress=None):
@@ -38,7 +35,7 @@ def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, pr
     each, not changed): candidates over them, taken by the fall of the summed target deficit per
     second, until none is left, no line helps, or the budget or line count runs out. A sensor in
     ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
-    Returns the lines taken and their ``line_information``."""
+    Returns the lines taken."""
     depth = survey.coil_z_m - poses[:, 2]
     cands = _candidates(need, poses, depth, area, settings)
     info = line_information([c.xy for c in cands], ids, poses, survey, pass_name)
@@ -88,7 +85,7 @@ def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, pr
         gain[[i for i in range(len(cands)) if touched[keys[i]].any()]] = np.nan
         if progress:
             progress(len(chosen), None)
-    return [cands[i] for i in chosen], [info[i] for i in chosen]
+    return [cands[i] for i in chosen]
 
 
 def _candidates(need, poses, depth, area, settings):

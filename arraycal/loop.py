@@ -6,33 +6,77 @@ truth. Every step reads and writes the contract's files, exactly as ``arraycal p
 ``arraycal simulate --plan`` and ``arraycal solve`` do.
 """
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .api import plan_to_dir, simulate_to_dir, solve_dirs
-from .estimate import SolveSettings
 from .frames import angle_diff_deg
-from .io.atomic import prepare_output_dir, write_text
+from .io.atomic import prepare_output_dir
+from .io.loopfile import write_loop
 from .io.passdir import read_layout, write_layout
 from .io.planfile import read_plan_config
-from .io.solution import json_safe
 from .scenario import load_scenario
+from .settings import SolveSettings
 from .simulate import nominal_layout
+
+
+@dataclass(frozen=True)
+class SensorCheck:
+    """One solved sensor against the truth: errors (3-D position, largest attitude angle), its
+    reported 1-sigma (same measures), whether it meets the target and whether the true error
+    lies within 3 sigma, and its NEES (chi-square(6) if the covariance is honest)."""
+
+    sensor_id: str
+    status: str
+    error_position_m: float
+    error_attitude_deg: float
+    sigma_position_m: float
+    sigma_attitude_deg: float
+    meets: bool
+    within_3_sigma: bool
+    nees: float
 
 
 @dataclass
 class LoopResult:
-    summary: dict
-    table: list  # per sensor rows (dicts)
+    """The closed loop's plans, what the first pass left short, and the final check."""
+
+    scenario: str
+    plan_config: str
+    seed: int
+    first_plan: object  # PlanSummary
+    first_short: list  # sensor ids short of the target after solving the first pass
+    followup_plan: object  # PlanSummary
+    coil_on_ratio: float  # follow-up coil-on length over the first pass's
+    final: list  # SensorCheck per sensor, after both passes
+    solver: str
+
+    @property
+    def meet_target(self):
+        return sum(r.meets for r in self.final)
+
+    @property
+    def within_3_sigma(self):
+        return sum(r.within_3_sigma for r in self.final)
+
+    @property
+    def mean_nees(self):
+        return float(np.nanmean([r.nees for r in self.final]))
+
+    @property
+    def status_counts(self):
+        return {s: sum(r.status == s for r in self.final) for s in {r.status for r in self.final}}
 
 
-def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=None, report=False):
+def closed_loop(
+    scenario_path, plan_config, out, *, config=None, seed=0, progress=None, report=False
+):
     """Run the loop into ``out`` (see the module docstring); returns a ``LoopResult`` and writes
     ``out/loop.json``. ``progress(step, total)`` is told as each of the seven steps ends. With
-    ``report``, the two plans and the final solution get their report.html."""
+    ``report``, the two plans and the final solution get their report.html. Sensors are judged
+    against the plan file's target."""
     scenario = load_scenario(scenario_path)
     out = prepare_output_dir(out, [scenario_path, plan_config])
     steps = iter(range(1, 8))
@@ -47,17 +91,20 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
         layout_path,
         [f"nominal layout of {Path(scenario_path).name}, seed {seed}: what the crew believes"],
     )
-    plan1, sum1 = plan_to_dir(layout_path, out / "plan1", plan_config, report=report)
+    plan1 = plan_to_dir(layout_path, out / "plan1", plan_config, report=report)
     tick()
     day1 = simulate_to_dir(
         scenario_path, out / "day1", config, seed, out / "plan1" / "plan.csv", "pass1", 1
     )
     tick()
-    settings = SolveSettings()
-    area = read_plan_config(plan_config).area
-    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings, area=area)
+    plan_file = read_plan_config(plan_config)
+    target = plan_file.settings.target
+    settings = SolveSettings(
+        target_position_m=target.position_m, target_attitude_deg=target.attitude_deg
+    )
+    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings, area=plan_file.area)
     tick()
-    plan2, sum2 = plan_to_dir(
+    plan2 = plan_to_dir(
         layout_path, out / "plan2", plan_config, out / "solution1" / "solution.json", report=report
     )
     tick()
@@ -67,40 +114,28 @@ def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=N
             scenario_path, out / "day2", config, seed, out / "plan2" / "plan.csv", "pass2", 2
         )
     tick()
-    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, report, area=area)
+    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, report, area=plan_file.area)
     tick()
     truth = read_layout(out / "day1" / "truth.csv")
-    rows1, rows2 = _compare(sol1, truth, settings), _compare(sol2, truth, settings)
-    summary = {
-        "scenario": str(scenario_path),
-        "plan_config": str(plan_config),
-        "seed": seed,
-        "first_pass": {
-            "plan": sum1,
-            "solution_sensors_missing_target": [r["sensor_id"] for r in rows1 if not r["meets"]],
-        },
-        "follow_up": {
-            "plan": sum2,
-            "coil_on_ratio": plan2.coil_on_length_m / plan1.coil_on_length_m,
-        },
-        "final": {
-            "sensors": len(rows2),
-            "meet_target": sum(r["meets"] for r in rows2),
-            "within_3_sigma": sum(r["within_3_sigma"] for r in rows2),
-            "mean_nees": float(np.nanmean([r["nees"] for r in rows2])),
-            "status": {
-                s: sum(r["status"] == s for r in rows2) for s in {r["status"] for r in rows2}
-            },
-            "solver": sol2.return_status,
-        },
-    }
+    result = LoopResult(
+        scenario=str(scenario_path),
+        plan_config=str(plan_config),
+        seed=seed,
+        first_plan=plan1.summary(),
+        first_short=[r.sensor_id for r in check(sol1, truth, target) if not r.meets],
+        followup_plan=plan2.summary(),
+        coil_on_ratio=plan2.coil_on_length_m / plan1.coil_on_length_m,
+        final=check(sol2, truth, target),
+        solver=sol2.return_status,
+    )
     tick()
-    write_text(out / "loop.json", json.dumps(json_safe({**summary, "sensors": rows2}), indent=1))
-    return LoopResult(summary, rows2)
+    write_loop(result, out / "loop.json")
+    return result
 
 
-def _compare(solution, truth, settings):
-    """Per sensor: error against the truth, reported sigma, target met, error within 3 sigma."""
+def check(solution, truth, target):
+    """``SensorCheck`` of every solved sensor against the ``truth`` (a ``Layout``) and the
+    ``Target``."""
     index = truth.index()
     rows = []
     for s in solution.sensors:
@@ -108,24 +143,22 @@ def _compare(solution, truth, settings):
         dp = s.pose[:3] - true[:3]
         da = angle_diff_deg(np.degrees(s.pose[3:]), np.degrees(true[3:]))
         err = np.concatenate([dp, np.radians(da)])
-        sp, sa = s.sigma_position_m, float(np.degrees(s.sigma[3:]).max())
+        sp, sa = s.sigma_position_m, s.sigma_attitude_deg
         ep, ea = float(np.linalg.norm(dp)), float(np.abs(da).max())
         rows.append(
-            {
-                "sensor_id": s.sensor_id,
-                "status": s.status,
-                "error_position_m": ep,
-                "error_attitude_deg": ea,
-                "sigma_position_m": sp,
-                "sigma_attitude_deg": sa,
-                "meets": bool(
-                    sp <= settings.target_position_m and sa <= settings.target_attitude_deg
-                ),
+            SensorCheck(
+                sensor_id=s.sensor_id,
+                status=s.status,
+                error_position_m=ep,
+                error_attitude_deg=ea,
+                sigma_position_m=sp,
+                sigma_attitude_deg=sa,
+                meets=bool(target.meets(sp, sa)),
                 # the target's measures: 3-D position error against 3 x the 3-D sigma, the
                 # largest attitude error against 3 x the largest attitude sigma
-                "within_3_sigma": bool(ep <= 3 * sp and ea <= 3 * sa),
-                "nees": _nees(err, s.cov),
-            }
+                within_3_sigma=bool(ep <= 3 * sp and ea <= 3 * sa),
+                nees=_nees(err, s.cov),
+            )
         )
     return rows
 
@@ -139,28 +172,28 @@ def _nees(err, cov):
 
 def format_loop(result):
     """The loop's outcome as text: the two plans, and every sensor against the truth."""
-    s = result.summary
-    p1, p2 = s["first_pass"]["plan"], s["follow_up"]["plan"]
+    p1, p2 = result.first_plan, result.followup_plan
+    n = len(result.final)
     lines = [
-        f"first pass : {p1['lines']} lines, {p1['coil_on_length_m']:.0f} m coil-on, "
-        f"{p1['sailing_time_s'] / 60:.1f} min; after solving, "
-        f"{len(s['first_pass']['solution_sensors_missing_target'])} sensor(s) short of the "
-        f"target: {' '.join(s['first_pass']['solution_sensors_missing_target']) or '-'}",
-        f"follow-up  : {p2['lines']} lines, {p2['coil_on_length_m']:.0f} m coil-on "
-        f"({100 * s['follow_up']['coil_on_ratio']:.0f} % of the first pass), "
-        f"{p2['sailing_time_s'] / 60:.1f} min",
-        f"both passes: {s['final']['meet_target']}/{s['final']['sensors']} sensors meet "
-        f"{p1['target']['position_m']} m / {p1['target']['attitude_deg']} deg (1-sigma), "
-        f"{s['final']['within_3_sigma']}/{s['final']['sensors']} true errors within 3 sigma "
-        f"(mean NEES {s['final']['mean_nees']:.1f}, 6 expected)",
+        f"first pass : {p1.lines} lines, {p1.coil_on_length_m:.0f} m coil-on, "
+        f"{p1.sailing_time_s / 60:.1f} min; after solving, "
+        f"{len(result.first_short)} sensor(s) short of the "
+        f"target: {' '.join(result.first_short) or '-'}",
+        f"follow-up  : {p2.lines} lines, {p2.coil_on_length_m:.0f} m coil-on "
+        f"({100 * result.coil_on_ratio:.0f} % of the first pass), "
+        f"{p2.sailing_time_s / 60:.1f} min",
+        f"both passes: {result.meet_target}/{n} sensors meet "
+        f"{p1.target.position_m} m / {p1.target.attitude_deg} deg (1-sigma), "
+        f"{result.within_3_sigma}/{n} true errors within 3 sigma "
+        f"(mean NEES {result.mean_nees:.1f}, 6 expected)",
         "",
         "error against the truth and reported 1-sigma (3-D position; largest attitude angle):",
         f"{'sensor':<8} {'err_m':>7} {'sigma_m':>8} {'err_deg':>8} {'sigma_deg':>9}  status",
     ]
-    for r in result.table:
+    for r in result.final:
         lines.append(
-            f"{r['sensor_id']:<8} {r['error_position_m']:7.3f} {r['sigma_position_m']:8.3f} "
-            f"{r['error_attitude_deg']:8.3f} {r['sigma_attitude_deg']:9.3f}  {r['status']}"
-            + ("" if r["within_3_sigma"] else "  (error beyond 3 sigma)")
+            f"{r.sensor_id:<8} {r.error_position_m:7.3f} {r.sigma_position_m:8.3f} "
+            f"{r.error_attitude_deg:8.3f} {r.sigma_attitude_deg:9.3f}  {r.status}"
+            + ("" if r.within_3_sigma else "  (error beyond 3 sigma)")
         )
     return "\n".join(lines)

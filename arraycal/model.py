@@ -52,6 +52,17 @@ def coil_field_sensor(sensor_pose, coil_pose, coil, ampere_turns):
     )
 
 
+def measurement(sensor_pose, coil_pose, coil, ampere_turns, *, field_world, **sensor_errors):
+    """The reading (3 components, sensor axes, nT) of a sensor at ``sensor_pose`` while the coil
+    at ``coil_pose`` carries ``ampere_turns``, in the geographic field ``field_world`` (3
+    components, ENU): ``distort`` (with ``sensor_errors``: its scale, nonorth, linearity,
+    full_scale_nT) of the coil field plus that field turned into the sensor's axes. The one
+    measurement equation of the simulator and the estimator."""
+    coil_b = coil_field_sensor(sensor_pose, coil_pose, coil, ampere_turns)
+    earth_b = world2sensor(sensor_pose, field_world)
+    return distort([coil_b[i] + earth_b[i] for i in range(3)], **sensor_errors)
+
+
 def distort(
     b,
     scale=(0.0, 0.0, 0.0),

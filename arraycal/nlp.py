@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from .kernels import Kernels
-from .model import coil_field_sensor, coil_field_world, distort, world2sensor
+from .model import coil_field_world, measurement
 
 SENSOR_NAMES = (
     "x_m",
@@ -46,7 +46,8 @@ N_SENSOR = len(SENSOR_NAMES)
 PASS_NAMES = ("heading_bias", "pitch_bias", "roll_bias", "time_offset_s")
 N_OFFSET = 3  # the block's background error delta (nT, sensor axes)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
-N_BLOCK = N_SENSOR + N_BLOCK_SHARED + N_OFFSET  # a block's unknowns: z (20,)
+N_KEPT = N_SENSOR + N_BLOCK_SHARED  # a block's unknowns other than its background error
+N_BLOCK = N_KEPT + N_OFFSET  # a block's unknowns: z (20,)
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
 PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
 MOMENT_SCALE = 0.01
@@ -59,10 +60,15 @@ def predicted(q, g, cp, cpr, at, dm, coil, delta=(0.0, 0.0, 0.0)):
     fluctuation dm (3,), background error delta (3,). Works on casadi symbols and numpy arrays."""
     pose = [q[i] for i in range(6)]
     coil_pose = [cp[i] + g[4] * cpr[i] - (g[i - 2] if i >= 3 else 0) for i in range(6)]
-    coil_b = coil_field_sensor(pose, coil_pose, coil, at * (1 + g[0]))
-    fluct = world2sensor(pose, [dm[i] for i in range(3)])
-    total = [coil_b[i] + fluct[i] for i in range(3)]
-    reading = distort(total, scale=(q[6], q[7], q[8]), nonorth=(q[9], q[10], q[11]))
+    reading = measurement(
+        pose,
+        coil_pose,
+        coil,
+        at * (1 + g[0]),
+        field_world=[dm[i] for i in range(3)],
+        scale=(q[6], q[7], q[8]),
+        nonorth=(q[9], q[10], q[11]),
+    )
     return [reading[i] + delta[i] for i in range(3)]
 
 

@@ -34,6 +34,10 @@ import numpy as np
 
 from .errors import InputError
 
+# assumed where pass.toml does not say, until the residuals tell (``arraycal.weighting``)
+ASSUMED_SENSOR_NT = 0.5  # seabed sensor noise, 1-sigma per axis
+ASSUMED_NAV = (0.05, 0.5, 0.5)  # navigation position (m), heading and attitude (deg) noise
+
 
 @dataclass(frozen=True)
 class NoiseSpec:
@@ -72,10 +76,11 @@ class NoiseSpec:
     def nav_variance(self):
         """Variance (6,) of the navigation noise, m^2 and rad^2 (x, y, z, heading, pitch, roll),
         the defaults in brackets above where not given."""
-        p = _or(self.nav_position_m, 0.05)
+        p0, h0, a0 = ASSUMED_NAV
+        p = _or(self.nav_position_m, p0)
         h, a = (
-            np.radians(_or(self.nav_heading_deg, 0.5)),
-            np.radians(_or(self.nav_attitude_deg, 0.5)),
+            np.radians(_or(self.nav_heading_deg, h0)),
+            np.radians(_or(self.nav_attitude_deg, a0)),
         )
         return np.array([p, p, p, h, a, a]) ** 2
 

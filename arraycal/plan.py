@@ -23,88 +23,34 @@ budget runs out; then they are ordered for short transits.
 """
 
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .data import Layout
 from .errors import InputError
-from .fisher import (
-    Prediction,
-    Survey,
-    line_information,
-    nominal_pose,
-    predict,
-    quick_cov,
-    sensor_prior_information,
-)
+from .fisher import line_information, nominal_pose, predict, quick_cov, sensor_prior_information
 from .geometry import PlanLine, SurveyArea
 from .greedy import sensor_information, sensors_served, target_deficit, top_up
+from .results import Plan, Prediction, path_length_m, sailing_time_s
+from .settings import PlanSettings
 
 TOP_UP_ROUNDS = 3  # top-ups of one design, while it leaves sensors short
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
 
 
-@dataclass(frozen=True)
-class PlanSettings:
-    """Targets (1-sigma), overheads and the planners' search space."""
-
-    target_position_m: float = 0.05
-    target_attitude_deg: float = 0.2
-    turn_s: float = 60.0  # per line: turning and settling, with the coil-off background
-    transit_speed_mps: float | None = None  # None: the survey speed
-    min_line_m: float = 20.0  # shorter pieces left by clipping are dropped
-    offsets_depths: tuple = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0)  # 'stab' families
-    spacings_depths: tuple = (0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.25, 1.5, 2.0)  # 'uniform' families
-    run_in_depths: float = 1.5
-    followup_offset_depths: float = 0.4
-    followup_reach_depths: float = (
-        0.6  # a follow-up line passes this close to each sensor it serves
-    )
-    budget_s: float | None = None  # sailing time (s) a plan may take (a weather window)
-    max_followup_lines: int = 60
-
-
 @dataclass
-class Plan:
-    """Lines in sailing order, the transits between them and the predicted accuracy."""
+class Design:
+    """A scored initial design: its lines in sailing order, the transits between them, their
+    information (``fisher.line_information``), the sailing time, how many sensors it leaves
+    short of the target, and whether it is over the budget."""
 
-    kind: str  # 'initial' or 'follow-up'
+    over_budget: bool
+    missing: int
+    sailing_time_s: float
     lines: list
-    transits: list  # waypoints (M, 2) from each line's end to the next line's start
-    prediction: Prediction
-    survey: Survey
-    settings: PlanSettings
-    poses: np.ndarray | None = None  # (K, 6) the sensor poses planned for (layout or solve)
-    before: Prediction | None = None  # follow-up: the accuracy of the data already gathered
-    notes: dict = field(default_factory=dict)  # sensor id -> why it misses the target
-
-    @property
-    def coil_on_length_m(self):
-        return float(sum(line.length_m for line in self.lines))
-
-    @property
-    def transit_length_m(self):
-        return float(sum(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in self.transits))
-
-    @property
-    def sailing_time_s(self):
-        return sailing_time_s(self.lines, self.transit_length_m, self.survey, self.settings)
-
-    @property
-    def missing(self):
-        """Ids of the sensors whose predicted sigma misses the target."""
-        ok = self.prediction.meets(
-            self.settings.target_position_m, self.settings.target_attitude_deg
-        )
-        return [sid for sid, m in zip(self.prediction.sensor_ids, ok) if not m]
-
-
-def sailing_time_s(lines, transit_m, survey, settings):
-    """Coil-on lines at the survey speed, a turn per line, transits at the transit speed."""
-    v_t = settings.transit_speed_mps or survey.speed_mps
-    on = sum(line.length_m for line in lines) / survey.speed_mps
-    return float(on + settings.turn_s * len(lines) + transit_m / v_t)
+    transits: list
+    information: list
 
 
 def principal_heading_deg(xy):
@@ -148,7 +94,10 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
         raise InputError("no survey line fits inside the survey area outside its keep-out zones")
     # the cheapest designs that leave a few sensors short, topped up with lines over those
     few = max(2, len(layout.ids) // 4)
-    short = sorted((d for d in scored if 0 < d[1] <= few and not d[0]), key=lambda d: d[2])
+    short = sorted(
+        (d for d in scored if 0 < d.missing <= few and not d.over_budget),
+        key=lambda d: d.sailing_time_s,
+    )
     short = short[:TOP_UPS]
     for j, d in enumerate(short):
         # again from the lines as sailed (their directions change the information a little)
@@ -158,55 +107,64 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
             if d is None:
                 break
             scored.append(d)
-            if not d[1]:
+            if not d.missing:
                 break
         if progress:
             progress(len(designs) + j + 1, len(designs) + TOP_UPS)
     # within the budget: fewest sensors short, then shortest; over it: the shortest
-    over, _, t, lines, transits, info = min(
-        scored, key=lambda d: (d[0], d[2] if d[0] else 0.0, d[1], d[2])
+    best = min(
+        scored,
+        key=lambda d: (
+            d.over_budget,
+            d.sailing_time_s if d.over_budget else 0.0,
+            d.missing,
+            d.sailing_time_s,
+        ),
     )
-    if over:
+    if best.over_budget:
         warnings.warn(
-            f"no design fits the budget of {settings.budget_s:.0f} s; the plan takes {t:.0f} s",
+            f"no design fits the budget of {settings.budget_s:.0f} s; the plan takes "
+            f"{best.sailing_time_s:.0f} s",
             stacklevel=2,
         )
-    for k, line in enumerate(lines):
+    for k, line in enumerate(best.lines):
         line.track_id = f"L{k + 1:02d}"
-    plan = Plan("initial", lines, transits, predict(info, layout), survey, settings, poses)
+    prediction = predict(best.information, layout)
+    plan = Plan("initial", best.lines, best.transits, prediction, survey, settings, poses)
     plan.notes = _missing_notes(plan, layout, area)
     return plan
 
 
 def _topped_up(d, layout, poses, priors, survey, area, settings):
-    """Design ``d`` (a ``_score`` tuple) with greedy lines over the sensors it leaves short,
-    scored; None if no line helps or none fits the budget."""
-    lines, info = d[3], d[5]
-    state = sensor_information(info, priors)
+    """``Design`` d with greedy lines over the sensors it leaves short, scored; None if no line
+    helps or none fits the budget."""
+    state = sensor_information(d.information, priors)
     need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
-    left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d[2])
-    extra, _ = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
+    left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d.sailing_time_s)
+    extra = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
     # the greedy counts no transits: drop its last lines until the design fits the budget
     for k in range(len(extra), max(len(extra) - 4, 0), -1):
-        new = _score(lines, extra[:k], layout, poses, priors, survey, area, settings)
-        if not new[0]:
+        new = _score(d.lines, extra[:k], layout, poses, priors, survey, area, settings)
+        if not new.over_budget:
             return new
     return None
 
 
 def _score(lines, extra, layout, poses, priors, survey, area, settings):
-    """(over budget, sensors missing, sailing time, lines in order, transits, information).
+    """The ``Design`` of ``lines`` and the top-up lines ``extra``, in sailing order.
 
     The information is that of the lines as sailed: the direction of each (set by the sailing
     order) matters to the clock offset, which trades with the along-track position."""
     every = [PlanLine("", ln.start, ln.end, ln.purpose) for ln in lines]
     every += [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
-    every = [every[j] for j in _sailing_order(every)]
+    every = sailing_order(every)
     infos = line_information([ln.xy for ln in every], layout.ids, poses, survey, "initial")
     missing = int(np.sum(~_quick_meets(infos, priors, settings)))
     transits = _transits(every, area)
-    t = sailing_time_s(every, _length(transits), survey, settings)
-    return (bool(settings.budget_s and t > settings.budget_s), missing, t, every, transits, infos)
+    t = sailing_time_s(every, path_length_m(transits), survey, settings)
+    return Design(
+        bool(settings.budget_s and t > settings.budget_s), missing, t, every, transits, infos
+    )
 
 
 def stabbing_offsets(across, half):
@@ -267,10 +225,6 @@ def _transits(lines, area):
     return [area.route(a.end, b.start) for a, b in zip(lines[:-1], lines[1:])]
 
 
-def _length(transits):
-    return float(sum(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in transits))
-
-
 def _quick_meets(info, priors, settings):
     return np.array(
         target_deficit(quick_cov(np.array(sensor_information(info, priors))), settings) == 0
@@ -302,15 +256,13 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
     status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
     depth = survey.coil_z_m - poses[:, 2]
-    meets = before.meets(settings.target_position_m, settings.target_attitude_deg)
+    meets = before.meets(settings.target)
     need = [k for k, sid in enumerate(ids) if not meets[k] or status[sid] != "ok"]
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = sensor_information([], priors)
-    chosen, _ = top_up(
-        need, close, state, ids, poses, survey, area, settings, "follow-up", progress
-    )
-    lines = [chosen[i] for i in _sailing_order(chosen)]
+    chosen = top_up(need, close, state, ids, poses, survey, area, settings, "follow-up", progress)
+    lines = sailing_order(chosen)
     infos = line_information([ln.xy for ln in lines], ids, poses, survey, "follow-up")
     for k, line in enumerate(lines):
         line.track_id = f"F{k + 1:02d}"
@@ -329,35 +281,29 @@ def _inv_or_nan(info):
     return np.linalg.inv(info)
 
 
-def _sailing_order(lines):
-    """Nearest neighbour from the line whose end is farthest west-south, each line sailed in
-    whichever direction starts nearer; indices, and lines reversed in place where needed."""
-    if not lines:
-        return []
-    left = list(range(len(lines)))
-    first = min(
-        left,
-        key=lambda i: min(lines[i].start[0] + lines[i].start[1], lines[i].end[0] + lines[i].end[1]),
-    )
-    line = lines[first]
-    if line.end[0] + line.end[1] < line.start[0] + line.start[1]:
-        line.start, line.end = line.end, line.start
-    order = [first]
-    left.remove(first)
-    here = np.asarray(line.end)
+def sailing_order(lines):
+    """The lines (``PlanLine``) in the order to sail them: nearest neighbour from the line whose
+    end is farthest west-south, each line sailed in whichever direction starts nearer (new
+    ``PlanLine`` objects; ``lines`` are not changed)."""
+    left = list(lines)
+    out = []
+    here = None
     while left:
+        if here is None:
+            line = min(left, key=lambda ln: min(ln.start[0] + ln.start[1], ln.end[0] + ln.end[1]))
+            flip = line.end[0] + line.end[1] < line.start[0] + line.start[1]
+        else:
 
-        def gap(i, here=here):
-            return min(np.linalg.norm(here - lines[i].start), np.linalg.norm(here - lines[i].end))
+            def gap(ln, here=here):
+                return min(np.linalg.norm(here - ln.start), np.linalg.norm(here - ln.end))
 
-        nxt = min(left, key=gap)
-        line = lines[nxt]
-        if np.linalg.norm(here - line.end) < np.linalg.norm(here - line.start):
-            line.start, line.end = line.end, line.start
-        order.append(nxt)
-        left.remove(nxt)
-        here = np.asarray(line.end)
-    return order
+            line = min(left, key=gap)
+            flip = np.linalg.norm(here - line.end) < np.linalg.norm(here - line.start)
+        left.remove(line)
+        a, b = (line.end, line.start) if flip else (line.start, line.end)
+        out.append(PlanLine(line.track_id, a, b, line.purpose))
+        here = np.asarray(b)
+    return out
 
 
 def _missing_notes(plan, layout, area):
@@ -370,7 +316,7 @@ def _missing_notes(plan, layout, area):
         if np.isfinite(sp[k]):
             notes[sid] = (
                 f"{why}best predicted sigma {sp[k]:.3g} m / {sa[k]:.3g} deg misses the target "
-                f"{plan.settings.target_position_m} m / {plan.settings.target_attitude_deg} deg"
+                f"{plan.settings.target.position_m} m / {plan.settings.target.attitude_deg} deg"
             )
         else:
             notes[sid] = f"{why}no line inside the area reaches it: no prediction"

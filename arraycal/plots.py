@@ -168,7 +168,7 @@ def plan_map(plan, layout, area=None):
             ax.annotate(ln.track_id, (x0, y0), fontsize=7, color="C0")
         ax.plot([], [], "-", color="C0", label="coil-on line")
         sp = pred.sigma_position_m
-        miss = ~pred.meets(plan.settings.target_position_m, plan.settings.target_attitude_deg)
+        miss = ~pred.meets(plan.settings.target)
         xy = plan.poses if plan.poses is not None else layout.pose
         sc = ax.scatter(
             xy[:, 0],

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .api import solve_passes
-from .estimate import SolveSettings
 from .frames import angle_diff_deg
 from .scenario import load_scenario
+from .settings import SolveSettings
 from .simulate import simulate
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .data import Layout, Nav, Pass, Series
-from .model import as_components, coil_field_sensor, distort, world2sensor
+from .model import as_components, measurement
 from .noise import NoiseSpec
 
 
@@ -210,11 +210,18 @@ def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
     sensors = {}
     for sid, p in zip(s.sensor_ids, s.sensor_pose):
         e = errors[sid]
-        coil_b = coil_field_sensor(list(p), as_components(coil_pose), s.coil, ampere_turns)
-        earth_b = world2sensor(list(p), geo)
-        total = [coil_b[i] + earth_b[i] for i in range(3)]
         reading = np.column_stack(
-            distort(total, e["scale"], e["nonorth"], e["linearity"], s.full_scale_nT)
+            measurement(
+                list(p),
+                as_components(coil_pose),
+                s.coil,
+                ampere_turns,
+                field_world=geo,
+                scale=e["scale"],
+                nonorth=e["nonorth"],
+                linearity=e["linearity"],
+                full_scale_nT=s.full_scale_nT,
+            )
         )
         reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
         reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)

@@ -7,6 +7,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from .nlp import navigation_covariance, whitening
+from .noise import ASSUMED_SENSOR_NT
 
 WINDOW = 2  # consecutive samples summed for the variance components
 
@@ -21,7 +22,7 @@ def initial_noise(blocks_of_sensor, opt):
     if opt.method == "paper":
         return 1.0  # the paper's unit weights: residuals in nT
     given = blocks_of_sensor[0].obs.noise_nT
-    return max(given, 0.01) if given is not None else 0.5
+    return max(given, 0.01) if given is not None else ASSUMED_SENSOR_NT
 
 
 def reweight(samples, x, sensor_sigma, opt, robust):
@@ -73,15 +74,23 @@ def reweight(samples, x, sensor_sigma, opt, robust):
             estimated,
             known,
         )
-    s2 = np.square(sigma)[sensor]
     nav_cov = sum(factor[pass_of, i, None, None] * parts[i] for i in range(2))
-    w0 = whitening(nav_cov + s2[:, None, None] * np.eye(3)).reshape(-1, 3, 3)
+    w0 = reading_whitening(nav_cov, np.asarray(sigma)[sensor]).reshape(-1, 3, 3)
     e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
     omega = (
         np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
     )
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
     return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
+
+
+def reading_whitening(nav_cov, sensor_sigma):
+    """Whitening matrices (N, 9) of readings whose noise is the navigation noise propagated
+    through the model, ``nav_cov`` (N, 3, 3) nT^2, plus the sensor (and monitor) noise,
+    isotropic, of 1-sigma ``sensor_sigma`` (N,) or one for all, nT: the one per-sample
+    covariance of the estimator and the Fisher prediction."""
+    s2 = np.square(np.asarray(sensor_sigma, float))
+    return whitening(nav_cov + s2[..., None, None] * np.eye(3))
 
 
 def _windows(samples):

@@ -25,12 +25,13 @@ import arraycal.fisher as fisher
 from arraycal.api import simulate_to_dir, solve_dirs
 from arraycal.arrays import grid_array
 from arraycal.data import Layout
-from arraycal.fisher import GRADES, Survey, line_information, predict
+from arraycal.fisher import line_information, predict
 from arraycal.io.passdir import write_layout
 from arraycal.io.planfile import read_plan_config, write_plan
 from arraycal.loop import closed_loop
-from arraycal.plan import PlanSettings, followup_plan, initial_plan, lawnmower
+from arraycal.plan import followup_plan, initial_plan, lawnmower
 from arraycal.scenario import load_scenario
+from arraycal.settings import GRADES, PlanSettings, Survey
 from arraycal.simulate import nominal_layout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,30 +112,25 @@ def closed_loops(seeds):
             t0 = time.perf_counter()
             r = closed_loop(scen, site, Path(tmp) / "loop", seed=seed)
             wall = time.perf_counter() - t0
-            s = r.summary
             layout = nominal_layout(load_scenario(scen), None, seed)
-            mower = lawnmower_same_time(layout, config, s["first_pass"]["plan"]["sailing_time_s"])
+            mower = lawnmower_same_time(layout, config, r.first_plan.sailing_time_s)
             mdir = Path(tmp) / "mower"
             mdir.mkdir()
-            write_plan(mower, mdir, layout, config, {})
+            write_plan(mower, mdir, config, {})
             write_layout(layout, mdir / "layout.csv")
             passes = simulate_to_dir(scen, mdir / "day1", None, seed, mdir / "plan.csv", "pass1", 1)
             sol = solve_dirs(passes, mdir / "solution", mdir / "layout.csv")
+            target = config.settings.target
             short = sum(
-                not (
-                    x.sigma_position_m <= 0.05
-                    and np.degrees(x.sigma[3:]).max() <= 0.2
-                    and x.status == "ok"
-                )
+                not (target.meets(x.sigma_position_m, x.sigma_attitude_deg) and x.status == "ok")
                 for x in sol.sensors
             )
-            f = s["final"]
             print(
-                f"   {seed:4d} | {s['first_pass']['plan']['sailing_time_s'] / 60:5.1f} min, "
-                f"{len(s['first_pass']['solution_sensors_missing_target']):2d} short"
+                f"   {seed:4d} | {r.first_plan.sailing_time_s / 60:5.1f} min, "
+                f"{len(r.first_short):2d} short"
                 f"{'':>10}| {mower.sailing_time_s / 60:5.1f} min, {short:2d} short{'':>10}| "
-                f"{100 * s['follow_up']['coil_on_ratio']:5.0f} %{'':>12}| {f['meet_target']}/24, "
-                f"{f['within_3_sigma']}/24, {f['mean_nees']:.2f}{'':>12}| {wall:.0f} s"
+                f"{100 * r.coil_on_ratio:5.0f} %{'':>12}| {r.meet_target}/24, "
+                f"{r.within_3_sigma}/24, {r.mean_nees:.2f}{'':>12}| {wall:.0f} s"
             )
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from arraycal.arrays import grid_array, grid_lines, line_pass
-from arraycal.estimate import SolveSettings, solve
+from arraycal.estimate import solve
 from arraycal.frames import angle_diff_deg, world2body_matrix
 from arraycal.kernels import Kernels, blas_single_threaded
 from arraycal.model import CoilGeometry, predict_coil_field
@@ -32,6 +32,7 @@ from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
 from arraycal.scenario import _merge, scenario_from_dict
 from arraycal.search import search_start
+from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

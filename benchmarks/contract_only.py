@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from arraycal.api import solve_passes
-from arraycal.estimate import SolveSettings
 from arraycal.noise import NoiseSpec
 from arraycal.reproduce import pose_errors
 from arraycal.scenario import load_scenario
+from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

@@ -15,8 +15,9 @@ import numpy as np
 
 from arraycal.api import solve_passes
 from arraycal.data import Layout
-from arraycal.fisher import Survey, line_information, predict
+from arraycal.fisher import line_information, predict
 from arraycal.scenario import load_scenario
+from arraycal.settings import Survey
 from arraycal.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

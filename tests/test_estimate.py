@@ -5,9 +5,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from arraycal.estimate import SolveSettings, solve
+from arraycal.estimate import solve
 from arraycal.frames import angle_diff_deg
 from arraycal.prepare import prepare
+from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
 from .conftest import noise_free, noise_only, scenario
@@ -139,7 +140,7 @@ def test_two_passes_combine_each_with_its_own_background():
     one = solve(prepare(passes[:1]))
     s = both.sensors[0]
     assert s.passes == ["a", "b"] and s.samples > one.sensors[0].samples
-    assert {"pass a", "pass b"} <= set(both.shared)
+    assert [p.pass_name for p in both.passes] == ["a", "b"]
     ((dp, da),) = errors(both, truth)
     assert np.linalg.norm(dp) < 0.05 and np.abs(da).max() < 0.15
     assert s.sigma_position_m < one.sensors[0].sigma_position_m

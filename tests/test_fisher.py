@@ -11,9 +11,9 @@ import arraycal.fisher as fisher
 from arraycal.api import solve_passes
 from arraycal.arrays import line_pass
 from arraycal.data import Layout
-from arraycal.estimate import SolveSettings
-from arraycal.fisher import GRADES, Survey, line_information, predict, quick_cov
+from arraycal.fisher import line_information, predict, quick_cov
 from arraycal.scenario import pass_plan
+from arraycal.settings import GRADES, SolveSettings, Survey, Target
 from arraycal.simulate import simulate
 
 from .conftest import noise_free, noise_only, scenario
@@ -99,7 +99,7 @@ def test_sensor_out_of_reach_has_no_prediction():
     pose = np.vstack([lay.pose, [[500, 500, -30, 0, 0, 0]]])
     far = Layout(lay.ids + ["FAR"], pose, np.tile([5.0, 3.0], (5, 1)))
     pred = predict(line_information(LINES, far.ids, far.pose, Survey()), far)
-    assert np.all(np.isnan(pred.cov[-1])) and not pred.meets(0.05, 0.2)[-1]
+    assert np.all(np.isnan(pred.cov[-1])) and not pred.meets(Target(0.05, 0.2))[-1]
     assert np.all(np.isfinite(pred.cov[:-1]))
 
 

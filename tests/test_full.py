@@ -10,11 +10,12 @@ from scipy.stats import chi2
 
 from arraycal.api import solve_passes
 from arraycal.arrays import sensor_under_diagonals
-from arraycal.estimate import SolveSettings, solve
+from arraycal.estimate import solve
 from arraycal.noise import NoiseSpec
 from arraycal.prepare import prepare
 from arraycal.reproduce import pose_errors
 from arraycal.scenario import load_scenario
+from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
 from .conftest import ROOT, noise_free, scenario
@@ -33,7 +34,7 @@ def test_noise_free_self_calibration_recovers_pose_and_axes():
     e_s, e_o, _ = pose_errors(s, truth.pose[0])
     assert e_s < 1e-5 and e_o < 1e-4
     # the overall scale is shared between the coil moment and the sensor axes: the products match
-    dk = sol.shared["moment_scale_error"]["value"]
+    dk = sol.moment_scale.value
     true = truth.sensor_errors["S1"]
     np.testing.assert_allclose((1 + s.calibration[:3]) * (1 + dk), 1 + true["scale"], atol=1e-6)
     np.testing.assert_allclose(s.calibration[3:], true["nonorth"], atol=1e-6)
@@ -97,8 +98,8 @@ def test_clock_offset_is_estimated():
     sc = scenario(lambda d: d["sampling"].update(clock_offset_s=0.3))
     passes, truth, _ = simulate(sc, "H-H(5)", seed=3)
     sol = solve_passes(passes)
-    tau = sol.shared["pass pass1"]["time_offset_s"]
-    assert tau["determined"] and abs(tau["value"] + 0.3) < 3 * tau["sigma"] + 1e-3
+    tau = sol.pass_parameters("pass1").time_offset
+    assert tau.determined and abs(tau.value + 0.3) < 3 * tau.sigma + 1e-3
     e_s, e_o, _ = pose_errors(sol.sensors[0], truth.pose[0])
     assert e_s < 0.05 and e_o < 0.15
 
@@ -124,20 +125,20 @@ def test_array_every_sensor_within_its_3_sigma(array24):
 
 def test_array_determines_the_shared_errors_better_than_any_single_sensor(array24):
     obs, truth, layout, sol = array24
-    joint = sol.shared["pass pass1"]
-    assert all(v["determined"] for v in joint.values())
-    for key in ("pitch_bias_deg", "roll_bias_deg", "heading_bias_deg"):
-        true = np.degrees(truth.nav_bias_rad["pass1"])[
-            ["heading_bias_deg", "pitch_bias_deg", "roll_bias_deg"].index(key)
-        ]
-        assert abs(joint[key]["value"] - true) < 3 * joint[key]["sigma"]
+    joint = sol.pass_parameters("pass1")
+    assert all(v.determined for v in joint.parameters)
+    keys = ["heading_bias", "pitch_bias", "roll_bias"]
+    for key in keys:
+        true = np.degrees(truth.nav_bias_rad["pass1"])[keys.index(key)]
+        assert abs(getattr(joint, key).value - true) < 3 * getattr(joint, key).sigma
     for sid in truth.ids[::3]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             single = solve([o for o in obs if o.sensor_id == sid], layout=layout)
-        for key in ("pitch_bias_deg", "roll_bias_deg", "heading_bias_deg"):
-            assert joint[key]["sigma"] < single.shared["pass pass1"][key]["sigma"]
-    assert sol.shared["moment_scale_error"]["sigma"] < 0.01
+        for key in keys:
+            single_sigma = getattr(single.pass_parameters("pass1"), key).sigma
+            assert getattr(joint, key).sigma < single_sigma
+    assert sol.moment_scale.sigma < 0.01
 
 
 def test_navigation_noise_not_given_is_estimated_from_the_residuals():
@@ -154,8 +155,8 @@ def test_navigation_noise_not_given_is_estimated_from_the_residuals():
         for name, noise in (("estimated", NoiseSpec()), ("assumed", assumed)):
             sol = solve_passes([replace(p, noise=noise) for p in passes], SolveSettings())
             errs[name].append(pose_errors(sol.sensors[0], truth.pose[0])[:2])
-            source = sol.navigation_noise["pass1"]["attitude_source"]
-            assert (source == "pass.toml") == (name == "assumed")
+            estimated = sol.pass_parameters("pass1").navigation_noise.attitude_estimated
+            assert estimated == (name == "estimated")
             if name == "estimated":  # with it the reading noise (sensor 0.1, monitor 0.058 nT)
                 # one sensor's run: its part trades with the navigation part by up to ~25 %
                 assert sol.sensors[0].noise_nT == pytest.approx(reading, rel=0.25)

@@ -7,13 +7,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from arraycal.estimate import SolveSettings, solve
+from arraycal.estimate import solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
 from arraycal.model import CoilGeometry
-from arraycal.nlp import N_BLOCK, Samples, Unknowns, kernels, make_blocks
+from arraycal.nlp import N_BLOCK, Samples, kernels
 from arraycal.prepare import prepare
-from arraycal.priors import prior_model
+from arraycal.problem import Problem
+from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
 from .conftest import noise_only, scenario
@@ -92,13 +93,9 @@ def small_problem():
     """Two passes of the paper's scenario with its noise: one sensor, two blocks."""
     passes, _, layout = simulate(scenario(noise_only), "L-L(5)", seed=4)
     obs = prepare(passes)
-    ids = list(dict.fromkeys(o.sensor_id for o in obs))
-    unk = Unknowns(ids, dict.fromkeys(o.pass_name for o in obs), len(obs))
-    blocks = make_blocks(obs, unk)
     opt = SolveSettings()
-    by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
-    mu, sig = prior_model(unk, by_sensor, blocks, opt, layout)
-    return unk, blocks, mu, sig, opt, layout
+    p = Problem.build(obs, opt, layout=layout)
+    return p.unknowns, p.blocks, p.mean, p.sigma, opt, layout
 
 
 def test_joint_nlp_gradient_and_hessian_match_a_dense_assembly():

@@ -23,19 +23,18 @@ def loop(tmp_path_factory):
 
 def test_first_pass_leaves_sensors_the_follow_up_brings_to_the_target(loop):
     result, _ = loop
-    s = result.summary
-    short = s["first_pass"]["solution_sensors_missing_target"]
+    short = result.first_short
     assert short, "the weather window leaves the first pass short somewhere"
     served = {sid for line in _plan_rows(loop[1] / "plan2" / "plan.csv") for sid in line}
     assert set(short) <= served, "every sensor short after the first pass gets a line"
-    assert s["follow_up"]["coil_on_ratio"] <= 0.40
-    assert s["final"]["meet_target"] == s["final"]["sensors"] == 24
+    assert result.coil_on_ratio <= 0.40
+    assert result.meet_target == len(result.final) == 24
 
 
 def test_every_true_error_within_three_reported_sigma(loop):
     result, out = loop
-    assert all(r["within_3_sigma"] for r in result.table)
-    assert all(r["status"] == "ok" for r in result.table)
+    assert all(r.within_3_sigma for r in result.final)
+    assert all(r.status == "ok" for r in result.final)
     doc = json.loads((out / "loop.json").read_text())
     assert 3.0 < doc["final"]["mean_nees"] < 9.0  # chi-square(6) mean over 24 sensors
 

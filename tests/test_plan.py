@@ -76,7 +76,7 @@ def test_clip_splits_a_line_at_a_keep_out():
 
 def test_initial_plan_meets_the_target_or_says_why(first, layout, config):
     s = config.settings
-    meets = first.prediction.meets(s.target_position_m, s.target_attitude_deg)
+    meets = first.prediction.meets(s.target)
     assert set(first.missing) == {sid for sid, m in zip(layout.ids, meets) if not m}
     assert set(first.notes) == set(first.missing)
     assert first.sailing_time_s <= s.budget_s

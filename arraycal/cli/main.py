@@ -11,8 +11,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNOBSERVABLE, ArraycalError
-from ..estimate import SolveSettings
-from ..frames import angle_diff_deg
+from ..frames import pose_m_deg
+from ..settings import SolveSettings
 from .progress import Progress
 
 REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -231,7 +231,7 @@ def solve(
         f"{Path(out) / 'solution.csv'} and solution.json" + (", report.html" if report else "")
     )
     _emit(_solution_summary(sol, out))
-    return _exit_code(sol)
+    return exit_code(s.status for s in sol.sensors)
 
 
 def _solution_summary(sol, out):
@@ -248,8 +248,8 @@ def _solution_summary(sol, out):
             {
                 "sensor_id": s.sensor_id,
                 "status": s.status,
-                "pose_m_deg": np.concatenate([s.pose[:3], np.degrees(s.pose[3:])]),
-                "sigma_m_deg": np.concatenate([s.sigma[:3], np.degrees(s.sigma[3:])]),
+                "pose_m_deg": pose_m_deg(s.pose),
+                "sigma_m_deg": pose_m_deg(s.sigma),
                 "rms_nT": s.rms_nT,
                 "note": s.note,
             }
@@ -305,9 +305,10 @@ def plan(
     route.csv (with transits), plan_map.png, plan.json, and with a [site] plan.geojson and
     plan.gpx."""
     from ..api import plan_to_dir
+    from ..io.planfile import summary_doc
 
     progress = _progress("planning")
-    result, summary = plan_to_dir(
+    result = plan_to_dir(
         layout,
         out,
         config_path,
@@ -321,23 +322,25 @@ def plan(
         budget_s=budget_s,
     )
     progress.close()
+    summary = result.summary()
     _say(format_plan_summary(summary))
     _say(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png, plan.json")
-    _emit({"out": str(out), **summary})
+    _emit({"out": str(out), **summary_doc(summary)})
     return EXIT_OK
 
 
 def format_plan_summary(summary):
-    miss = summary["missing_target"]
+    """A ``PlanSummary`` as text."""
+    miss = summary.missing_target
     lines = [
-        f"{summary['kind']} plan: {summary['lines']} lines, "
-        f"{summary['coil_on_length_m']:.0f} m coil-on, {summary['transit_length_m']:.0f} m "
-        f"transit, {summary['sailing_time_s'] / 60:.1f} min sailing",
-        f"predicted worst sensor {summary['worst_position']['sensor_id']}: "
-        f"{summary['worst_position']['sigma_m']:.3f} m; worst attitude "
-        f"{summary['worst_attitude_deg']:.3f} deg; {len(miss)} of {summary['sensors']} sensors "
-        f"miss the target {summary['target']['position_m']} m / "
-        f"{summary['target']['attitude_deg']} deg",
+        f"{summary.kind} plan: {summary.lines} lines, "
+        f"{summary.coil_on_length_m:.0f} m coil-on, {summary.transit_length_m:.0f} m "
+        f"transit, {summary.sailing_time_s / 60:.1f} min sailing",
+        f"predicted worst sensor {summary.worst_position_sensor}: "
+        f"{summary.worst_position_sigma_m:.3f} m; worst attitude "
+        f"{summary.worst_attitude_deg:.3f} deg; {len(miss)} of {summary.sensors} sensors "
+        f"miss the target {summary.target.position_m} m / "
+        f"{summary.target.attitude_deg} deg",
     ]
     lines += [f"  {sid}: {why}" for sid, why in miss.items()]
     return "\n".join(lines)
@@ -443,10 +446,13 @@ def demo(out, seed):
 
 
 def _run_loop(scenario, plan_config, out, config, seed, report):
+    from ..io.loopfile import loop_doc
     from ..loop import closed_loop, format_loop
 
     progress = _progress("closed loop")
-    result = closed_loop(scenario, plan_config, out, config, seed, progress, report)
+    result = closed_loop(
+        scenario, plan_config, out, config=config, seed=seed, progress=progress, report=report
+    )
     _say(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
     _say(format_loop(result))
     if report:
@@ -454,15 +460,14 @@ def _run_loop(scenario, plan_config, out, config, seed, report):
             f"\nreports: {Path(out) / 'solution2' / 'report.html'} (the result), "
             f"{Path(out) / 'plan1' / 'report.html'} and {Path(out) / 'plan2' / 'report.html'}"
         )
-    _emit({"out": str(out), **result.summary, "sensors": result.table})
-    final = result.summary["final"]
-    if final["status"].get("failed"):
-        return EXIT_NOT_CONVERGED
-    return EXIT_UNOBSERVABLE if final["status"].get("unobservable") else EXIT_OK
+    _emit({"out": str(out), **loop_doc(result)})
+    return exit_code(r.status for r in result.final)
 
 
-def _exit_code(sol):
-    status = {s.status for s in sol.sensors}
+def exit_code(statuses):
+    """The exit code of a run whose sensors ended with ``statuses``: 4 if any failed, else 5 if
+    any is unobservable, else 0."""
+    status = set(statuses)
     if "failed" in status:
         return EXIT_NOT_CONVERGED
     if "unobservable" in status:
@@ -470,33 +475,19 @@ def _exit_code(sol):
     return EXIT_OK
 
 
-def _solution_table(sol, truth=None):
+def _solution_table(sol):
     head = (
         f"{'sensor':<8} {'':<6} {'x_m':>9} {'y_m':>9} {'z_m':>9} {'head_deg':>9} "
         f"{'pitch_deg':>9} {'roll_deg':>9}  {'rms_nT':>6} {'n':>6}  status"
     )
     lines = [head]
-    index = truth.index() if truth is not None else {}
     for s in sol.sensors:
-        p = np.concatenate([s.pose[:3], np.degrees(s.pose[3:])])
-        sig = np.concatenate([s.sigma[:3], np.degrees(s.sigma[3:])])
         lines.append(
             f"{s.sensor_id:<8} {'solved':<6} "
-            + " ".join(f"{v:9.3f}" for v in p)
+            + " ".join(f"{v:9.3f}" for v in pose_m_deg(s.pose))
             + f"  {s.rms_nT:6.3f} {s.samples:6d}  {s.status}"
         )
-        lines.append(f"{'':<8} {'1-sig':<6} " + " ".join(f"{v:9.3f}" for v in sig))
-        if s.sensor_id in index:
-            t = truth.pose[index[s.sensor_id]]
-            t = np.concatenate([t[:3], np.degrees(t[3:])])
-            err = p - t
-            err[3:] = angle_diff_deg(p[3:], t[3:])
-            lines.append(f"{'':<8} {'truth':<6} " + " ".join(f"{v:9.3f}" for v in t))
-            lines.append(
-                f"{'':<8} {'error':<6} "
-                + " ".join(f"{v:9.3f}" for v in err)
-                + f"  |dp| = {np.linalg.norm(err[:3]):.3f} m"
-            )
+        lines.append(f"{'':<8} {'1-sig':<6} " + " ".join(f"{v:9.3f}" for v in pose_m_deg(s.sigma)))
         if s.note:
             lines.append(f"{'':<8} note: {s.note}")
     return "\n".join(lines)

@@ -24,15 +24,15 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..fisher import GRADES, Survey
+from ..frames import cov_m_deg
 from ..geodesy import Site, enu2geodetic
-from ..geometry import SurveyArea
+from ..geometry import PlanLine, SurveyArea
 from ..model import CoilGeometry
 from ..noise import NoiseSpec
-from ..plan import PlanLine, PlanSettings
+from ..settings import GRADES, PlanSettings, Survey
 from .atomic import write_text
 from .csvfile import read_table, write_csv
-from .solution import POSE, SIGMA, cov_to_file_units, json_safe
+from .solution import POSE, SIGMA, json_safe
 from .tomlfile import read_toml
 
 PLAN_FORMAT = "arraycal-plan/1"
@@ -142,9 +142,9 @@ def _polygon(value, key, path):
     return arr
 
 
-def write_plan(plan, out, layout, config, inputs):
+def write_plan(plan, out, config, inputs):
     """Write plan.csv, predicted.csv, route.csv, GeoJSON and GPX (with a site), and plan.json
-    last. Returns the summary dictionary written to plan.json."""
+    last."""
     out = Path(out)
     head = [
         f"{PLAN_FORMAT} {plan.kind} plan, arraycal {__version__}",
@@ -181,45 +181,43 @@ def write_plan(plan, out, layout, config, inputs):
     if config.site is not None:
         write_text(out / "plan.geojson", json.dumps(geojson(plan, config.site), indent=1) + "\n")
         write_text(out / "plan.gpx", gpx(plan, config.site))
-    summary = plan_summary(plan, layout)
     doc = {
         "format": PLAN_FORMAT,
         "arraycal_version": __version__,
-        **summary,
+        **summary_doc(plan.summary()),
         "survey": json_safe(dataclasses.asdict(plan.survey)),
         "settings": json_safe(dataclasses.asdict(plan.settings)),
         "site": dataclasses.asdict(config.site) if config.site else None,
         "inputs": inputs,
     }
     write_text(out / "plan.json", json.dumps(json_safe(doc), indent=1) + "\n")
-    return summary
 
 
-def plan_summary(plan, layout):
-    """Totals and the worst sensor of a plan (what plan.json and the command line report)."""
-    p = plan.prediction
-    sp, sa = p.sigma_position_m, p.sigma_attitude_deg
-    worst = int(np.nanargmax(sp)) if np.isfinite(sp).any() else 0
+def summary_doc(summary):
+    """A ``PlanSummary`` as plan.json (and ``--json``) write it."""
     return {
-        "kind": plan.kind,
-        "lines": len(plan.lines),
-        "coil_on_length_m": plan.coil_on_length_m,
-        "transit_length_m": plan.transit_length_m,
-        "sailing_time_s": plan.sailing_time_s,
+        "kind": summary.kind,
+        "lines": summary.lines,
+        "coil_on_length_m": summary.coil_on_length_m,
+        "transit_length_m": summary.transit_length_m,
+        "sailing_time_s": summary.sailing_time_s,
         "target": {
-            "position_m": plan.settings.target_position_m,
-            "attitude_deg": plan.settings.target_attitude_deg,
+            "position_m": summary.target.position_m,
+            "attitude_deg": summary.target.attitude_deg,
         },
-        "sensors": len(p.sensor_ids),
-        "missing_target": {sid: plan.notes.get(sid, "") for sid in plan.missing},
-        "worst_position": {"sensor_id": p.sensor_ids[worst], "sigma_m": sp[worst]},
-        "worst_attitude_deg": float(np.nanmax(sa)) if np.isfinite(sa).any() else None,
+        "sensors": summary.sensors,
+        "missing_target": summary.missing_target,
+        "worst_position": {
+            "sensor_id": summary.worst_position_sensor,
+            "sigma_m": summary.worst_position_sigma_m,
+        },
+        "worst_attitude_deg": summary.worst_attitude_deg,
     }
 
 
 def _predicted_columns(plan):
     p = plan.prediction
-    sig = np.array([np.sqrt(np.diag(cov_to_file_units(c))) for c in p.cov]).reshape(-1, 6)
+    sig = np.array([np.sqrt(np.diag(cov_m_deg(c))) for c in p.cov]).reshape(-1, 6)
     cols = {"sensor_id": np.array(p.sensor_ids, dtype=object)}
     cols.update({c: sig[:, i] for i, c in enumerate(SIGMA)})
     cols["sigma_position_m"] = p.sigma_position_m
@@ -227,7 +225,7 @@ def _predicted_columns(plan):
     if plan.before is not None:
         cols["sigma_position_before_m"] = plan.before.sigma_position_m
         cols["sigma_attitude_before_deg"] = plan.before.sigma_attitude_deg
-    meets = p.meets(plan.settings.target_position_m, plan.settings.target_attitude_deg)
+    meets = p.meets(plan.settings.target)
     cols["meets_target"] = np.array(["yes" if m else "no" for m in meets], dtype=object)
     cols["note"] = np.array([plan.notes.get(s, "") for s in p.sensor_ids], dtype=object)
     return cols

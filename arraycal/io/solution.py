@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..frames import cov_m_deg, pose_m_deg
 from ..geodesy import enu2geodetic
 from .atomic import write_text
 from .csvfile import write_csv
@@ -18,23 +19,12 @@ POSE = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
 SIGMA = tuple(f"sigma_{c}" for c in POSE)
 
 
-def pose_to_file_units(pose):
-    """(6,) m/rad -> m/deg."""
-    return np.concatenate([pose[:3], np.degrees(pose[3:])])
-
-
-def cov_to_file_units(cov):
-    """(6, 6) in m/rad -> m/deg."""
-    d = np.array([1, 1, 1] + [180 / np.pi] * 3)
-    return cov * np.outer(d, d)
-
-
 def sensor_rows(solution, site=None):
     """The solution.csv columns as an ordered dict of arrays; with a ``site`` (geodesy.Site)
     also the WGS84 position (lat_deg, lon_deg, height_m: ellipsoidal) of each sensor."""
     sensors = solution.sensors
-    pose = np.array([pose_to_file_units(s.pose) for s in sensors]).reshape(-1, 6)
-    sig = np.array([np.sqrt(np.diag(cov_to_file_units(s.cov))) for s in sensors]).reshape(-1, 6)
+    pose = np.array([pose_m_deg(s.pose) for s in sensors]).reshape(-1, 6)
+    sig = np.array([np.sqrt(np.diag(cov_m_deg(s.cov))) for s in sensors]).reshape(-1, 6)
     cols = {"sensor_id": np.array([s.sensor_id for s in sensors], dtype=object)}
     cols.update({c: pose[:, i] for i, c in enumerate(POSE)})
     cols.update({c: sig[:, i] for i, c in enumerate(SIGMA)})
@@ -74,8 +64,12 @@ def write_solution(solution, out, inputs, site=None):
         },
         "settings": dataclasses.asdict(solution.settings),
         "inputs": inputs,
-        "shared": solution.shared,
-        "navigation_noise": solution.navigation_noise,
+        "shared": shared_doc(solution),
+        "navigation_noise": {
+            p.pass_name: _navigation_doc(p.navigation_noise)
+            for p in solution.passes
+            if p.navigation_noise is not None
+        },
         "site": dataclasses.asdict(site) if site is not None else None,
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
@@ -87,9 +81,57 @@ def write_solution(solution, out, inputs, site=None):
     write_text(out / "solution.json", json.dumps(json_safe(doc), indent=1) + "\n")
 
 
+def parameter_doc(p):
+    """One ``SharedParameter`` as solution.json writes it."""
+    if not p.estimated:
+        return {"value": 0.0, "unit": p.unit, "estimated": False}
+    doc = {
+        "value": p.value,
+        "sigma": p.sigma,
+        "prior_sigma": p.prior_sigma,
+        "unit": p.unit,
+        "estimated": True,
+        "determined": p.determined,
+    }
+    if p.note:
+        doc["note"] = p.note
+    if p.applied_by_reinterpolation is not None:
+        doc["applied_by_reinterpolation_s"] = p.applied_by_reinterpolation
+    return doc
+
+
+def shared_doc(solution):
+    """solution.json's ``shared``: the moment scale error, and per pass its biases and clock
+    offset (``"pass NAME"``: the file format's keys)."""
+    out = {}
+    if solution.moment_scale is not None:
+        out["moment_scale_error"] = parameter_doc(solution.moment_scale)
+    for p in solution.passes:
+        out[f"pass {p.pass_name}"] = {
+            "heading_bias_deg": parameter_doc(p.heading_bias),
+            "pitch_bias_deg": parameter_doc(p.pitch_bias),
+            "roll_bias_deg": parameter_doc(p.roll_bias),
+            "time_offset_s": parameter_doc(p.time_offset),
+        }
+    return out
+
+
+def _navigation_doc(n):
+    def source(estimated):
+        return "estimated from the residuals" if estimated else "pass.toml"
+
+    return {
+        "position_m": n.position_m,
+        "heading_deg": n.heading_deg,
+        "attitude_deg": n.attitude_deg,
+        "position_source": source(n.position_estimated),
+        "attitude_source": source(n.attitude_estimated),
+    }
+
+
 def _sensor_doc(s):
-    pose = pose_to_file_units(s.pose)
-    cov = cov_to_file_units(s.cov)
+    pose = pose_m_deg(s.pose)
+    cov = cov_m_deg(s.cov)
     doc = {"sensor_id": s.sensor_id}
     doc.update({c: pose[i] for i, c in enumerate(POSE)})
     doc.update(
@@ -114,7 +156,7 @@ def _sensor_doc(s):
             },
             "covariance": {"order": list(POSE), "matrix": cov.tolist()},
             "alternative_minima": [
-                {"pose": dict(zip(POSE, pose_to_file_units(p), strict=True)), "delta_chi2": d}
+                {"pose": dict(zip(POSE, pose_m_deg(p), strict=True)), "delta_chi2": d}
                 for p, d in s.alternatives
             ],
         }

@@ -1,0 +1,140 @@
+"""One estimation problem, built once: the unknowns' layout, the blocks of samples, the
+pass-indexed noise figures, the priors, the bounds and which unknowns are free.
+
+The solver (``arraycal.estimate``), the posterior covariance (``arraycal.covariance``) and the
+Fisher prediction (``arraycal.fisher``) all take a ``Problem``: a new nuisance parameter added
+here is part of the planner's prediction too. Priors come from the equipment's figures
+(``arraycal.noise``) and the layout; bounds are the paper's, generalised.
+"""
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .nlp import N_BLOCK, N_KEPT, N_SENSOR, Unknowns, make_blocks
+from .noise import ASSUMED_SENSOR_NT
+
+
+@dataclass
+class Problem:
+    """The unknowns ``x`` (``unknowns.n``,) of an estimate and everything fixed about them.
+
+    ``blocks``: one per (sensor, pass) with samples, ``by_sensor`` the blocks of each sensor;
+    ``pass_noise``: the ``NoiseSpec`` of each pass (by pass index); ``mean`` and ``sigma``: the
+    prior (sigma inf where there is none); ``lower``, ``upper``: bounds; ``free``: the unknowns
+    estimated (the others are held at their prior mean)."""
+
+    unknowns: Unknowns
+    blocks: list
+    by_sensor: list
+    pass_noise: list
+    mean: np.ndarray
+    sigma: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    free: np.ndarray
+
+    @classmethod
+    def build(cls, observations, settings, *, layout=None, sensor_ids=None):
+        """The problem of ``observations`` (a list of ``prepare.Observations``, one block each)
+        under ``settings`` (``SolveSettings``, already ``effective()``); the ``layout``'s
+        positions and sigmas are the position prior where ``settings.layout_prior``.
+        ``sensor_ids`` orders the sensors (default: as they first appear)."""
+        ids = list(sensor_ids or dict.fromkeys(o.sensor_id for o in observations))
+        pass_names = list(dict.fromkeys(o.pass_name for o in observations))
+        unk = Unknowns(ids, pass_names, len(observations))
+        blocks = make_blocks(observations, unk)
+        by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
+        pass_noise = [
+            next(b.obs.noise for b in blocks if b.pass_index == j) for j in range(len(pass_names))
+        ]
+        if len(set(n.moment_rel for n in pass_noise)) > 1:
+            warnings.warn(
+                "the passes give different [noise] moment_rel; the coil moment's prior is the "
+                f"first pass's ({pass_noise[0].moment_rel})",
+                stacklevel=3,
+            )
+        mean, sigma = np.zeros(unk.n), np.full(unk.n, np.inf)
+        # the first block of a sensor (of a pass) gives its priors: reversed, so it is set last
+        for b in reversed(blocks):
+            sigma[b.z_index] = block_prior_sigma(
+                pass_noise[b.pass_index], background_nT=background_sigma(b.obs)
+            )
+        if settings.layout_prior and layout is not None:
+            row = layout.index()
+            for k, sid in enumerate(ids):
+                sh, sz = layout.sigma_hz_m[row[sid]] if sid in row else (np.nan, np.nan)
+                if np.isfinite(sh) and np.isfinite(sz):
+                    mean[unk.sensor(k)[:3]] = layout.pose[row[sid], :3]
+                    sigma[unk.sensor(k)[:3]] = [sh, sh, sz]
+        lower, upper = _bounds(unk, by_sensor)
+        free = _free(unk, settings) & (sigma > 0)
+        return cls(unk, blocks, by_sensor, pass_noise, mean, sigma, lower, upper, free)
+
+    @property
+    def sensor_ids(self):
+        return self.unknowns.sensor_ids
+
+    @property
+    def pass_names(self):
+        return self.unknowns.pass_names
+
+
+def background_sigma(obs):
+    """Prior 1-sigma (nT) of a block's background error: the reading noise over sqrt(n_off)."""
+    noise = obs.noise_nT if obs.noise_nT is not None else ASSUMED_SENSOR_NT
+    return noise / np.sqrt(max(obs.n_off, 1))
+
+
+def block_prior_sigma(noise, *, background_nT, sigma_hz_m=(np.nan, np.nan)):
+    """Prior 1-sigma (20,) of one block's unknowns (``arraycal.nlp``): the layout's on
+    position (``sigma_hz_m``: horizontal, vertical; inf where not finite), none on attitude,
+    the equipment's (``noise``, a ``NoiseSpec``) on self-calibration, moment scale and the
+    pass's biases and clock offset, ``background_nT`` on the background error."""
+    sig = np.full(N_BLOCK, np.inf)
+    sh, sz = sigma_hz_m
+    if np.isfinite(sh) and np.isfinite(sz):
+        sig[:3] = [sh, sh, sz]
+    sig[6:N_SENSOR] = [noise.sensor_scale_rel] * 3 + [
+        np.radians(noise.sensor_orthogonality_deg)
+    ] * 3
+    sig[N_SENSOR] = noise.moment_rel
+    h, a = np.radians(noise.nav_heading_bias_deg), np.radians(noise.nav_attitude_bias_deg)
+    sig[N_SENSOR + 1 : N_KEPT] = [h, a, a, noise.time_offset_s]
+    sig[N_KEPT:] = background_nT
+    return sig
+
+
+def _free(unk, settings):
+    free = np.ones(unk.n, bool)
+    free[unk.offsets :] = settings.background_offset
+    for k in range(len(unk.sensor_ids)):
+        free[unk.sensor(k)[6:]] = settings.self_calibration
+    free[unk.moment] = settings.moment_scale
+    for j in range(len(unk.pass_names)):
+        idx = unk.passes(j)
+        free[idx[:3]] = settings.nav_bias
+        free[idx[3]] = settings.time_offset
+    return free
+
+
+def _bounds(unk, by_sensor):
+    """The paper's bounds, generalised: positions within 60 m of the tracks, below the coil."""
+    lo, hi = np.empty(unk.n), np.empty(unk.n)
+    for k, bs in enumerate(by_sensor):
+        cp = np.concatenate([b.obs.coil_pose for b in bs])
+        xy_lo, xy_hi = cp[:, :2].min(axis=0) - 60.0, cp[:, :2].max(axis=0) + 60.0
+        ztop = cp[:, 2].min() - 1.0
+        idx = unk.sensor(k)
+        lo[idx] = [xy_lo[0], xy_lo[1], ztop - 300.0, -2 * np.pi, -np.pi / 2, -1.5 * np.pi] + [
+            -0.05
+        ] * 6
+        hi[idx] = [xy_hi[0], xy_hi[1], ztop, 4 * np.pi, np.pi / 2, 1.5 * np.pi] + [0.05] * 6
+    lo[unk.moment], hi[unk.moment] = -0.2, 0.2
+    lo[unk.offsets :], hi[unk.offsets :] = -100.0, 100.0  # nT
+    for j in range(len(unk.pass_names)):
+        idx = unk.passes(j)
+        lo[idx] = [-np.radians(10)] * 3 + [-2.0]
+        hi[idx] = [np.radians(10)] * 3 + [2.0]
+    return lo, hi
