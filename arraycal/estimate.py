@@ -83,11 +83,13 @@ def _solve(observations, settings, layout, progress):
         samples, unk, np.where(free, mu, 0.0), np.where(free, problem.sigma, np.inf), opt
     )
 
-    sensor_sigma = [initial_noise(bs, opt) for bs in problem.by_sensor]
+    sensor_sigma = [initial_noise(problem, k, opt) for k in range(len(ids))]
     weights = identity(samples, sensor_sigma)
     nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
-        weights, _, _, nav_factor = reweight(samples, x0, sensor_sigma, opt, robust=False)
+        weights, _, _, nav_factor = reweight(
+            problem, samples, x0, sensor_sigma, opt=opt, robust=False
+        )
     status, iterations, irls = "unknown", 0, 0
     x = x0
     down = np.zeros(len(ids), int)
@@ -98,7 +100,9 @@ def _solve(observations, settings, layout, progress):
             progress(irls, None)
         if opt.method == "paper" or status not in GOOD_STATUS:
             break
-        new, sensor_sigma, down, nav_factor = reweight(samples, x, sensor_sigma, opt, opt.robust)
+        new, sensor_sigma, down, nav_factor = reweight(
+            problem, samples, x, sensor_sigma, opt=opt, robust=opt.robust
+        )
         change = max(
             np.abs(a - b).max() / (np.abs(b).max() + 1e-30)
             for a, b in zip(samples.split(new), samples.split(weights))

@@ -21,7 +21,7 @@ from .covariance import posterior
 from .estimate import window_radius_m
 from .nlp import N_BLOCK, kernels, navigation_covariance
 from .prepare import Observations
-from .problem import Problem, block_prior_sigma
+from .problem import Problem, block_prior_sigma, reading_sigma
 from .results import Prediction
 from .settings import SolveSettings
 from .weighting import reading_whitening
@@ -140,7 +140,7 @@ def observation_information(pairs):
         sl = slice(start, start + m)
         start += m
         cov = navigation_covariance(jn[sl], obs.noise.nav_variance())
-        w = reading_whitening(cov, obs.noise_nT).reshape(-1, 3, 3)
+        w = reading_whitening(cov, reading_sigma(obs.noise, obs.has_monitor)).reshape(-1, 3, 3)
         jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
         out.append(jw.T @ jw)
     return out

@@ -47,16 +47,6 @@ class Observations:
     def __len__(self):
         return self.time_s.size
 
-    @property
-    def noise_nT(self):
-        """1-sigma per axis of a reading less the model at the true pose, navigation noise
-        aside: the sensor's noise and, where a monitor's fluctuation is subtracted, the
-        monitor's (None where pass.toml does not give the sensor's: it is estimated)."""
-        s = self.noise.sensor_nT
-        if s is None or not self.has_monitor:
-            return s
-        return float(np.hypot(s, self.noise.monitor_nT))
-
     def subset(self, keep):
         """The same observations restricted to the samples where ``keep`` (n,) is true."""
         return replace(

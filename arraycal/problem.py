@@ -21,7 +21,8 @@ class Problem:
     """The unknowns ``x`` (``unknowns.n``,) of an estimate and everything fixed about them.
 
     ``blocks``: one per (sensor, pass) with samples, ``by_sensor`` the blocks of each sensor;
-    ``pass_noise``: the ``NoiseSpec`` of each pass (by pass index); ``mean`` and ``sigma``: the
+    ``pass_noise``: the ``NoiseSpec`` of each pass (by pass index), ``pass_monitor``: whether a
+    monitor's fluctuation is subtracted in it; ``mean`` and ``sigma``: the
     prior (sigma inf where there is none); ``lower``, ``upper``: bounds; ``free``: the unknowns
     estimated (the others are held at their prior mean)."""
 
@@ -29,6 +30,7 @@ class Problem:
     blocks: list
     by_sensor: list
     pass_noise: list
+    pass_monitor: list
     mean: np.ndarray
     sigma: np.ndarray
     lower: np.ndarray
@@ -46,9 +48,10 @@ class Problem:
         unk = Unknowns(ids, pass_names, len(observations))
         blocks = make_blocks(observations, unk)
         by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
-        pass_noise = [
-            next(b.obs.noise for b in blocks if b.pass_index == j) for j in range(len(pass_names))
-        ]
+        # what a pass says of its equipment is on each of its observations: read it once here
+        first = [next(b.obs for b in blocks if b.pass_index == j) for j in range(len(pass_names))]
+        pass_noise = [o.noise for o in first]
+        pass_monitor = [o.has_monitor for o in first]
         if len(set(n.moment_rel for n in pass_noise)) > 1:
             warnings.warn(
                 "the passes give different [noise] moment_rel; the coil moment's prior is the "
@@ -58,8 +61,9 @@ class Problem:
         mean, sigma = np.zeros(unk.n), np.full(unk.n, np.inf)
         # the first block of a sensor (of a pass) gives its priors: reversed, so it is set last
         for b in reversed(blocks):
+            reading = reading_sigma(pass_noise[b.pass_index], pass_monitor[b.pass_index])
             sigma[b.z_index] = block_prior_sigma(
-                pass_noise[b.pass_index], background_nT=background_sigma(b.obs)
+                pass_noise[b.pass_index], background_nT=background_sigma(reading, b.obs.n_off)
             )
         if settings.layout_prior and layout is not None:
             row = layout.index()
@@ -70,7 +74,9 @@ class Problem:
                     sigma[unk.sensor(k)[:3]] = [sh, sh, sz]
         lower, upper = _bounds(unk, by_sensor)
         free = _free(unk, settings) & (sigma > 0)
-        return cls(unk, blocks, by_sensor, pass_noise, mean, sigma, lower, upper, free)
+        return cls(
+            unk, blocks, by_sensor, pass_noise, pass_monitor, mean, sigma, lower, upper, free
+        )
 
     @property
     def sensor_ids(self):
@@ -80,11 +86,29 @@ class Problem:
     def pass_names(self):
         return self.unknowns.pass_names
 
+    def reading_sigma(self, j):
+        """Pass j's reading noise, nT (``reading_sigma``)."""
+        return reading_sigma(self.pass_noise[j], self.pass_monitor[j])
 
-def background_sigma(obs):
+    def sensor_reading_sigma(self, k):
+        """Sensor k's reading noise as its first pass gives it, nT (None: to be estimated)."""
+        return self.reading_sigma(self.by_sensor[k][0].pass_index)
+
+
+def reading_sigma(noise, has_monitor):
+    """1-sigma per axis (nT) of a reading less the model at the true pose, navigation noise
+    aside: the sensor's noise and, where a monitor's fluctuation is subtracted, the monitor's
+    (None where ``noise`` does not give the sensor's: it is estimated)."""
+    s = noise.sensor_nT
+    if s is None or not has_monitor:
+        return s
+    return float(np.hypot(s, noise.monitor_nT))
+
+
+def background_sigma(reading_nT, n_off):
     """Prior 1-sigma (nT) of a block's background error: the reading noise over sqrt(n_off)."""
-    noise = obs.noise_nT if obs.noise_nT is not None else ASSUMED_SENSOR_NT
-    return noise / np.sqrt(max(obs.n_off, 1))
+    noise = reading_nT if reading_nT is not None else ASSUMED_SENSOR_NT
+    return noise / np.sqrt(max(n_off, 1))
 
 
 def block_prior_sigma(noise, *, background_nT, sigma_hz_m=(np.nan, np.nan)):

@@ -18,14 +18,15 @@ def identity(samples, sigma):
     return np.eye(3).ravel()[None, :] / s[:, None]
 
 
-def initial_noise(blocks_of_sensor, opt):
+def initial_noise(problem, k, opt):
+    """Sensor k's reading noise (nT) to weight with before the residuals tell."""
     if opt.method == "paper":
         return 1.0  # the paper's unit weights: residuals in nT
-    given = blocks_of_sensor[0].obs.noise_nT
+    given = problem.sensor_reading_sigma(k)
     return max(given, 0.01) if given is not None else ASSUMED_SENSOR_NT
 
 
-def reweight(samples, x, sensor_sigma, opt, robust):
+def reweight(problem, samples, x, sensor_sigma, *, opt, robust):
     """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
 
     Noise that pass.toml does not give is estimated from the residuals at x: each sensor's noise
@@ -40,7 +41,8 @@ def reweight(samples, x, sensor_sigma, opt, robust):
     n_pass = int(pass_of.max()) + 1
     if opt.nav_weighting:
         raw, jn = samples.navigation(x)
-        variance = np.array([b.obs.noise.nav_variance() for b in blocks])[samples.block]
+        pass_variance = np.array([n.nav_variance() for n in problem.pass_noise])
+        variance = pass_variance[pass_of]
         parts = [
             navigation_covariance(jn[:, :, c], variance[:, c]) for c in (slice(0, 3), slice(3, 6))
         ]
@@ -49,14 +51,9 @@ def reweight(samples, x, sensor_sigma, opt, robust):
         parts = [np.zeros((samples.n, 3, 3))] * 2
     r2 = (raw**2).sum(axis=1)
     traces = np.stack([np.trace(p, axis1=1, axis2=2) for p in parts], axis=1)  # (N, 2)
-    known = np.ones((n_pass, 2), bool)
-    for b in blocks:
-        known[b.pass_index] &= b.obs.noise.nav_given
+    known = np.array([n.nav_given for n in problem.pass_noise], bool).reshape(-1, 2)
     known |= not opt.nav_weighting
-    estimated = [
-        next(b for b in blocks if b.sensor == k).obs.noise_nT is None
-        for k in range(len(sensor_sigma))
-    ]
+    estimated = [problem.sensor_reading_sigma(k) is None for k in range(len(sensor_sigma))]
     sigma, factor = list(sensor_sigma), np.ones((n_pass, 2))
     v = traces.sum(axis=1) / 3
     for k in np.flatnonzero(estimated):

@@ -8,6 +8,7 @@ import pytest
 from arraycal.estimate import solve
 from arraycal.frames import angle_diff_deg
 from arraycal.prepare import prepare
+from arraycal.problem import Problem, reading_sigma
 from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
 
@@ -153,6 +154,8 @@ def test_the_monitors_noise_is_part_of_each_readings_noise():
     passes, _, _ = simulate(scenario(), "H-H(5)", seed=0)
     o = prepare(passes)[0]
     assert o.noise.monitor_nT == pytest.approx(0.1 / np.sqrt(3))  # simulated uniform +-0.1 nT
-    assert o.noise_nT == pytest.approx(np.hypot(0.1, 0.1 / np.sqrt(3)))
-    assert replace(o, has_monitor=False).noise_nT == 0.1
-    assert replace(o, noise=replace(o.noise, sensor_nT=None)).noise_nT is None
+    assert reading_sigma(o.noise, o.has_monitor) == pytest.approx(np.hypot(0.1, 0.1 / np.sqrt(3)))
+    assert reading_sigma(o.noise, False) == 0.1
+    assert reading_sigma(replace(o.noise, sensor_nT=None), True) is None
+    problem = Problem.build([o], SolveSettings())
+    assert problem.sensor_reading_sigma(0) == reading_sigma(o.noise, True)
