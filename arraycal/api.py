@@ -28,7 +28,7 @@ from .simulate import simulate
 
 
 def simulate_to_dir(
-    scenario_path, out, config=None, seed=0, plan_path=None, pass_name=None, noise_seed=None
+    scenario_path, out, *, config=None, seed=0, plan_path=None, pass_name=None, noise_seed=None
 ):
     """Simulate a scenario and write its passes, the nominal layout and the truth into ``out``.
 
@@ -44,7 +44,7 @@ def simulate_to_dir(
     inputs = [scenario_path] + ([plan_path] if plan_path else [])
     if plan_path is not None:
         lines, speeds, background = read_plan(plan_path)
-        table = line_pass(pass_name or "pass1", [ln.xy for ln in lines], speeds, background)
+        table = line_pass(pass_name or "pass1", [ln.xy for ln in lines], speeds, off_s=background)
         scenario = dataclasses.replace(scenario, passes=[pass_plan(table, plan_path)])
     out = prepare_output_dir(out, inputs)
     passes, truth, layout = simulate(scenario, cfg, seed, noise_seed)
@@ -90,6 +90,7 @@ def solve_dirs(
     pass_dirs,
     out,
     layout_path=None,
+    *,
     settings=None,
     report=False,
     monitor=None,
@@ -160,7 +161,7 @@ def _write_fits(solution, directory, most=30):
         save_figure(sensor_fit_figure(s), directory / f"{s.sensor_id}.png", dpi=60)
 
 
-def solve_passes(passes, settings=None, layout=None, rounds=3, progress=None):
+def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None):
     """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
 
     The NLP applies a pass's clock offset tau to first order (navigation rates times tau), which
@@ -170,7 +171,12 @@ def solve_passes(passes, settings=None, layout=None, rounds=3, progress=None):
     """
     offsets = {p.name: 0.0 for p in passes}
     for last in range(rounds):
-        sol = solve(prepare(passes, time_offsets=offsets), settings, layout, progress)
+        sol = solve(
+            prepare(passes, time_offsets=offsets),
+            settings,
+            layout,
+            progress,
+        )
         taus = {p.pass_name: p.time_offset for p in sol.passes}
         if (
             last == rounds - 1
@@ -217,6 +223,7 @@ def _with_dead_sensors(sol, passes):
 def plan_to_dir(
     layout_path,
     out,
+    *,
     config_path=None,
     solution_path=None,
     grade=None,
@@ -237,10 +244,14 @@ def plan_to_dir(
     layout = read_layout(layout_path, config.site)
     out = prepare_output_dir(out, inputs)
     if solution_path is None:
-        plan = initial_plan(layout, config.survey, config.area, config.settings, progress)
+        plan = initial_plan(
+            layout, config.survey, config.area, settings=config.settings, progress=progress
+        )
     else:
         solved = read_solution_poses(solution_path)
-        plan = followup_plan(layout, solved, config.survey, config.area, config.settings, progress)
+        plan = followup_plan(
+            layout, solved, config.survey, config.area, settings=config.settings, progress=progress
+        )
     from .plots import plan_map, save_figure
 
     save_figure(plan_map(plan, layout, config.area), out / "plan_map.png")

@@ -15,6 +15,7 @@ def grid_array(
     ny,
     spacing_m=25.0,
     depth_m=(20.0, 40.0),
+    *,
     max_tilt_deg=15.0,
     jitter_m=4.0,
     seed=0,
@@ -42,7 +43,7 @@ def grid_array(
     return out
 
 
-def line_pass(name, lines, speed_mps=2.0, off_s=20.0, start_time_s=0.0):
+def line_pass(name, lines, speed_mps=2.0, *, off_s=20.0, start_time_s=0.0):
     """A ``[[passes]]`` table: coil-off background before and after each straight line
     ``(start, end)`` (x, y in m), sailed at ``speed_mps`` (one speed, or one per line) with the
     paper's disturbances."""
@@ -67,7 +68,7 @@ def line_pass(name, lines, speed_mps=2.0, off_s=20.0, start_time_s=0.0):
     return {"name": name, "start_time_s": float(start_time_s), "legs": legs}
 
 
-def grid_lines(nx, ny, spacing_m=25.0, along="y", margin_m=40.0):
+def grid_lines(nx, ny, spacing_m=25.0, *, along="y", margin_m=40.0):
     """Straight lines over the columns (``along='y'``, north-south) or rows (``'x'``) of the
     ``grid_array`` of the same size, in alternating directions, extending ``margin_m`` past it."""
     xs = (np.arange(nx) - (nx - 1) / 2) * spacing_m
@@ -81,7 +82,7 @@ def grid_lines(nx, ny, spacing_m=25.0, along="y", margin_m=40.0):
     return lines
 
 
-def sensor_under_diagonals(rng, k, half_m=35.0, off_m=8.0, depth_m=(15.0, 45.0), tilt_deg=30.0):
+def sensor_under_diagonals(rng, k, *, half_m=35.0, off_m=8.0, depth_m=(15.0, 45.0), tilt_deg=30.0):
     """A ``[[sensors]]`` table ``R{k}`` near the paper's crossing diagonal tracks (along the
     one through (1, 1) for odd k, the other for even k), within ``off_m`` of it, ``depth_m``
     below, any heading and a tilt up to ``tilt_deg`` in any direction, drawn from ``rng``."""

@@ -17,7 +17,7 @@ MU0 = 4e-7 * np.pi  # vacuum permeability, T m / A (the package uses the classic
 _NT = 1e9  # tesla -> nanotesla
 
 
-def coil_field_components(x0, y0, z0, side_x, side_y, ampere_turns):
+def coil_field_components(x0, y0, z0, *, side_x, side_y, ampere_turns):
     """Field (bx, by, bz) in nT at coil-frame point (x0, y0, z0) in metres.
 
     Elementwise kernel: works on floats, broadcast numpy arrays and casadi symbols. It is singular
@@ -54,7 +54,12 @@ def coil_field(points_m, side_x=1.8, side_y=1.8, ampere_turns=5000.0):
         raise ValueError(f"points_m must have shape (N, 3), got {p.shape}")
     return np.stack(
         coil_field_components(
-            p[:, 0], p[:, 1], p[:, 2], side_x, side_y, np.asarray(ampere_turns, float)
+            p[:, 0],
+            p[:, 1],
+            p[:, 2],
+            side_x=side_x,
+            side_y=side_y,
+            ampere_turns=np.asarray(ampere_turns, float),
         ),
         axis=-1,
     )

@@ -28,7 +28,7 @@ class Posterior:
     n_residuals: np.ndarray  # (K,)
 
 
-def posterior(problem, normals, variance_factor, min_information, pose_prior_info=None):
+def posterior(problem, normals, variance_factor, *, min_information, pose_prior_info=None):
     """Covariances from the blocks' information.
 
     ``problem`` (``arraycal.problem.Problem``) gives the blocks, the unknowns, the priors

@@ -80,7 +80,7 @@ def _solve(observations, settings, layout, progress):
     x0 = np.clip(np.where(free, x0, mu), lbx, ubx)
     samples = Samples(problem.blocks)
     nlp = JointNLP(
-        samples, unk, np.where(free, mu, 0.0), np.where(free, problem.sigma, np.inf), opt
+        samples, unk, np.where(free, mu, 0.0), np.where(free, problem.sigma, np.inf), opt=opt
     )
 
     sensor_sigma = [initial_noise(problem, k, opt) for k in range(len(ids))]
@@ -121,7 +121,7 @@ def _solve(observations, settings, layout, progress):
             return max(1.0, chi2 / dof)
 
     h, _, sq = samples.normals(*samples.linearised(x, weights))
-    post = posterior(problem, list(zip(h, sq)), factor, opt.min_information)
+    post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [

@@ -29,7 +29,9 @@ from .weighting import reading_whitening
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
 
 
-def line_observations(line, sensor_id, pose, survey, pass_name="plan", settings=None, step_m=None):
+def line_observations(
+    line, sensor_id, pose, survey, *, pass_name="plan", settings=None, step_m=None
+):
     """Noise-free ``Observations`` of one sensor (nominal ``pose`` (6,) m/rad) along a straight
     coil-on ``line`` ((x0, y0), (x1, y1)) m, only the samples the solver would fit (within its
     window); None when the line does not come within reach. ``step_m`` spaces the samples (the
@@ -77,7 +79,7 @@ def nominal_pose(layout_pose):
     return pose
 
 
-def line_information(lines, ids, poses, survey, pass_name="plan", settings=None):
+def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=None):
     """Information each line gives each sensor it reaches: a list (one per line) of
     {k: (Observations, (20, 20))}, the Gauss-Newton normal matrix over the block unknowns (sensor
     k's 12, moment scale, the pass's 4, background error 3; ``arraycal.nlp``).
@@ -95,7 +97,9 @@ def line_information(lines, ids, poses, survey, pass_name="plan", settings=None)
         for k in np.flatnonzero(near):
             sid, pose = ids[k], poses[k]
             step = max(survey.step_m, (survey.coil_z_m - pose[2]) / STEPS_PER_DEPTH)
-            obs = line_observations(line, sid, pose, survey, pass_name, settings, step)
+            obs = line_observations(
+                line, sid, pose, survey, pass_name=pass_name, settings=settings, step_m=step
+            )
             if obs is not None:
                 pairs.append((j, k, obs, step / survey.step_m))
     out = [{} for _ in lines]
@@ -187,7 +191,13 @@ def predict(information, layout, settings=None, pose_prior_info=None):
     )
     normals = [(normal, 0.0) for _, normal in groups.values()]
     prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]
-    post = posterior(problem, normals, lambda chi2, dof: 1.0, settings.min_information, prior)
+    post = posterior(
+        problem,
+        normals,
+        lambda chi2, dof: 1.0,
+        min_information=settings.min_information,
+        pose_prior_info=prior,
+    )
     for i, k in enumerate(seen):
         cov[k] = post.sensor_cov[i][:6, :6]
     return Prediction(ids, cov)

@@ -30,16 +30,16 @@ def target_deficit(cov, settings):
     return settings.target.deficit(sp, sa, unobservable=UNOBSERVABLE_DEFICIT)
 
 
-def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, progress=None):
+def top_up(need, close, state, ids, *, poses, survey, area, settings, pass_name, progress=None):
     """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (20 x 20
     each, not changed): candidates over them, taken by the fall of the summed target deficit per
     second, until none is left, no line helps, or the budget or line count runs out. A sensor in
     ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
     Returns the lines taken."""
     depth = survey.coil_z_m - poses[:, 2]
-    cands = _candidates(need, poses, depth, area, settings)
-    info = line_information([c.xy for c in cands], ids, poses, survey, pass_name)
-    served = [set(sensors_served(c, need, poses, depth, settings)) for c in cands]
+    cands = _candidates(need, poses, depth, area, settings=settings)
+    info = line_information([c.xy for c in cands], ids, poses, survey, pass_name=pass_name)
+    served = [set(sensors_served(c, need, poses, depth, settings=settings)) for c in cands]
     state = np.array(state, float)
     deficit = target_deficit(quick_cov(state), settings)
     deficit[list(close)] = CLOSE_DEFICIT
@@ -88,7 +88,7 @@ def top_up(need, close, state, ids, poses, survey, area, settings, pass_name, pr
     return [cands[i] for i in chosen]
 
 
-def _candidates(need, poses, depth, area, settings):
+def _candidates(need, poses, depth, area, *, settings):
     """Lines over each sensor in need at four headings, centred and offset to either side, and
     through each close pair of them; clipped, and kept where they still pass close."""
     raw = []
@@ -129,7 +129,7 @@ def _candidates(need, poses, depth, area, settings):
     return out
 
 
-def sensors_served(line, need, poses, depth, settings):
+def sensors_served(line, need, poses, depth, *, settings):
     """Those of the sensors ``need`` that ``line`` passes within reach of."""
     need = np.asarray(need, int)
     if not need.size:

@@ -22,7 +22,7 @@ _UPPER = np.triu_indices(N_BLOCK)
 
 
 class JointNLP:
-    def __init__(self, samples, unknowns, mu, sig, opt):
+    def __init__(self, samples, unknowns, mu, sig, *, opt):
         self.samples, self.scale = samples, unknowns.scale
         n = unknowns.n
         self.has_prior = np.flatnonzero(np.isfinite(sig) & (sig > 0))
@@ -118,7 +118,7 @@ class _Callback(ca.Callback):
         "reverse": (["x", "p", "out_f", "adj_f"], ["adj_x", "adj_p"]),
     }
 
-    def __init__(self, nlp, kind, n, name=None, opts=None):
+    def __init__(self, nlp, kind, n, name=None, *, opts=None):
         ca.Callback.__init__(self)
         self.nlp, self.kind, self.nx = nlp, kind, n
         self.names_in, self.names_out = self._NAMES[kind]
@@ -154,7 +154,7 @@ class _Callback(ca.Callback):
         return self.kind == "f" and nadj == 1
 
     def get_reverse(self, nadj, name, inames, onames, opts):
-        self._reverse = _Callback(self.nlp, "reverse", self.nx, name, opts)
+        self._reverse = _Callback(self.nlp, "reverse", self.nx, name, opts=opts)
         return self._reverse
 
     def eval(self, arg):

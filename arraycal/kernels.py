@@ -98,12 +98,12 @@ class Kernels:
         if n == 0:
             return out
         if self._lib is not None:
-            self._run_c(name, z, block, row, data, out)
+            self._run_c(name, z, block, row, data=data, out=out)
         else:
-            self._run_vm(f, z, block, row, data, out)
+            self._run_vm(f, z, block, row, data=data, out=out)
         return out
 
-    def _run_c(self, name, z, block, row, data, out):
+    def _run_c(self, name, z, block, row, *, data, out):
         ptr = ctypes.POINTER(ctypes.c_double)
 
         def ptrs(arrays):
@@ -126,7 +126,7 @@ class Kernels:
         if err:
             raise FloatingPointError(f"kernel {name} failed to evaluate")
 
-    def _run_vm(self, f, z, block, row, data, out):
+    def _run_vm(self, f, z, block, row, *, data, out):
         if f.name() not in self._maps:
             self._maps[f.name()] = f.map(CHUNK, "thread", THREADS)
         mapped, n = self._maps[f.name()], block.size

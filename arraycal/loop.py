@@ -91,10 +91,16 @@ def closed_loop(
         layout_path,
         [f"nominal layout of {Path(scenario_path).name}, seed {seed}: what the crew believes"],
     )
-    plan1 = plan_to_dir(layout_path, out / "plan1", plan_config, report=report)
+    plan1 = plan_to_dir(layout_path, out / "plan1", config_path=plan_config, report=report)
     tick()
     day1 = simulate_to_dir(
-        scenario_path, out / "day1", config, seed, out / "plan1" / "plan.csv", "pass1", 1
+        scenario_path,
+        out / "day1",
+        config=config,
+        seed=seed,
+        plan_path=out / "plan1" / "plan.csv",
+        pass_name="pass1",
+        noise_seed=1,
     )
     tick()
     plan_file = read_plan_config(plan_config)
@@ -102,19 +108,36 @@ def closed_loop(
     settings = SolveSettings(
         target_position_m=target.position_m, target_attitude_deg=target.attitude_deg
     )
-    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings, area=plan_file.area)
+    sol1 = solve_dirs(day1, out / "solution1", layout_path, settings=settings, area=plan_file.area)
     tick()
     plan2 = plan_to_dir(
-        layout_path, out / "plan2", plan_config, out / "solution1" / "solution.json", report=report
+        layout_path,
+        out / "plan2",
+        config_path=plan_config,
+        solution_path=out / "solution1" / "solution.json",
+        report=report,
     )
     tick()
     passes = list(day1)
     if plan2.lines:
         passes += simulate_to_dir(
-            scenario_path, out / "day2", config, seed, out / "plan2" / "plan.csv", "pass2", 2
+            scenario_path,
+            out / "day2",
+            config=config,
+            seed=seed,
+            plan_path=out / "plan2" / "plan.csv",
+            pass_name="pass2",
+            noise_seed=2,
         )
     tick()
-    sol2 = solve_dirs(passes, out / "solution2", layout_path, settings, report, area=plan_file.area)
+    sol2 = solve_dirs(
+        passes,
+        out / "solution2",
+        layout_path,
+        settings=settings,
+        report=report,
+        area=plan_file.area,
+    )
     tick()
     truth = read_layout(out / "day1" / "truth.csv")
     result = LoopResult(

@@ -28,7 +28,7 @@ class CoilGeometry:
     turns: int = 200
 
 
-def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns, cgb=None):
+def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns, *, cgb=None):
     """Coil field (3 components, nT) in geographic axes at the sensor position; ``cgb``, if
     given, is the coil's C_g^b (a 3 x 3 matrix) in place of its attitude (``coil_pose[3:6]``)."""
     if cgb is None:
@@ -36,7 +36,9 @@ def coil_field_world(sensor_xyz, coil_pose, coil, ampere_turns, cgb=None):
     else:
         cgb = [[cgb[i, j] for j in range(3)] for i in range(3)]
     r_b = rotate(cgb, [sensor_xyz[i] - coil_pose[i] for i in range(3)])
-    b_b = coil_field_components(*r_b, coil.side_x_m, coil.side_y_m, ampere_turns)
+    b_b = coil_field_components(
+        *r_b, side_x=coil.side_x_m, side_y=coil.side_y_m, ampere_turns=ampere_turns
+    )
     return rotate_t(cgb, b_b)
 
 
@@ -67,6 +69,7 @@ def distort(
     b,
     scale=(0.0, 0.0, 0.0),
     nonorth=(0.0, 0.0, 0.0),
+    *,
     linearity=(0.0, 0.0, 0.0),
     full_scale_nT=100_000.0,
 ):

@@ -54,7 +54,7 @@ MOMENT_SCALE = 0.01
 OFFSET_SCALE = 0.05
 
 
-def predicted(q, g, cp, cpr, at, dm, coil, delta=(0.0, 0.0, 0.0)):
+def predicted(q, g, cp, cpr, *, at, dm, coil, delta=(0.0, 0.0, 0.0)):
     """Model reading (3 components) for sensor unknowns q (12,), block-shared g (5,) = (dk,
     heading/pitch/roll bias, tau), navigation cp (6,), its rate cpr (6,), ampere-turns, monitor
     fluctuation dm (3,), background error delta (3,). Works on casadi symbols and numpy arrays."""
@@ -90,7 +90,7 @@ def kernels(coil):
     z, cp, cpr = ca.SX.sym("z", N_BLOCK), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
     q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[N_SENSOR + 5 :]
-    pred = ca.vertcat(*predicted(q, g, cp, cpr, at, dm, coil, delta))
+    pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
     data = [z, cp, cpr, at, dm, b]
     pos, cpos, cgb = ca.SX.sym("p", 3), ca.SX.sym("cpos", 3), ca.SX.sym("cgb", 9)

@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .checks import number
 from .errors import InputError
 
 # assumed where pass.toml does not say, until the residuals tell (``arraycal.weighting``)
@@ -63,10 +64,12 @@ class NoiseSpec:
         unknown = sorted(set(table) - known)
         if unknown:
             raise InputError(f"[noise] unknown key(s) {unknown}", path)
-        for k, v in table.items():
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0:
-                raise InputError(f"[noise] {k} must be a number >= 0, got {v!r}", path)
-        return cls(**{k: float(v) for k, v in table.items()})
+        return cls(
+            **{
+                k: number(v, f"[noise] {k}", path, expect="a number >= 0", allowed=lambda v: v >= 0)
+                for k, v in table.items()
+            }
+        )
 
     def to_table(self):
         return {

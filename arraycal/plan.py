@@ -65,7 +65,7 @@ def principal_heading_deg(xy):
     return float(np.degrees(np.arctan2(e, n)) % 180.0)
 
 
-def initial_plan(layout, survey, area=None, settings=None, progress=None):
+def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
     """Design the first survey of ``layout`` (a ``Layout``): see the module docstring."""
     settings = settings or PlanSettings()
     area = area or SurveyArea()
@@ -84,12 +84,27 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     ]
     scored = []
     for i, (fams, kind, f) in enumerate(designs):
-        raw = [ln for th in fams for ln in family_lines(poses[:, :2], depth, th, kind, f, settings)]
+        raw = [
+            ln
+            for th in fams
+            for ln in family_lines(poses[:, :2], depth, th, kind, value=f, settings=settings)
+        ]
         lines = _clipped(raw, area, settings)
         if progress:
             progress(i + 1, len(designs) + TOP_UPS)
         if lines:
-            scored.append(_score(lines, [], layout, poses, priors, survey, area, settings))
+            scored.append(
+                _score(
+                    lines,
+                    [],
+                    layout=layout,
+                    poses=poses,
+                    priors=priors,
+                    survey=survey,
+                    area=area,
+                    settings=settings,
+                )
+            )
     if not scored:
         raise InputError("no survey line fits inside the survey area outside its keep-out zones")
     # the cheapest designs that leave a few sensors short, topped up with lines over those
@@ -103,7 +118,9 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
         # again from the lines as sailed (their directions change the information a little)
         # while sensors are left short
         for _ in range(TOP_UP_ROUNDS):
-            d = _topped_up(d, layout, poses, priors, survey, area, settings)
+            d = _topped_up(
+                d, layout, poses=poses, priors=priors, survey=survey, area=area, settings=settings
+            )
             if d is None:
                 break
             scored.append(d)
@@ -135,22 +152,41 @@ def initial_plan(layout, survey, area=None, settings=None, progress=None):
     return plan
 
 
-def _topped_up(d, layout, poses, priors, survey, area, settings):
+def _topped_up(d, layout, *, poses, priors, survey, area, settings):
     """``Design`` d with greedy lines over the sensors it leaves short, scored; None if no line
     helps or none fits the budget."""
     state = sensor_information(d.information, priors)
     need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
     left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d.sailing_time_s)
-    extra = top_up(need, set(), state, layout.ids, poses, survey, area, left, "initial")
+    extra = top_up(
+        need,
+        set(),
+        state,
+        layout.ids,
+        poses=poses,
+        survey=survey,
+        area=area,
+        settings=left,
+        pass_name="initial",
+    )
     # the greedy counts no transits: drop its last lines until the design fits the budget
     for k in range(len(extra), max(len(extra) - 4, 0), -1):
-        new = _score(d.lines, extra[:k], layout, poses, priors, survey, area, settings)
+        new = _score(
+            d.lines,
+            extra[:k],
+            layout=layout,
+            poses=poses,
+            priors=priors,
+            survey=survey,
+            area=area,
+            settings=settings,
+        )
         if not new.over_budget:
             return new
     return None
 
 
-def _score(lines, extra, layout, poses, priors, survey, area, settings):
+def _score(lines, extra, *, layout, poses, priors, survey, area, settings):
     """The ``Design`` of ``lines`` and the top-up lines ``extra``, in sailing order.
 
     The information is that of the lines as sailed: the direction of each (set by the sailing
@@ -158,7 +194,9 @@ def _score(lines, extra, layout, poses, priors, survey, area, settings):
     every = [PlanLine("", ln.start, ln.end, ln.purpose) for ln in lines]
     every += [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
     every = sailing_order(every)
-    infos = line_information([ln.xy for ln in every], layout.ids, poses, survey, "initial")
+    infos = line_information(
+        [ln.xy for ln in every], layout.ids, poses, survey, pass_name="initial"
+    )
     missing = int(np.sum(~_quick_meets(infos, priors, settings)))
     transits = _transits(every, area)
     t = sailing_time_s(every, path_length_m(transits), survey, settings)
@@ -186,7 +224,7 @@ def uniform_offsets(across, spacing_m):
     return mid + (np.arange(n) - (n - 1) / 2) * spacing_m
 
 
-def family_lines(xy, depth, heading_deg, kind, value, settings):
+def family_lines(xy, depth, heading_deg, kind, *, value, settings):
     """Parallel lines at ``heading_deg`` in alternating directions (boustrophedon): ``kind``
     'stab' puts as few as possible with every sensor within ``value`` x its depth of one,
     'uniform' spaces them ``value`` x the median depth apart. Each line runs ``run_in_depths``
@@ -231,7 +269,7 @@ def _quick_meets(info, priors, settings):
     )
 
 
-def followup_plan(layout, solved, survey, area=None, settings=None, progress=None):
+def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=None):
     """Lines close over the sensors an earlier solve left short of the target.
 
     ``solved``: {sensor id: (pose (6,) m/rad, cov (6, 6) or NaN, status)} from solution.json.
@@ -261,12 +299,25 @@ def followup_plan(layout, solved, survey, area=None, settings=None, progress=Non
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = sensor_information([], priors)
-    chosen = top_up(need, close, state, ids, poses, survey, area, settings, "follow-up", progress)
+    chosen = top_up(
+        need,
+        close,
+        state,
+        ids,
+        poses=poses,
+        survey=survey,
+        area=area,
+        settings=settings,
+        pass_name="follow-up",
+        progress=progress,
+    )
     lines = sailing_order(chosen)
-    infos = line_information([ln.xy for ln in lines], ids, poses, survey, "follow-up")
+    infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
     for k, line in enumerate(lines):
         line.track_id = f"F{k + 1:02d}"
-        line.purpose = " ".join(ids[s] for s in sensors_served(line, need, poses, depth, settings))
+        line.purpose = " ".join(
+            ids[s] for s in sensors_served(line, need, poses, depth, settings=settings)
+        )
     prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
     plan = Plan(
         "follow-up", lines, _transits(lines, area), prediction, survey, settings, poses, before
@@ -323,7 +374,7 @@ def _missing_notes(plan, layout, area):
     return notes
 
 
-def lawnmower(layout, survey, area, spacing_m, heading_deg=0.0, settings=None):
+def lawnmower(layout, survey, area, *, spacing_m, heading_deg=0.0, settings=None):
     """A plain lawnmower over the layout's extent (plus run-in): parallel lines ``spacing_m``
     apart at ``heading_deg``, alternating, clipped to the area. For comparison."""
     settings = settings or PlanSettings()
@@ -341,6 +392,6 @@ def lawnmower(layout, survey, area, spacing_m, heading_deg=0.0, settings=None):
         p0, p1 = (along.min() - run) * u + c * v, (along.max() + run) * u + c * v
         lines.append(PlanLine(f"M{i + 1:02d}", *((p1, p0) if i % 2 else (p0, p1))))
     lines = _clipped(lines, area, settings)
-    info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, "initial")
+    info = line_information([ln.xy for ln in lines], layout.ids, poses, survey, pass_name="initial")
     prediction = predict(info, layout)
     return Plan("lawnmower", lines, _transits(lines, area), prediction, survey, settings, poses)

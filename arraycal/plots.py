@@ -100,7 +100,7 @@ def _draw_area(ax, area):
         ax.annotate(name, (k.centroid.x, k.centroid.y), fontsize=7, ha="center", color="C3")
 
 
-def survey_map(passes, solution, layout=None, ellipse_scale=None, area=None):
+def survey_map(passes, solution, layout=None, *, ellipse_scale=None, area=None):
     """Plan view: survey area and keep-out zones (if given), coil-on tracks, nominal and solved
     sensor positions, 2-sigma horizontal error ellipses (magnified, the factor stated), coloured
     by status. Returns a Figure."""

@@ -82,7 +82,9 @@ def default_methods(scenario):
     return {"paper": paper, "full": SolveSettings(method="full")}
 
 
-def reproduce(scenario_path, runs=50, seed=0, workers=2, methods=None, progress=None, configs=None):
+def reproduce(
+    scenario_path, runs=50, seed=0, *, workers=2, methods=None, progress=None, configs=None
+):
     """Run every configuration of the scenario ``runs`` times with each method (same data).
 
     Run k of every configuration uses seed ``seed * 100_000 + k``. ``progress(done, total)`` is

@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .checks import number, positive
 from .errors import InputError
+from .io.passdir import read_coil
 from .io.tomlfile import read_toml
 from .model import CoilGeometry
 
@@ -154,11 +156,7 @@ def scenario_from_dict(data, path=None, text=""):
     r = _Reader(data, path)
     if data.get("format") != SCENARIO_FORMAT:
         raise InputError(f'format = {data.get("format")!r}; expected "{SCENARIO_FORMAT}"', path)
-    coil = CoilGeometry(
-        r.num("coil.side_x_m", 1.8, pos=True),
-        r.num("coil.side_y_m", 1.8, pos=True),
-        int(r.num("coil.turns", 200, pos=True)),
-    )
+    coil = read_coil(r.get("coil", {}), path)
     grades_nav = {
         k: NavGrade(**r.fields(f"grades.nav.{k}", NavGrade))
         for k in r.get("grades.nav", {"high": {}})
@@ -309,11 +307,9 @@ class _Reader:
     def num(self, key, default, pos=False):
         """A number; ``default`` None means the key is required."""
         value = self.get(key, _REQUIRED if default is None else default)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
-            raise InputError(f"'{key}' must be a number, got {value!r}", self.path)
-        if pos and not value > 0:
-            raise InputError(f"'{key}' must be positive, got {value!r}", self.path)
-        return float(value)
+        if pos:
+            return positive(value, f"'{key}'", self.path)
+        return number(value, f"'{key}'", self.path)
 
     def choice(self, key, default, allowed=("gaussian", "uniform", "sign")):
         value = self.get(key, default)

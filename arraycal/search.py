@@ -58,7 +58,7 @@ DEPTH_STEPS = 5  # grid steps per depth below the coil, where that is coarser th
 
 
 def search_minima(
-    observations, step_m=5.0, max_samples=100, depths_m=None, near=None, alternatives=2
+    observations, *, step_m=5.0, max_samples=100, depths_m=None, near=None, alternatives=2
 ):
     """Distinct minima of the closed-form fit, best first: a list of (pose (6,) m/rad, delta
     chi-square from the best).
@@ -79,7 +79,8 @@ def search_minima(
     order = np.argsort(np.linalg.norm(w, axis=1))[::-1]
     strong, rest = order[: max_samples * 3 // 4], order[max_samples * 3 // 4 :]
     pick = np.concatenate([strong, rest[:: max(1, len(rest) // (max_samples // 4 + 1))]])
-    data = (coil_pose[pick], at[pick], w[pick], dmon[pick], coil)
+    data = (coil_pose[pick], at[pick], w[pick])
+    extra = {"dmon": dmon[pick], "coil": coil}
     if depths_m is None:
         depths_m = np.geomspace(3.0, 150.0, 16)
     z0 = float(np.mean(coil_pose[:, 2]))
@@ -99,7 +100,7 @@ def search_minima(
         xy = np.array(np.meshgrid(gx, gy, indexing="ij")).reshape(2, -1).T
         levels.append(np.column_stack([xy, np.full(len(xy), z0 - depth), np.full(len(xy), st)]))
     cand, cstep = np.vstack(levels)[:, :3], np.vstack(levels)[:, 3]
-    cost, _ = _costs(cand, *data, rotations=False)
+    cost, _ = _costs(cand, *data, **extra, rotations=False)
     seeds = []
     for j in np.argsort(cost):
         if seeds and cost[j] > 3 * max(cost[seeds[0]], 0.0) + 1e-30:
@@ -115,7 +116,7 @@ def search_minima(
             off = np.arange(-3, 4) * fine
             local = pos + np.array(np.meshgrid(off, off, off * 2, indexing="ij")).reshape(3, -1).T
             local = np.vstack([local[local[:, 2] < z0 - 1.0], pos[None]])
-            lc, rot = _costs(local, *data)
+            lc, rot = _costs(local, *data, **extra)
             k = int(np.argmin(lc))
             pos, c, r = local[k], lc[k], rot[k]
         found.append((np.concatenate([pos, matrix2angles(r)]), c))
@@ -124,7 +125,7 @@ def search_minima(
     return [(p, (c - found[0][1]) / s2) for p, c in found]
 
 
-def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
+def _costs(cand, coil_pose, at, w, *, dmon, coil, rotations=True, chunk=2000):
     """Closed-form fit cost (M,) and best rotations (M, 3, 3) (None unless ``rotations``) at
     candidate positions (M, 3)."""
     costs, rots = [], []
@@ -132,7 +133,7 @@ def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
     for k in range(0, len(cand), chunk):
         c = cand[k : k + chunk]
         m = len(c)
-        v = model_vectors(c, coil_pose, at, dmon, coil).reshape(n, m * 3)
+        v = model_vectors(c, coil_pose, at, dmon, coil=coil).reshape(n, m * 3)
         b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)  # sum_i w_i v_i^T per candidate
         vv = np.einsum("nmj,nmj->m", v.reshape(n, m, 3), v.reshape(n, m, 3))
         r, cost = wahba(b, (w * w).sum(), vv, rotations)
@@ -141,7 +142,7 @@ def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):
     return np.concatenate(costs), np.concatenate(rots) if rotations else None
 
 
-def model_vectors(cand, coil_pose, at, dmon, coil):
+def model_vectors(cand, coil_pose, at, dmon, *, coil):
     """v (n, M, 3): coil field plus monitor fluctuation, geographic axes, of each of n samples
     at each of M candidate positions: the compiled ``field`` kernel, or numpy where the kernels
     are not compiled (casadi's virtual machine is far slower than numpy's broadcasting here)."""

@@ -48,7 +48,11 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
             [cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg, cfg.nav.attitude_bias_deg]
         ) * _unit_draw(pass_rng, s.bias_distribution, 3)
         biases[plan.name] = bias
-        passes.append(_simulate_pass(pass_rng, s, cfg, plan, errors, bias, moment_scale))
+        passes.append(
+            _simulate_pass(
+                pass_rng, s, cfg, plan, errors=errors, bias=bias, moment_scale=moment_scale
+            )
+        )
     truth = Truth(list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale)
     return passes, truth, layout if layout is not None else _nominal_layout(rng, s)
 
@@ -160,7 +164,7 @@ def _sines(sines, u):
     return sum((a * np.sin(2 * np.pi * u / p) for a, p in sines), np.zeros_like(u))
 
 
-def _simulate_pass(rng, s, cfg, plan, errors, bias, moment_scale):
+def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
     legs = _timeline(plan)
     t_start, t_end = legs[0][0], legs[-1][1]
     jitter = {

@@ -67,9 +67,9 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust):
             sensor[win[:, 0]],
             pass_of[win[:, 0]],
             traces[win].mean(axis=1),
-            sigma,
-            estimated,
-            known,
+            sigma=sigma,
+            estimated=estimated,
+            known=known,
         )
     nav_cov = sum(factor[pass_of, i, None, None] * parts[i] for i in range(2))
     w0 = reading_whitening(nav_cov, np.asarray(sigma)[sensor]).reshape(-1, 3, 3)
@@ -100,7 +100,7 @@ def _windows(samples):
     return np.concatenate(out) if out else np.zeros((0, WINDOW), int)
 
 
-def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, rounds=12):
+def variance_components(r2, sensor, pass_of, traces, *, sigma, estimated, known, rounds=12):
     """Sensor noise (where ``estimated``) and navigation-noise factors (where not ``known``)
     fitted together to squared residuals: E r2_i = 3 s_k^2 + f_p A_i + f_a C_i, with ``traces``
     (N, 2) = (A, C) the traces of the position and attitude parts of the navigation covariance

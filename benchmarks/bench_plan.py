@@ -46,7 +46,7 @@ def grid_layout(nx, ny):
 def planning_speed():
     layout, survey, settings = grid_layout(10, 10), Survey(noise=GRADES["low"]), PlanSettings()
     t0 = time.perf_counter()
-    first = initial_plan(layout, survey, None, settings)
+    first = initial_plan(layout, survey, None, settings=settings)
     t_initial = time.perf_counter() - t0
     worst = np.argsort(first.prediction.sigma_position_m)[-20:]
     solved = {
@@ -58,7 +58,7 @@ def planning_speed():
         for k, sid in enumerate(layout.ids)
     }
     t0 = time.perf_counter()
-    follow = followup_plan(layout, solved, survey, None, settings)
+    follow = followup_plan(layout, solved, survey, None, settings=settings)
     t_follow = time.perf_counter() - t0
     old = fisher.STEPS_PER_DEPTH
     fisher.STEPS_PER_DEPTH = 10_000
@@ -83,7 +83,7 @@ def planning_speed():
         f"initial planning = {t_initial / t_full:.1f} such predictions"
     )
     for spacing in (10.0, 12.5, 15.0, 20.0):
-        m = lawnmower(layout, survey, None, spacing, 0.0, settings)
+        m = lawnmower(layout, survey, None, spacing_m=spacing, heading_deg=0.0, settings=settings)
         print(
             f"   lawnmower N-S {spacing:4.1f} m: {m.sailing_time_s / 60:5.0f} min, "
             f"{len(m.missing)} sensors predicted short"
@@ -93,7 +93,14 @@ def planning_speed():
 def lawnmower_same_time(layout, config, seconds):
     """The north-south lawnmower whose sailing time is closest to ``seconds``."""
     mowers = [
-        lawnmower(layout, config.survey, config.area, s, 0.0, config.settings)
+        lawnmower(
+            layout,
+            config.survey,
+            config.area,
+            spacing_m=s,
+            heading_deg=0.0,
+            settings=config.settings,
+        )
         for s in np.arange(10.0, 60.0, 0.5)
     ]
     return min(mowers, key=lambda m: abs(m.sailing_time_s - seconds))
@@ -118,7 +125,15 @@ def closed_loops(seeds):
             mdir.mkdir()
             write_plan(mower, mdir, config, {})
             write_layout(layout, mdir / "layout.csv")
-            passes = simulate_to_dir(scen, mdir / "day1", None, seed, mdir / "plan.csv", "pass1", 1)
+            passes = simulate_to_dir(
+                scen,
+                mdir / "day1",
+                config=None,
+                seed=seed,
+                plan_path=mdir / "plan.csv",
+                pass_name="pass1",
+                noise_seed=1,
+            )
             sol = solve_dirs(passes, mdir / "solution", mdir / "layout.csv")
             target = config.settings.target
             short = sum(

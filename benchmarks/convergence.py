@@ -36,7 +36,7 @@ def main(runs=240):
     rng = np.random.default_rng(7)
     found, weak, worst = 0, 0, 0.0
     for k in range(runs):
-        sensor = sensor_under_diagonals(rng, k, 45.0, 10.0, (8.0, 60.0))
+        sensor = sensor_under_diagonals(rng, k, half_m=45.0, off_m=10.0, depth_m=(8.0, 60.0))
         sc = scenario_from_dict(_merge(base, {"sensors": [sensor]}), PAPER)
         passes, truth, _ = simulate(sc, CONFIGS[k % 3], seed=1000 + k)
         sol = solve(prepare(passes))

@@ -41,7 +41,9 @@ def main(runs):
             passes, truth, _ = simulate(sc, cfg, seed)
             if pred is None:
                 survey = Survey(sc.coil, sc.current_A, passes[0].noise, speed, cfg.sensor_hz)
-                info = line_information(lines, layout.ids, layout.pose, survey, passes[0].name)
+                info = line_information(
+                    lines, layout.ids, layout.pose, survey, pass_name=passes[0].name
+                )
                 pred = predict(info, layout)
             s = solve_passes(passes).sensors[0]
             e = s.pose - truth.pose[0]

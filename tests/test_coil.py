@@ -113,6 +113,10 @@ def test_scales_linearly_with_current():
 
 def test_casadi_trace_equals_numpy():
     x = ca.SX.sym("x", 3)
-    f = ca.Function("f", [x], [ca.vertcat(*coil_field_components(x[0], x[1], x[2], A, B, NI))])
+    f = ca.Function(
+        "f",
+        [x],
+        [ca.vertcat(*coil_field_components(x[0], x[1], x[2], side_x=A, side_y=B, ampere_turns=NI))],
+    )
     for p in random_points(20, 1.0, 100.0, seed=5):
         np.testing.assert_allclose(np.asarray(f(p)).ravel(), coil_field(p[None])[0], rtol=1e-13)

@@ -57,7 +57,7 @@ def test_iaga_write_read_round_trip(tmp_path, elements):
     rng = np.random.default_rng(0)
     b = np.array([-3000.0, 33800.0, -36800.0]) + rng.normal(0, 5, (t.size, 3))
     b[7] = np.nan  # a missing sample
-    write_iaga2002(tmp_path / "m.iaga", t, b, ORIGIN, elements=elements)
+    write_iaga2002(tmp_path / "m.iaga", t, b, origin_utc=ORIGIN, elements=elements)
     text = (tmp_path / "m.iaga").read_text()
     assert "99999.00" in text and text.splitlines()[0].endswith("|")
     tr, br = read_iaga2002(tmp_path / "m.iaga", ORIGIN)
@@ -125,7 +125,9 @@ def test_rtklib_week_tow_and_ecef(tmp_path):
 
 def _valid_iaga(tmp_path):
     t = np.arange(0.0, 4.0, 1.0)
-    write_iaga2002(tmp_path / "v.iaga", t, np.tile([-3000.0, 33800.0, -36800.0], (4, 1)), ORIGIN)
+    write_iaga2002(
+        tmp_path / "v.iaga", t, np.tile([-3000.0, 33800.0, -36800.0], (4, 1)), origin_utc=ORIGIN
+    )
     return (tmp_path / "v.iaga").read_text().splitlines()
 
 
@@ -169,7 +171,15 @@ def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
     c_gb = world2body_matrix(att[:, 0], att[:, 1], att[:, 2])
     antenna = p.nav.pose[:, :3] - np.einsum("nji,j->ni", c_gb, np.asarray(lever))
     lat, lon, h = enu2geodetic(SITE, antenna[:, 0], antenna[:, 1], antenna[:, 2])
-    write_pos(dst / "rover.pos", p.nav.time_s + gpst, lat, lon, h, np.ones(lat.size), ORIGIN)
+    write_pos(
+        dst / "rover.pos",
+        p.nav.time_s + gpst,
+        lat_deg=lat,
+        lon_deg=lon,
+        height_m=h,
+        quality=np.ones(lat.size),
+        origin=ORIGIN,
+    )
     write_csv(
         dst / "attitude.csv",
         {
@@ -180,7 +190,7 @@ def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
             "current_A": p.nav.current_A,
         },
     )
-    write_iaga2002(dst / "mon.iaga", p.monitor.time_s, p.monitor.b_nT, ORIGIN)
+    write_iaga2002(dst / "mon.iaga", p.monitor.time_s, p.monitor.b_nT, origin_utc=ORIGIN)
     noise = "\n".join(f"{k} = {v!r}" for k, v in p.noise.to_table().items())
     (dst / "pass.toml").write_text(
         f"""format = "arraycal-pass/1"

@@ -52,7 +52,7 @@ def test_coarse_sums_match_every_sample():
 def _straight_scenario(lay, modify):
     """The paper's scenario with the small array and straight level lines (no disturbances)."""
     sc = scenario(modify)
-    table = line_pass("p1", LINES, 2.0, OFF_S)
+    table = line_pass("p1", LINES, 2.0, off_s=OFF_S)
     for leg in table["legs"]:
         for key in ("offset_sines", "heading_sines", "pitch_sines", "roll_sines"):
             leg.pop(key, None)
@@ -77,7 +77,7 @@ def test_prediction_is_the_solvers_covariance_on_the_same_lines():
     passes = [dataclasses.replace(p, noise=noise, sensor_lag_s=0.0) for p in passes]
     sol = solve_passes(passes, SolveSettings(start="layout"), layout)
     survey = Survey(sc.coil, sc.current_A, noise, 2.0, 5.0)
-    pred = predict(line_information(LINES, lay.ids, lay.pose, survey, "p1"), layout)
+    pred = predict(line_information(LINES, lay.ids, lay.pose, survey, pass_name="p1"), layout)
     for k, s in enumerate(sol.sensors):
         np.testing.assert_allclose(s.sigma, pred.sigma[k], rtol=0.05)
 
@@ -113,7 +113,7 @@ def test_predicted_sigma_matches_monte_carlo_spread():
         passes, truth, layout = simulate(sc, "L-L(5)", seed=seed)
         if pred is None:  # the noise model the estimator is given (pass.toml's [noise])
             survey = Survey(sc.coil, sc.current_A, passes[0].noise, 2.0, 5.0)
-            pred = predict(line_information(LINES, lay.ids, lay.pose, survey, "p1"), lay)
+            pred = predict(line_information(LINES, lay.ids, lay.pose, survey, pass_name="p1"), lay)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sol = solve_passes(passes, SolveSettings(start="layout"), layout)

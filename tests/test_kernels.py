@@ -101,7 +101,7 @@ def small_problem():
 def test_joint_nlp_gradient_and_hessian_match_a_dense_assembly():
     unk, blocks, mu, sig, opt, layout = small_problem()
     samples = Samples(blocks)
-    problem = JointNLP(samples, unk, mu, sig, opt)
+    problem = JointNLP(samples, unk, mu, sig, opt=opt)
     rng = np.random.default_rng(3)
     problem.weights = np.tile(np.eye(3).ravel() / 0.5, (samples.n, 1))
     x = np.zeros(unk.n)

@@ -39,7 +39,7 @@ def config():
 
 @pytest.fixture(scope="module")
 def first(layout, config):
-    return initial_plan(layout, config.survey, config.area, config.settings)
+    return initial_plan(layout, config.survey, config.area, settings=config.settings)
 
 
 def _legs(plan):
@@ -86,7 +86,14 @@ def test_planned_first_pass_beats_a_lawnmower_of_the_same_sailing_time(first, la
     """Plain north-south lawnmowers over the array (spacing 10-60 m): none that sails no longer
     than the plan (5 % allowed) leaves fewer sensors short of the target."""
     mowers = [
-        lawnmower(layout, config.survey, config.area, spacing, 0.0, config.settings)
+        lawnmower(
+            layout,
+            config.survey,
+            config.area,
+            spacing_m=spacing,
+            heading_deg=0.0,
+            settings=config.settings,
+        )
         for spacing in np.arange(10.0, 60.0, 1.0)
     ]
     same = [m for m in mowers if m.sailing_time_s <= 1.05 * first.sailing_time_s]
@@ -107,7 +114,7 @@ def test_sigma_never_rises_as_lines_are_added(first, layout, config):
 
 
 def test_planner_is_deterministic(first, layout, config):
-    again = initial_plan(layout, config.survey, config.area, config.settings)
+    again = initial_plan(layout, config.survey, config.area, settings=config.settings)
     assert [ln.xy for ln in again.lines] == [ln.xy for ln in first.lines]
     np.testing.assert_array_equal(again.prediction.cov, first.prediction.cov)
 
@@ -128,7 +135,7 @@ def test_followup_lines_pass_close_over_the_sensors_they_serve(first, layout, co
     for sid in ("A001", "A012"):
         pose, cov, _ = budget_cut[sid]
         budget_cut[sid] = (pose, cov * 25.0, "weak")
-    plan = followup_plan(layout, budget_cut, config.survey, config.area, config.settings)
+    plan = followup_plan(layout, budget_cut, config.survey, config.area, settings=config.settings)
     assert plan.lines
     served = set()
     depth = -layout.pose[:, 2]
@@ -157,11 +164,11 @@ def test_sensor_under_a_keep_out_is_reported(layout, config):
         [Polygon([(x - 60, y - 60), (x + 60, y - 60), (x + 60, y + 60), (x - 60, y + 60)])],
         ["shallows"],
     )
-    plan = initial_plan(layout, config.survey, blocked, config.settings)
+    plan = initial_plan(layout, config.survey, blocked, settings=config.settings)
     assert "A016" in plan.missing
     assert "shallows" in plan.notes["A016"]
     solved = _solved_from(plan, layout)
-    fu = followup_plan(layout, solved, config.survey, blocked, config.settings)
+    fu = followup_plan(layout, solved, config.survey, blocked, settings=config.settings)
     assert "A016" in fu.missing and "keep-out" in fu.notes["A016"]
 
 

@@ -16,7 +16,7 @@ def test_search_field_equals_the_numpy_forward_model():
     cand = rng.normal(size=(30, 3)) * [20, 20, 5] - [0, 0, 30]
     cp = rng.normal(size=(25, 6)) * [20, 20, 0.1, 2, 0.05, 0.05]
     at, dm = np.full(25, 5000.0), rng.normal(size=(25, 3))
-    v = model_vectors(cand, cp, at, dm, COIL)
+    v = model_vectors(cand, cp, at, dm, coil=COIL)
     for m in (0, 17):
         ref = np.array(coil_field_world(cand[m], cp.T, COIL, at)).T + dm
         np.testing.assert_allclose(v[:, m], ref, rtol=1e-11, atol=1e-9)

@@ -124,11 +124,19 @@ def main():
 )
 @_output_options
 @_guard
-def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
+def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
     """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out."""
     from ..api import simulate_to_dir
 
-    dirs = simulate_to_dir(scenario, out, config, seed, plan_path, pass_name, noise_seed)
+    dirs = simulate_to_dir(
+        scenario,
+        out,
+        config=config,
+        seed=seed,
+        plan_path=plan_path,
+        pass_name=pass_name,
+        noise_seed=noise_seed,
+    )
     _say(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
     _emit({"passes": [str(d) for d in dirs], "layout": str(Path(out) / "layout.csv"), "seed": seed})
 
@@ -184,6 +192,7 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @_output_options
 @_guard
 def solve(
+    *,
     passes,
     out,
     layout,
@@ -209,7 +218,7 @@ def solve(
         [Path(p) for p in passes],
         out,
         layout,
-        SolveSettings(
+        settings=SolveSettings(
             method=method,
             start=start,
             verbose=verbose,
@@ -219,10 +228,10 @@ def solve(
             time_offset=not no_time_offset,
             robust=not no_robust,
         ),
-        report,
-        monitor,
-        area,
-        progress,
+        report=report,
+        monitor=monitor,
+        area=area,
+        progress=progress,
     )
     progress.close()
     _say(_solution_table(sol))
@@ -288,6 +297,7 @@ def _solution_summary(sol, out):
 @_output_options
 @_guard
 def plan(
+    *,
     layout,
     out,
     config_path,
@@ -311,11 +321,11 @@ def plan(
     result = plan_to_dir(
         layout,
         out,
-        config_path,
-        solution,
-        grade,
-        progress,
-        report,
+        config_path=config_path,
+        solution_path=solution,
+        grade=grade,
+        progress=progress,
+        report=report,
         target_position_m=target_position_m,
         target_attitude_deg=target_attitude_deg,
         speed_mps=speed_mps,
@@ -352,7 +362,7 @@ def format_plan_summary(summary):
 @click.argument("directory", type=click.Path(file_okay=False, exists=False))
 @_output_options
 @_guard
-def report(directory):
+def report(*, directory):
     """Write DIRECTORY/report.html: one self-contained page (figures embedded) for a solve or a
     plan output directory, readable offline."""
     from ..report import write_report
@@ -380,11 +390,11 @@ def report(directory):
 )
 @_output_options
 @_guard
-def reproduce(scenario, runs, seed, workers, out):
+def reproduce(*, scenario, runs, seed, workers, out):
     """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs."""
     from ..reproduce import format_table, reproduce, write_table
 
-    results = reproduce(scenario, runs, seed, workers, progress=_progress("reproduce"))
+    results = reproduce(scenario, runs, seed, workers=workers, progress=_progress("reproduce"))
     _say(format_table(results))
     if out:
         write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
@@ -418,10 +428,12 @@ def reproduce(scenario, runs, seed, workers, out):
 @click.option("--report", is_flag=True, help="report.html for both plans and the solution.")
 @_output_options
 @_guard
-def loop(scenario, plan_config, out, config, seed, report):
+def loop(*, scenario, plan_config, out, config, seed, report):
     """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
     both; then the result against the truth."""
-    return _run_loop(scenario, plan_config, out, config, seed, report)
+    return _run_loop(
+        scenario=scenario, plan_config=plan_config, out=out, config=config, seed=seed, report=report
+    )
 
 
 @main.command(epilog=EXIT_CODES)
@@ -435,17 +447,22 @@ def loop(scenario, plan_config, out, config, seed, report):
 @click.option("--seed", default=3, show_default=True, type=int)
 @_output_options
 @_guard
-def demo(out, seed):
+def demo(*, out, seed):
     """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
     of scenarios/array24-site.toml): plan the first pass, sail it, solve, plan the follow-up
     over the sensors it left short, sail that, solve both; print the result beside the truth
     and write the reports (plans and final solution)."""
     return _run_loop(
-        REPO_SCENARIOS / "array24.toml", REPO_SCENARIOS / "array24-site.toml", out, None, seed, True
+        scenario=REPO_SCENARIOS / "array24.toml",
+        plan_config=REPO_SCENARIOS / "array24-site.toml",
+        out=out,
+        config=None,
+        seed=seed,
+        report=True,
     )
 
 
-def _run_loop(scenario, plan_config, out, config, seed, report):
+def _run_loop(*, scenario, plan_config, out, config, seed, report):
     from ..io.loopfile import loop_doc
     from ..loop import closed_loop, format_loop
 

@@ -85,7 +85,7 @@ def read_iaga2002(path, origin_utc):
     return times[keep], enu[keep]
 
 
-def write_iaga2002(path, time_s, b_nT, origin_utc, code="ARC", elements="XYZ"):
+def write_iaga2002(path, time_s, b_nT, *, origin_utc, code="ARC", elements="XYZ"):
     """Write monitor samples (times since ``origin_utc``, ENU nT (n, 3)) as IAGA-2002 with the
     elements XYZ (plus F) or HDZ (plus F); NaN values are written as 99999.00."""
     time_s = np.asarray(time_s, float)

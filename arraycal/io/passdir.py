@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import number, positive
 from ..data import Layout, Pass, Series
 from ..errors import InputError
 from ..geodesy import geodetic2enu
@@ -21,6 +22,8 @@ from .streams import (
 from .tomlfile import read_toml
 
 PASS_FORMAT = "arraycal-pass/1"
+MAX_COIL_SIDE_M = 100.0  # a boat's coil; larger is a unit error
+MAX_TURNS = 100_000
 
 
 def read_pass(directory, monitor=None):
@@ -30,19 +33,16 @@ def read_pass(directory, monitor=None):
     if not d.is_dir():
         raise InputError("pass directory not found", d)
     meta = _read_pass_toml(d / "pass.toml")
-    coil_meta = meta.get("coil", {})
-    coil = CoilGeometry(
-        side_x_m=_positive(coil_meta, "side_x_m", d / "pass.toml", 1.8),
-        side_y_m=_positive(coil_meta, "side_y_m", d / "pass.toml", 1.8),
-        turns=int(_positive(coil_meta, "turns", d / "pass.toml", 200)),
-    )
-    lag = meta.get("timing", {}).get("sensor_lag_s", 0.0)
-    if not isinstance(lag, int | float) or not np.isfinite(lag) or abs(lag) > 60:
-        raise InputError(
-            f"[timing] sensor_lag_s must be a number of seconds, got {lag!r}", d / "pass.toml"
-        )
-    dead = {}
     toml = d / "pass.toml"
+    coil = read_coil(meta.get("coil", {}), toml)
+    lag = number(
+        meta.get("timing", {}).get("sensor_lag_s", 0.0),
+        "[timing] sensor_lag_s",
+        toml,
+        expect="a number of seconds (at most 60)",
+        allowed=lambda v: abs(v) <= 60,
+    )
+    dead = {}
     sensors = read_sensors(d / "sensors.csv", dead)
     shift = sources.time_offsets(meta, toml)["sensors"]
     if shift:
@@ -70,11 +70,32 @@ def _read_pass_toml(path):
     return meta
 
 
-def _positive(table, key, path, default):
-    value = table.get(key, default)
-    if not isinstance(value, int | float) or isinstance(value, bool) or not value > 0:
-        raise InputError(f"[coil] {key} must be a positive number, got {value!r}", path)
-    return float(value)
+def read_coil(table, path):
+    """The ``CoilGeometry`` of a ``[coil]`` table (pass.toml, plan.toml); defaults are the
+    dataclass's."""
+    default = CoilGeometry()
+    return CoilGeometry(
+        side_x_m=positive(
+            table.get("side_x_m", default.side_x_m),
+            "[coil] side_x_m",
+            path,
+            at_most=MAX_COIL_SIDE_M,
+        ),
+        side_y_m=positive(
+            table.get("side_y_m", default.side_y_m),
+            "[coil] side_y_m",
+            path,
+            at_most=MAX_COIL_SIDE_M,
+        ),
+        turns=number(
+            table.get("turns", default.turns),
+            "[coil] turns",
+            path,
+            expect=f"a positive whole number (at most {MAX_TURNS})",
+            integer=True,
+            allowed=lambda v: 0 < v <= MAX_TURNS,
+        ),
+    )
 
 
 def write_pass(p, directory, comments=()):

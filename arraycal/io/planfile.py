@@ -23,15 +23,16 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from .. import __version__
+from ..checks import number, positive
 from ..errors import InputError
 from ..frames import cov_m_deg
 from ..geodesy import Site, enu2geodetic
 from ..geometry import PlanLine, SurveyArea
-from ..model import CoilGeometry
 from ..noise import NoiseSpec
 from ..settings import GRADES, PlanSettings, Survey
 from .atomic import write_text
 from .csvfile import read_table, write_csv
+from .passdir import read_coil
 from .solution import POSE, SIGMA, json_safe
 from .tomlfile import read_toml
 
@@ -81,37 +82,26 @@ def read_plan_config(path=None, grade=None, **overrides):
 
     def num(table, key, default, name):
         v = table.get(key, default)
-        if v is None:
-            return None
-        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-            raise InputError(f"[{name}] {key} must be a positive number, got {v!r}", path)
-        return float(v)
+        return None if v is None else positive(v, f"[{name}] {key}", path)
 
-    coil = CoilGeometry(
-        num(coil_t, "side_x_m", 1.8, "coil"),
-        num(coil_t, "side_y_m", 1.8, "coil"),
-        int(num(coil_t, "turns", 200, "coil")),
-    )
-    coil_z = survey_t.get("coil_z_m", 0.0)
-    if isinstance(coil_z, bool) or not isinstance(coil_z, int | float) or not np.isfinite(coil_z):
-        raise InputError(f"[survey] coil_z_m must be a number, got {coil_z!r}", path)
+    s, p = Survey(), PlanSettings()
     survey = Survey(
-        coil,
-        num(coil_t, "current_A", 25.0, "coil"),
+        read_coil(coil_t, path),
+        num(coil_t, "current_A", s.current_A, "coil"),
         noise,
-        num(survey_t, "speed_mps", 2.0, "survey"),
-        num(survey_t, "sample_hz", 5.0, "survey"),
-        float(coil_z),
-        num(survey_t, "background_s", 20.0, "survey"),
+        num(survey_t, "speed_mps", s.speed_mps, "survey"),
+        num(survey_t, "sample_hz", s.sample_hz, "survey"),
+        number(survey_t.get("coil_z_m", s.coil_z_m), "[survey] coil_z_m", path),
+        num(survey_t, "background_s", s.background_s, "survey"),
     )
     fu = data.get("followup", {})
     settings = PlanSettings(
-        target_position_m=num(target, "position_m", 0.05, "target"),
-        target_attitude_deg=num(target, "attitude_deg", 0.2, "target"),
-        turn_s=num(survey_t, "turn_s", 60.0, "survey"),
-        transit_speed_mps=num(survey_t, "transit_speed_mps", None, "survey"),
-        budget_s=num(survey_t, "budget_s", None, "survey"),
-        max_followup_lines=int(num(fu, "max_lines", 60, "followup")),
+        target_position_m=num(target, "position_m", p.target_position_m, "target"),
+        target_attitude_deg=num(target, "attitude_deg", p.target_attitude_deg, "target"),
+        turn_s=num(survey_t, "turn_s", p.turn_s, "survey"),
+        transit_speed_mps=num(survey_t, "transit_speed_mps", p.transit_speed_mps, "survey"),
+        budget_s=num(survey_t, "budget_s", p.budget_s, "survey"),
+        max_followup_lines=int(num(fu, "max_lines", p.max_followup_lines, "followup")),
     )
     survey_over = {k: v for k, v in overrides.items() if v is not None and hasattr(survey, k)}
     plan_over = {k: v for k, v in overrides.items() if v is not None and hasattr(settings, k)}

@@ -108,7 +108,7 @@ def read_attitude(path):
     return time, att, t.number("current_A")
 
 
-def write_pos(path, time_s, lat_deg, lon_deg, height_m, quality, origin, system="GPST"):
+def write_pos(path, time_s, *, lat_deg, lon_deg, height_m, quality, origin, system="GPST"):
     """An RTKLIB-style .pos file (date-time form) for tests and examples."""
     out = [
         "% program   : arraycal (RTKLIB .pos layout, for tests and examples)",

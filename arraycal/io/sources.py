@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import number
 from ..data import Nav, Series
 from ..errors import InputError
 from ..frames import matrix2angles, world2body_matrix
@@ -48,13 +49,10 @@ def time_offsets(meta, path):
     table = meta.get("time", {}).get("offset_s", {})
     if not isinstance(table, dict) or set(table) - set(STREAMS):
         raise InputError(f"[time] offset_s must be a table with keys from {STREAMS}", path)
-    out = {}
-    for k in STREAMS:
-        v = table.get(k, 0.0)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-            raise InputError(f"[time] offset_s.{k} must be a number of seconds, got {v!r}", path)
-        out[k] = float(v)
-    return out
+    return {
+        k: number(table.get(k, 0.0), f"[time] offset_s.{k}", path, expect="a number of seconds")
+        for k in STREAMS
+    }
 
 
 def _origin(meta, path, why):
@@ -81,13 +79,13 @@ def navigation(d, meta):
         nav = read_nav(_file(d, table, "nav.csv"), site)
         nav = Nav(nav.time_s + offsets["nav"], nav.pose, nav.current_A)
     elif fmt == "rtklib":
-        nav = _rtklib(d, table, meta, site, offsets, toml)
+        nav = _rtklib(d, table, meta, site=site, offsets=offsets, toml=toml)
     else:
         raise InputError(f"[nav] format = {fmt!r}: arraycal reads 'csv' or 'rtklib'", toml)
     return _mounted(nav, meta.get("coil", {}), toml)
 
 
-def _rtklib(d, table, meta, site, offsets, toml):
+def _rtklib(d, table, meta, *, site, offsets, toml):
     if site is None:
         raise InputError("[nav] format = 'rtklib' needs [site] (the local frame's origin)", toml)
     if "attitude" not in table:
