@@ -159,9 +159,11 @@ def test_readers_refuse_broken_files_with_an_input_error(tmp_path, data):
             assert str(path) in str(err)
 
 
-def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
+def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0, latency=0.25):
     """Rewrite the ENU pass ``src`` as a crew would get it: RTKLIB .pos of the antenna (a lever
-    arm away from the coil centre) in GPST, an attitude log, an IAGA-2002 monitor."""
+    arm away from the coil centre) in GPST (18 s ahead of UTC in 2024, which arraycal takes
+    off by itself) stamped ``latency`` s late (declared in offset_s.nav), an attitude log, an
+    IAGA-2002 monitor."""
     p = read_pass(src)
     dst.mkdir(parents=True)
     shutil.copy(src / "sensors.csv", dst / "sensors.csv")
@@ -169,7 +171,8 @@ def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
     c_gb = world2body_matrix(att[:, 0], att[:, 1], att[:, 2])
     antenna = p.nav.pose[:, :3] - np.einsum("nji,j->ni", c_gb, np.asarray(lever))
     lat, lon, h = enu2geodetic(SITE, antenna[:, 0], antenna[:, 1], antenna[:, 2])
-    write_pos(dst / "rover.pos", p.nav.time_s + gpst, lat, lon, h, np.ones(lat.size), ORIGIN)
+    t_pos = p.nav.time_s + gpst + latency
+    write_pos(dst / "rover.pos", t_pos, lat, lon, h, np.ones(lat.size), ORIGIN)
     write_csv(
         dst / "attitude.csv",
         {
@@ -205,7 +208,7 @@ file = "mon.iaga"
 format = "iaga2002"
 [time]
 origin_utc = "{ORIGIN.isoformat()}"
-offset_s = {{ nav = {-gpst} }}
+offset_s = {{ nav = {-latency} }}
 [noise]
 {noise}
 """
@@ -267,7 +270,8 @@ def test_clear_errors_for_field_inputs(tmp_path):
     cases = {
         "no origin": (toml.replace('origin_utc = "2024-03-01T00:00:00"\n', ""), "origin_utc"),
         "bad format": (toml.replace('format = "iaga2002"', 'format = "cdf"'), "iaga2002"),
-        "no overlap": (toml.replace("nav = -18.0", "nav = 5000.0"), "do not overlap"),
+        "no overlap": (toml.replace("nav = -0.25", "nav = 5000.0"), "do not overlap"),
+        "leaps twice": (toml.replace("nav = -0.25", "nav = -18.0"), "leap seconds"),
         "bad lever": (
             toml.replace("lever_arm_m = [0.0, 0.0, 0.0]", "lever_arm_m = [1, 2]"),
             "lever_arm_m",

@@ -6,18 +6,13 @@ import numpy as np
 
 from ..data import Layout, Pass, Series
 from ..errors import InputError
-from ..geodesy import geodetic2enu
 from ..model import CoilGeometry
 from ..noise import NoiseSpec
 from . import sources
 from .atomic import write_text
 from .csvfile import read_table, write_csv
-from .streams import (
-    GEODETIC_LAYOUT,
-    MONITOR_COLUMNS,
-    POSE_COLUMNS,
-    read_sensors,
-)
+from .projected import enu_positions, true_headings_deg
+from .streams import MONITOR_COLUMNS, POSE_COLUMNS, read_sensors
 from .tomlfile import read_toml
 
 PASS_FORMAT = "arraycal-pass/1"
@@ -131,16 +126,11 @@ def write_pass(p, directory, comments=()):
 def read_layout(path, site=None):
     """Read layout.csv. Attitude columns are optional (NaN when absent), sigmas default to NaN.
     With a ``site``, positions may be WGS84 ``lat_deg, lon_deg, depth_m`` (depth below the sea
-    surface, the site's height) instead of ``x_m, y_m, z_m``."""
+    surface, the site's height) or, with its ``crs``, ``easting_m, northing_m, depth_m`` instead
+    of ``x_m, y_m, z_m``; headings ``heading_deg`` (true) or ``grid_heading_deg`` (from grid
+    north), see ``arraycal.io.projected``."""
     t = read_table(path)
-    geodetic = all(t.has(c) for c in GEODETIC_LAYOUT) and not t.has("x_m")
-    if geodetic and site is None:
-        raise InputError(
-            "positions are lat_deg/lon_deg/depth_m but no [site] origin is known (give it in "
-            "pass.toml or the plan file)",
-            path,
-        )
-    t.require(("sensor_id", *(GEODETIC_LAYOUT if geodetic else POSE_COLUMNS[:3])))
+    t.require(("sensor_id",))
     ids = [str(s) for s in t.text("sensor_id")]
     seen = {}
     for k, sid in enumerate(ids):
@@ -154,11 +144,7 @@ def read_layout(path, site=None):
         seen[sid] = int(t.lines[k])
     n = len(ids)
     pose = np.full((n, 6), np.nan)
-    if geodetic:
-        lat, lon, depth = (t.number(c) for c in GEODETIC_LAYOUT)
-        pose[:, :3] = np.column_stack(geodetic2enu(site, lat, lon, site.height_m - depth))
-    else:
-        pose[:, :3] = t.numbers(("x_m", "y_m", "z_m"))
+    pose[:, :3] = enu_positions(t, site, "depth_m")
     above = np.flatnonzero(pose[:, 2] >= 0)
     if above.size:
         k = above[0]
@@ -169,9 +155,12 @@ def read_layout(path, site=None):
             int(t.lines[k]),
             "z_m",
         )
-    for i, c in enumerate(POSE_COLUMNS[3:]):
+    heading = true_headings_deg(t, site, pose[:, :3], required=False)
+    if heading is not None:
+        pose[:, 3] = np.radians(heading)
+    for i, c in enumerate(POSE_COLUMNS[4:]):
         if t.has(c):
-            pose[:, 3 + i] = np.radians(t.number(c))
+            pose[:, 4 + i] = np.radians(t.number(c))
     sig = np.full((n, 2), np.nan)
     for i, c in enumerate(("sigma_h_m", "sigma_z_m")):
         if t.has(c):

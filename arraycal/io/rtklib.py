@@ -6,10 +6,13 @@ A .pos file has header lines starting ``%``; the last of them names the columns,
     %  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m) ...
     2024/03/01 10:00:00.000   54.330000000   10.170000000    41.2000   1   9   0.0040 ...
 
-Time is ``yyyy/mm/dd hh:mm:ss.sss`` or GPS ``week tow``, in the time system the header names
-(GPST, UTC or JST); it is taken as written, and pass.toml's ``[time] offset_s.nav`` converts it
-to the survey clock (GPST runs 18 s ahead of UTC since 2017: ``offset_s.nav = -18.0`` when the
-survey clock is UTC). Positions are ``latitude(deg) longitude(deg) height(m)`` (WGS84
+Time is ``yyyy/mm/dd hh:mm:ss.sss`` (or ``yyyy/mm/dd hh:mm:ss``, as RTKLIB writes it with
+``out-timendec = 0``) or GPS ``week tow``, in the time system the column header names: ``GPST``
+(RTKLIB's default, ``out-timesys = gpst``), ``UTC`` (``out-timesys = utc``) or ``JST``. With
+``to_utc`` (what pass.toml's ``[time] gpst_to_utc`` sets, true unless it says false) GPST is
+turned into UTC with the leap seconds of each epoch's date (``arraycal.io.leapseconds``: 16 s
+from 2012-07-01, 17 s from 2015-07-01, 18 s from 2017-01-01) and JST by 9 h; UTC is taken as
+written. Positions are ``latitude(deg) longitude(deg) height(m)`` (WGS84
 ellipsoidal) or ``x-ecef(m) y-ecef(m) z-ecef(m)``. ``Q`` is the solution quality: 1 fix,
 2 float, 3 sbas, 4 dgps, 5 single, 6 ppp.
 
@@ -19,6 +22,7 @@ the GNSS receiver does not know).
 """
 
 from datetime import datetime, timedelta
+from pathlib import Path
 
 import numpy as np
 import pymap3d
@@ -26,17 +30,22 @@ import pymap3d
 from ..errors import InputError
 from .atomic import write_text
 from .csvfile import read_table
+from .leapseconds import gpst_minus_utc_s
 
+SYSTEMS = ("GPST", "UTC", "JST")
+JST_MINUS_UTC_S = 9 * 3600
 QUALITY = {1: "fix", 2: "float", 3: "sbas", 4: "dgps", 5: "single", 6: "ppp"}
 GPS_EPOCH = datetime(1980, 1, 6)
 ATTITUDE_COLUMNS = ("time_s", "heading_deg", "pitch_deg", "roll_deg", "current_A")
 
 
-def read_pos(path, origin):
-    """(time_s since ``origin`` (datetime, same time system as the file), lat_deg, lon_deg,
-    height_m, quality Q) arrays from an RTKLIB .pos file; errors name the file and line."""
+def read_pos(path, origin, *, to_utc=False, info=None):
+    """(time_s since ``origin`` (datetime), lat_deg, lon_deg, height_m, quality Q) arrays from an
+    RTKLIB .pos file; errors name the file and line. Times stay in the file's time system unless
+    ``to_utc`` (then ``origin`` is UTC). ``info`` (a dict), if given, receives ``system`` (the
+    header's time system) and ``shift_s`` (the set of whole seconds subtracted)."""
     try:
-        lines = open(path, encoding="utf-8").read().splitlines()
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
     except FileNotFoundError:
         raise InputError("file not found", path) from None
     except UnicodeDecodeError as err:
@@ -45,12 +54,13 @@ def read_pos(path, origin):
     if not header:
         raise InputError("no '%' header lines: not an RTKLIB .pos file", path)
     names = lines[header[-1]].lstrip("%").split()
-    if not names or names[0] not in ("GPST", "UTC", "JST"):
+    if not names or names[0] not in SYSTEMS:
         raise InputError(
             f"last header line names no time system (GPST, UTC or JST): {names[:1]}",
             path,
             header[-1] + 1,
         )
+    system = names[0]
     if "latitude(deg)" in names:
         pos_cols, ecef = ("latitude(deg)", "longitude(deg)", "height(m)"), False
     elif "x-ecef(m)" in names:
@@ -65,7 +75,7 @@ def read_pos(path, origin):
         raise InputError("no Q (solution quality) column", path, header[-1] + 1)
     # the time takes two fields (date and time, or week and tow); names has one for it
     idx = {n: names.index(n) + 1 for n in (*pos_cols, "Q")}
-    times, pos, quality, where = [], [], [], []
+    times, pos, quality, where, shifts = [], [], [], [], set()
     for k, ln in enumerate(lines[header[-1] + 1 :], start=header[-1] + 2):
         if not ln.strip() or ln.startswith("%"):
             continue
@@ -73,14 +83,18 @@ def read_pos(path, origin):
         if len(f) < len(names) + 1:
             raise InputError(f"{len(f)} fields, expected {len(names) + 1}", path, k)
         try:
-            if "/" in f[0]:
-                t = datetime.strptime(f"{f[0]} {f[1]}", "%Y/%m/%d %H:%M:%S.%f")
-            else:
-                t = GPS_EPOCH + timedelta(weeks=int(f[0]), seconds=float(f[1]))
+            t = _epoch(f[0], f[1])
             p = [float(f[idx[c]]) for c in pos_cols]
             q = int(f[idx["Q"]])
-        except ValueError:
+        except (ValueError, OverflowError):
             raise InputError(f"not a time, position and quality: {ln.strip()!r}", path, k) from None
+        if to_utc and system != "UTC":
+            try:
+                shift = gpst_minus_utc_s(t) if system == "GPST" else JST_MINUS_UTC_S
+            except ValueError as err:
+                raise InputError(str(err), path, k) from None
+            t -= timedelta(seconds=shift)
+            shifts.add(shift)
         times.append((t - origin).total_seconds())
         pos.append(p)
         quality.append(q)
@@ -94,7 +108,18 @@ def read_pos(path, origin):
     if ecef:
         lat, lon, h = pymap3d.ecef2geodetic(pos[:, 0], pos[:, 1], pos[:, 2])
         pos = np.column_stack([lat, lon, h])
+    if info is not None:
+        info.update(system=system, shift_s=shifts)
     return times, pos[:, 0], pos[:, 1], pos[:, 2], np.array(quality)
+
+
+def _epoch(a, b):
+    """A .pos epoch from its two fields: ``yyyy/mm/dd hh:mm:ss[.sss]`` or ``week tow``."""
+    if "/" in a:
+        return datetime.strptime(
+            f"{a} {b}", "%Y/%m/%d %H:%M:%S.%f" if "." in b else "%Y/%m/%d %H:%M:%S"
+        )
+    return GPS_EPOCH + timedelta(weeks=int(a), seconds=float(b))
 
 
 def read_attitude(path):

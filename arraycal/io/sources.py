@@ -4,23 +4,48 @@ Every table is optional; without them a pass is the contract's plain nav.csv and
 
     [site]      lat_deg, lon_deg, height_m   # WGS84 origin of site ENU: height_m is the
                                              # ellipsoidal height of the sea surface there
-    [nav]       file = "nav.csv"             # or an RTKLIB solution, e.g. "rover.pos"
-                format = "csv"               # "csv" or "rtklib"
-                attitude = "attitude.csv"    # rtklib: time_s, heading/pitch/roll_deg, current_A
-                drop_quality = ["float", "single"]   # rtklib: solutions to leave out
+                crs = "EPSG:32650"           # a projected CRS the files may use (then the
+                                             # origin may be easting_m, northing_m instead)
+    [nav]       file = "nav.csv"             # or an RTKLIB solution ("rover.pos") or an
+                                             # NMEA log ("nav.nmea")
+                format = "csv"               # "csv", "rtklib" or "nmea"
+                attitude = "attitude.csv"    # time_s, heading/pitch/roll_deg, current_A:
+                                             # needed for rtklib; for nmea it replaces the
+                                             # log's HDT/THS/PASHR attitude
+                current = "current.csv"      # nmea: time_s, current_A (if no attitude log)
+                drop_quality = ["float", "single"]   # rtklib, nmea: solutions to leave out
+                geoid_separation_m = 2.1     # nmea: for GGA sentences that lack it
     [monitor]   file = "monitor.csv"         # or an IAGA-2002 file
                 format = "csv"               # "csv" or "iaga2002"
+                declination_baseline_min = 552.7   # iaga2002: where a variation file gives
+                                             # no '# DECBAS' (or "absolute")
     [time]      origin_utc = "2024-03-01T00:00:00"   # survey clock zero, for absolute times
-                offset_s = { nav = -18.0, attitude = 0.0, monitor = 0.0, sensors = 0.0 }
+                gpst_to_utc = true           # rtklib: GPST .pos times to UTC by leap seconds
+                offset_s = { nav = 0.0, attitude = 0.0, current = 0.0, monitor = 0.0,
+                             sensors = 0.0 }
     [coil]      lever_arm_m = [0.0, -1.2, -0.4]      # navigation reference point -> coil
                                                      # centre, body axes (starboard, forward, up)
                 mounting_deg = [0.5, 0.0, 0.0]       # coil frame from the attitude sensor's:
                                                      # heading, pitch, roll (small, fixed)
 
-A nav.csv may give ``lat_deg, lon_deg, height_m`` instead of ``x_m, y_m, z_m`` when ``[site]``
-is given; a stream's declared offset is added to its times (``time + offset`` is the survey
-clock). The lever arm is applied with the attitude at each epoch; headings stay true-north
-headings (no projected grid is used, so there is no meridian convergence to apply).
+Positions: a nav.csv may give ``lat_deg, lon_deg, height_m`` (with ``[site]``) or
+``easting_m, northing_m, height_m`` (with ``[site] crs``) instead of ``x_m, y_m, z_m``, and
+layout.csv likewise with ``depth_m`` (``arraycal.io.projected``).
+
+Headings: every ``heading_deg`` (nav.csv, layout.csv, the attitude log, NMEA's HDT/THS/PASHR)
+is from true north; ``grid_heading_deg`` in nav.csv or layout.csv is from the grid north of
+``[site] crs`` and is turned true by the grid convergence at each row's position.
+
+Clocks: the survey clock counts seconds from ``[time] origin_utc``, a UTC instant. A stream's
+declared offset is added to its times (``time + offset`` is the survey clock). An RTKLIB .pos
+file whose column header says ``GPST`` is first turned into UTC with the leap seconds of its
+dates (``arraycal.io.leapseconds``: 18 s since 2017), ``JST`` by 9 h, ``UTC`` as written; then
+``offset_s.nav`` is added, for what is left (a receiver latency, say): it no longer carries the
+leap seconds. Set ``gpst_to_utc = false`` to keep the old way (times as written, the leap
+seconds given by hand in ``offset_s.nav``). An ``offset_s.nav`` equal to minus the leap
+seconds while they are applied would count them twice and is refused. NMEA times are UTC.
+
+The lever arm is applied with the attitude at each epoch; the mounting turns the attitude.
 """
 
 import warnings
@@ -32,11 +57,13 @@ from ..data import Nav, Series
 from ..errors import InputError
 from ..frames import matrix2angles, world2body_matrix
 from ..geodesy import Site, geodetic2enu
+from .csvfile import read_table
 from .iaga import parse_utc, read_iaga2002
+from .nmea import QUALITY_NAMES, read_nmea
 from .rtklib import QUALITY, read_attitude, read_pos
 from .streams import read_monitor, read_nav
 
-STREAMS = ("nav", "attitude", "monitor", "sensors")
+STREAMS = ("nav", "attitude", "current", "monitor", "sensors")
 
 
 def site_of(meta, path):
@@ -80,44 +107,147 @@ def navigation(d, meta):
     if fmt == "csv":
         nav = read_nav(_file(d, table, "nav.csv"), site)
         nav = Nav(nav.time_s + offsets["nav"], nav.pose, nav.current_A)
-    elif fmt == "rtklib":
-        nav = _rtklib(d, table, meta, site, offsets, toml)
+    elif fmt in ("rtklib", "nmea"):
+        if site is None:
+            raise InputError(
+                f"[nav] format = {fmt!r} needs [site] (the local frame's origin)", toml
+            )
+        nav = (
+            _rtklib(d, table, meta, site, offsets)
+            if fmt == "rtklib"
+            else _nmea(d, table, meta, site, offsets)
+        )
     else:
-        raise InputError(f"[nav] format = {fmt!r}: arraycal reads 'csv' or 'rtklib'", toml)
+        raise InputError(f"[nav] format = {fmt!r}: arraycal reads 'csv', 'rtklib' or 'nmea'", toml)
     return _mounted(nav, meta.get("coil", {}), toml)
 
 
-def _rtklib(d, table, meta, site, offsets, toml):
-    if site is None:
-        raise InputError("[nav] format = 'rtklib' needs [site] (the local frame's origin)", toml)
+def _rtklib(d, table, meta, site, offsets):
+    toml = d / "pass.toml"
     if "attitude" not in table:
         raise InputError("[nav] format = 'rtklib' needs attitude = '<attitude log>.csv'", toml)
     pos_path = _file(d, table, "nav.pos")
-    t, lat, lon, h, q = read_pos(pos_path, _origin(meta, toml, pos_path.name))
-    t = t + offsets["nav"]
-    drop = table.get("drop_quality", [])
-    unknown = set(drop) - set(QUALITY.values())
-    if unknown:
-        raise InputError(f"[nav] drop_quality: unknown {sorted(unknown)}", toml)
+    to_utc = meta.get("time", {}).get("gpst_to_utc", True)
+    if not isinstance(to_utc, bool):
+        raise InputError(f"[time] gpst_to_utc must be true or false, got {to_utc!r}", toml)
+    info = {}
+    t, lat, lon, h, q = read_pos(
+        pos_path, _origin(meta, toml, pos_path.name), to_utc=to_utc, info=info
+    )
+    leaps = info["shift_s"] if info["system"] == "GPST" else set()
+    twice = [n for n in leaps if abs(offsets["nav"] + n) < 0.5]
+    if twice:
+        raise InputError(
+            f"[time] offset_s.nav = {offsets['nav']:g} is minus the {twice[0]} leap seconds "
+            f"that arraycal already takes off {pos_path.name}'s GPST times: remove it (or set "
+            "[time] gpst_to_utc = false to convert by hand)",
+            toml,
+        )
     names = np.array([QUALITY.get(int(v), "unknown") for v in q])
+    t, lat, lon, h = _quality(table, toml, pos_path, names, t + offsets["nav"], lat, lon, h)
+    ta, att, current = read_attitude(_file(d, {"file": table["attitude"]}, ""))
+    ta = ta + offsets["attitude"]
+    return _track(site, (t, lat, lon, h), pos_path, (ta, att), (ta, current), d / table["attitude"])
+
+
+def _nmea(d, table, meta, site, offsets):
+    toml = d / "pass.toml"
+    path = _file(d, table, "nav.nmea")
+    sep = table.get("geoid_separation_m")
+    if sep is not None and (isinstance(sep, bool) or not isinstance(sep, int | float)):
+        raise InputError(f"[nav] geoid_separation_m must be metres, got {sep!r}", toml)
+    log = read_nmea(path, _origin(meta, toml, path.name), geoid_separation_m=sep)
+    t = log.time_s + offsets["nav"]
+    h = log.height_m
+    if np.isnan(h).any():
+        warnings.warn(
+            f"{path}: positions from RMC (no GGA) carry no height: the antenna is taken at "
+            "the sea surface ([site] height_m)",
+            stacklevel=4,
+        )
+        h = np.where(np.isnan(h), site.height_m, h)
+    t, lat, lon, h = _quality(table, toml, path, log.quality, t, log.lat_deg, log.lon_deg, h)
+    if "attitude" in table:
+        att_path = _file(d, {"file": table["attitude"]}, "")
+        ta, att, current = read_attitude(att_path)
+        ta = ta + offsets["attitude"]
+        return _track(site, (t, lat, lon, h), path, (ta, att), (ta, current), att_path)
+    if not log.attitude_time_s.size:
+        raise InputError(
+            "the NMEA log has no roll and pitch (no PASHR sentences): give [nav] attitude = "
+            "'<attitude log>.csv' (time_s, heading_deg, pitch_deg, roll_deg, current_A)",
+            path,
+        )
+    if "current" not in table:
+        raise InputError(
+            "[nav] format = 'nmea' needs the coil current: current = '<log>.csv' (time_s, "
+            "current_A) or attitude = '<attitude log>.csv'",
+            toml,
+        )
+    cur_path = _file(d, {"file": table["current"]}, "")
+    ct = read_table(cur_path, ("time_s", "current_A"))
+    tc = ct.number("time_s")
+    bad = np.flatnonzero(np.diff(tc) <= 0)
+    if bad.size:
+        raise InputError("time_s does not increase", cur_path, int(ct.lines[bad[0] + 1]), "time_s")
+    # attitude at the PASHR epochs (inside the headings' span): heading from HDT/THS where
+    # the log has them, else PASHR's own
+    th, ta = log.heading_time_s, log.attitude_time_s
+    inside = (ta >= th[0]) & (ta <= th[-1]) if th.size else np.zeros(ta.size, bool)
+    if not inside.any():
+        raise InputError(
+            "the NMEA log has no true heading (HDT, THS or PASHR) at its PASHR times", path
+        )
+    heading = np.interp(ta[inside], th, np.unwrap(np.radians(log.heading_deg)))
+    att = np.column_stack(
+        [heading, np.radians(log.pitch_deg[inside]), np.radians(log.roll_deg[inside])]
+    )
+    ta = ta[inside] + offsets["nav"]
+    return _track(
+        site,
+        (t, lat, lon, h),
+        path,
+        (ta, att),
+        (tc + offsets["current"], ct.number("current_A")),
+        cur_path,
+    )
+
+
+def _quality(table, toml, path, names, t, lat, lon, h):
+    """Leave out the solution kinds ``[nav] drop_quality`` names; warn of any not fixed."""
+    drop = table.get("drop_quality", [])
+    if not isinstance(drop, list):
+        raise InputError(f"[nav] drop_quality must be a list of names, got {drop!r}", toml)
+    known = set(QUALITY.values()) | set(QUALITY_NAMES)
+    unknown = {str(x) for x in drop} - known
+    if unknown:
+        raise InputError(
+            f"[nav] drop_quality: unknown {sorted(unknown)} (known: {sorted(known)})", toml
+        )
     weak = names != "fix"
     if weak.any():
         kinds = ", ".join(f"{n} {k}" for k, n in zip(*np.unique(names[weak], return_counts=True)))
         said = "left out" if set(names[weak]) <= set(drop) else "kept (see [nav] drop_quality)"
         warnings.warn(
-            f"{pos_path}: {weak.sum()} solutions are not fixed ({kinds}): {said}", stacklevel=4
+            f"{path}: {weak.sum()} solutions are not fixed ({kinds}): {said}", stacklevel=5
         )
     keep = ~np.isin(names, list(drop))
     if keep.sum() < 2:
-        raise InputError("fewer than two solutions left after drop_quality", pos_path)
-    t, lat, lon, h = t[keep], lat[keep], lon[keep], h[keep]
-    ta, att, current = read_attitude(_file(d, {"file": table["attitude"]}, ""))
-    ta = ta + offsets["attitude"]
-    if ta[0] > t[-1] or ta[-1] < t[0]:
+        raise InputError("fewer than two solutions left after drop_quality", path)
+    return t[keep], lat[keep], lon[keep], h[keep]
+
+
+def _track(site, fixes, fix_path, attitude, current, log_path):
+    """Nav at the position epochs (inside the attitude log's span): ENU positions, attitude
+    interpolated (unwrapped), the current held from its last logged value."""
+    t, lat, lon, h = fixes
+    ta, att = attitude
+    if not ta.size or ta[0] > t[-1] or ta[-1] < t[0]:
+        span = f"{ta[0]:.3f}-{ta[-1]:.3f} s" if ta.size else "nothing"
         raise InputError(
-            f"attitude log covers {ta[0]:.3f}-{ta[-1]:.3f} s and the .pos file {t[0]:.3f}-"
-            f"{t[-1]:.3f} s (after their declared offsets): they do not overlap",
-            d / table["attitude"],
+            f"the attitude covers {span} and {fix_path.name} {t[0]:.3f}-{t[-1]:.3f} s (after "
+            "their declared offsets): they do not overlap",
+            log_path,
         )
     inside = (t >= ta[0]) & (t <= ta[-1])
     t, lat, lon, h = t[inside], lat[inside], lon[inside], h[inside]
@@ -125,8 +255,9 @@ def _rtklib(d, table, meta, site, offsets, toml):
     unwrapped = np.unwrap(att, axis=0)
     pose = np.column_stack([e, n, u] + [np.interp(t, ta, unwrapped[:, i]) for i in range(3)])
     # the current is a switched level: hold the last logged value
-    k = np.clip(np.searchsorted(ta, t, side="right") - 1, 0, ta.size - 1)
-    return Nav(t, pose, current[k])
+    tc, cur = current
+    k = np.clip(np.searchsorted(tc, t, side="right") - 1, 0, tc.size - 1)
+    return Nav(t, pose, cur[k])
 
 
 def _mounted(nav, coil, toml):
@@ -172,7 +303,13 @@ def monitor(d, meta, override=None):
     if fmt == "csv":
         series = read_monitor(path)
     elif fmt == "iaga2002":
-        series = Series(*read_iaga2002(path, _origin(meta, toml, path.name)))
+        series = Series(
+            *read_iaga2002(
+                path,
+                _origin(meta, toml, path.name),
+                baseline_min=table.get("declination_baseline_min"),
+            )
+        )
     else:
         raise InputError(f"[monitor] format = {fmt!r}: arraycal reads 'csv' or 'iaga2002'", toml)
     return Series(series.time_s + time_offsets(meta, toml)["monitor"], series.b_nT)

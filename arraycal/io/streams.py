@@ -4,15 +4,13 @@ import numpy as np
 
 from ..data import Nav, Series
 from ..errors import InputError
-from ..geodesy import geodetic2enu
 from .csvfile import read_table
+from .projected import enu_positions, true_headings_deg
 
 NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
 SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
 MONITOR_COLUMNS = ("time_s", "be_nT", "bn_nT", "bu_nT")
 POSE_COLUMNS = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
-GEODETIC_NAV = ("lat_deg", "lon_deg", "height_m")
-GEODETIC_LAYOUT = ("lat_deg", "lon_deg", "depth_m")
 # a geomagnetic field reading lies well inside this band (nT); outside it a unit is wrong
 _PLAUSIBLE_FIELD_NT = (1_000.0, 200_000.0)
 
@@ -44,18 +42,15 @@ def _plausible_field(b, table):
 
 def read_nav(path, site=None):
     """nav.csv: site ENU ``x_m, y_m, z_m``, or with a ``site`` (geodesy.Site) WGS84
-    ``lat_deg, lon_deg, height_m`` instead."""
+    ``lat_deg, lon_deg, height_m`` or, with its ``crs``, ``easting_m, northing_m, height_m``
+    instead; ``heading_deg`` (true) or ``grid_heading_deg`` (see ``arraycal.io.projected``)."""
     t = read_table(path)
-    geodetic = site is not None and all(t.has(c) for c in GEODETIC_NAV) and not t.has("x_m")
-    t.require((*NAV_COLUMNS[:1], *NAV_COLUMNS[4:]) if geodetic else NAV_COLUMNS)
+    t.require(("time_s", *NAV_COLUMNS[5:]))
     time = t.number("time_s")
     _increasing(time, t, "")
-    if geodetic:
-        lat, lon, h = (t.number(c) for c in GEODETIC_NAV)
-        xyz = np.column_stack(geodetic2enu(site, lat, lon, h))
-        pose = np.column_stack([xyz, t.numbers(POSE_COLUMNS[3:])])
-    else:
-        pose = t.numbers(POSE_COLUMNS)
+    xyz = enu_positions(t, site, "height_m")
+    heading = true_headings_deg(t, site, xyz)
+    pose = np.column_stack([xyz, heading, t.numbers(POSE_COLUMNS[4:])])
     # a boat at sea rolls and pitches by degrees: attitudes that never leave +-0.5 with headings
     # inside +-2 pi are radians written where degrees are due
     if (
