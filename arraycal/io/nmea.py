@@ -30,7 +30,7 @@ rollover). A later RMC/ZDA date that disagrees with the day so counted is refuse
 import math
 import warnings
 from dataclasses import dataclass
-from datetime import datetime, time, timedelta
+from datetime import date, datetime, time, timedelta
 from pathlib import Path
 
 import numpy as np
@@ -104,7 +104,7 @@ def read_nmea(path, origin_utc, *, geoid_separation_m=None):
             msg = pynmea2.parse(ln[start:].strip())
         except pynmea2.SentenceTypeError:
             continue
-        except (pynmea2.ParseError, ValueError, TypeError):
+        except Exception:  # whatever pynmea2 makes of a garbled line
             bad.append(k)
             continue
         try:
@@ -154,13 +154,13 @@ def _record(msg, geoid_separation_m, path, k):
     if kind == "RMC":
         if tod is None:
             return None
-        day = msg.datestamp
+        day = _date(msg.datestamp)
         if msg.status != "A" or not msg.lat or not msg.lon:
             return "DATE", tod, day, None, k
         quality = RMC_MODE.get(getattr(msg, "mode_indicator", "") or "A", "unknown")
         return "RMC", tod, day, (msg.latitude, msg.longitude, math.nan, quality), k
     if kind == "ZDA":
-        return ("DATE", tod, msg.datestamp, None, k) if tod is not None else None
+        return ("DATE", tod, _date(msg.datestamp), None, k) if tod is not None else None
     if kind == "HDT" and msg.heading is not None:
         return "HDG", None, None, (float(msg.heading),), k
     if kind == "THS" and msg.heading is not None and msg.mode != "V":
@@ -169,6 +169,12 @@ def _record(msg, geoid_separation_m, path, k):
         heading = msg.true_heading if msg.true_heading is not None else math.nan
         return "ATT", tod, None, (float(heading), float(msg.roll), float(msg.pitch)), k
     return None
+
+
+def _date(value):
+    if not isinstance(value, date):
+        raise ValueError(f"not a date: {value!r}")
+    return value
 
 
 def _assemble(records, origin, path):

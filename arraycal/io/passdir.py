@@ -89,7 +89,10 @@ def write_pass(p, directory, comments=()):
         f"sensor_lag_s = {float(p.sensor_lag_s)!r}",
     ]
     if p.site:
-        lines += ["", "[site]"] + [f"{k} = {float(v)!r}" for k, v in p.site.items()]
+        lines += ["", "[site]"] + [
+            f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {float(v)!r}"
+            for k, v in p.site.items()
+        ]
     lines += ["", "[noise]"] + [f"{k} = {float(v)!r}" for k, v in p.noise.to_table().items()]
     write_text(d / "pass.toml", "\n".join(lines) + "\n")
     nav = {"time_s": p.nav.time_s}

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..geodesy import enu2geodetic
+from ..geodesy import enu2geodetic, geodetic2projected
 from .atomic import write_text
 from .csvfile import write_csv
 
@@ -31,7 +31,8 @@ def cov_to_file_units(cov):
 
 def sensor_rows(solution, site=None):
     """The solution.csv columns as an ordered dict of arrays; with a ``site`` (geodesy.Site)
-    also the WGS84 position (lat_deg, lon_deg, height_m: ellipsoidal) of each sensor."""
+    also the WGS84 position (lat_deg, lon_deg, height_m: ellipsoidal) of each sensor, and with
+    its ``crs`` the projected easting_m, northing_m."""
     sensors = solution.sensors
     pose = np.array([pose_to_file_units(s.pose) for s in sensors]).reshape(-1, 6)
     sig = np.array([np.sqrt(np.diag(cov_to_file_units(s.cov))) for s in sensors]).reshape(-1, 6)
@@ -46,6 +47,9 @@ def sensor_rows(solution, site=None):
         cols.update(
             lat_deg=np.atleast_1d(lat), lon_deg=np.atleast_1d(lon), height_m=np.atleast_1d(h)
         )
+        if site.crs is not None:
+            e, n = geodetic2projected(site.crs, lat, lon)
+            cols.update(easting_m=np.atleast_1d(e), northing_m=np.atleast_1d(n))
     return cols
 
 
