@@ -216,6 +216,48 @@ offset_s = {{ nav = {-latency} }}
     return p
 
 
+def test_gpst_to_utc_false_takes_pos_times_as_written(tmp_path):
+    """With [time] gpst_to_utc = false the leap seconds are the user's (offset_s.nav, the old
+    way): the navigation is the same as with arraycal applying them."""
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=4)
+    write_pass(passes[0], tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "auto", (0.0, 0.0, 0.0))
+    shutil.copytree(tmp_path / "auto", tmp_path / "byhand")
+    toml = (tmp_path / "byhand" / "pass.toml").read_text()
+    (tmp_path / "byhand" / "pass.toml").write_text(
+        toml.replace("nav = -0.25", "nav = -18.25").replace("[time]", "[time]\ngpst_to_utc = false")
+    )
+    a, b = read_pass(tmp_path / "auto"), read_pass(tmp_path / "byhand")
+    np.testing.assert_allclose(b.nav.time_s, a.nav.time_s, atol=1e-9)
+    np.testing.assert_allclose(a.nav.time_s, passes[0].nav.time_s, atol=1e-6)
+    (tmp_path / "byhand" / "pass.toml").write_text(
+        toml.replace("[time]", "[time]\ngpst_to_utc = 1")
+    )
+    with pytest.raises(InputError, match="gpst_to_utc"):
+        read_pass(tmp_path / "byhand")
+
+
+def test_monitor_baseline_declared_in_pass_toml(tmp_path):
+    """A variation HDZ monitor without its '# DECBAS' comment is refused naming the file; the
+    baseline declared in [monitor] makes it read as the full file would."""
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=4)
+    p = passes[0]
+    write_pass(p, tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "f", (0.0, 0.0, 0.0))
+    mon = tmp_path / "f" / "mon.iaga"
+    write_iaga2002(mon, p.monitor.time_s, p.monitor.b_nT, ORIGIN, elements="HDZ", decbas=5527)
+    np.testing.assert_allclose(read_pass(tmp_path / "f").monitor.b_nT, p.monitor.b_nT, atol=0.1)
+    mon.write_text("".join(ln for ln in mon.read_text().splitlines(True) if "DECBAS" not in ln))
+    with pytest.raises(InputError, match="DECBAS") as err:
+        read_pass(tmp_path / "f")
+    assert "mon.iaga" in str(err.value)
+    toml = (tmp_path / "f" / "pass.toml").read_text()
+    (tmp_path / "f" / "pass.toml").write_text(
+        toml.replace('format = "iaga2002"', 'format = "iaga2002"\ndeclination_baseline_min = 552.7')
+    )
+    np.testing.assert_allclose(read_pass(tmp_path / "f").monitor.b_nT, p.monitor.b_nT, atol=0.1)
+
+
 def test_lever_arm_moves_the_reference_point_to_the_coil(tmp_path):
     sc = scenario()
     passes, _, _ = simulate(sc, "H-H(5)", seed=4)
@@ -328,17 +370,22 @@ def test_monitor_named_on_the_command_line(tmp_path):
 
 
 _PASS_TABLES = {
-    "nav": ["file", "format", "attitude", "drop_quality"],
-    "monitor": ["file", "format"],
-    "time": ["origin_utc", "offset_s"],
-    "site": ["lat_deg", "lon_deg", "height_m"],
+    "nav": ["file", "format", "attitude", "drop_quality", "current", "geoid_separation_m"],
+    "monitor": ["file", "format", "declination_baseline_min"],
+    "time": ["origin_utc", "offset_s", "gpst_to_utc"],
+    "site": ["lat_deg", "lon_deg", "height_m", "crs", "easting_m", "northing_m"],
 }
 _ANY = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(-100, 100),
+    st.booleans(),
     st.sampled_from(
         [
             "rtklib",
+            "nmea",
+            "EPSG:32632",
+            "EPSG:4326",
+            "absolute",
             "iaga2002",
             "csv",
             "rover.pos",

@@ -39,7 +39,7 @@ from arraycal.io.rtklib import read_pos
 from arraycal.io.streams import read_nav
 from arraycal.simulate import simulate
 
-from .conftest import scenario
+from .conftest import ROOT, scenario
 
 pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
 SITE = Site(54.33, 10.17, 41.5)
@@ -312,6 +312,18 @@ def test_leap_seconds_between_boundaries(when, n):
     assert gpst_minus_utc_s(datetime.fromisoformat(when)) == n
 
 
+def test_dates_after_the_known_table_warn():
+    from arraycal.io.leapseconds import KNOWN_THROUGH, gpst_to_utc
+
+    late = datetime(KNOWN_THROUGH.year + 1, 3, 1)
+    with pytest.warns(UserWarning, match="leap-second table"):
+        (utc,) = gpst_to_utc([late])
+    assert late - utc == timedelta(seconds=18)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gpst_to_utc([datetime(2024, 3, 1)])
+
+
 def test_pos_across_a_leap_second_is_refused_naming_the_line(tmp_path):
     lines = POS_WHOLE_SECONDS.format(system="GPST").splitlines()[:-3]
     for s in ("2017/01/01 00:00:16", "2017/01/01 00:00:17", "2017/01/01 00:00:18"):
@@ -509,6 +521,20 @@ def test_nmea_pass_matches_the_enu_pass(enu_pass, tmp_path):
         np.degrees(q.nav.pose[:, 3:]), np.degrees(np.unwrap(p.nav.pose[:, 3:], axis=0)), atol=1e-4
     )
     np.testing.assert_array_equal(q.nav.current_A, p.nav.current_A)
+    # the attitude log instead of the log's PASHR/HDT (and of current.csv): the same navigation
+    deg = np.degrees(p.nav.pose[:, 3:])
+    write_csv(
+        tmp_path / "n" / "attitude.csv",
+        {"time_s": p.nav.time_s, "heading_deg": deg[:, 0], "pitch_deg": deg[:, 1],
+         "roll_deg": deg[:, 2], "current_A": p.nav.current_A},
+    )  # fmt: skip
+    toml = (tmp_path / "n" / "pass.toml").read_text()
+    (tmp_path / "n" / "pass.toml").write_text(
+        toml.replace('current = "current.csv"', 'attitude = "attitude.csv"')
+    )
+    r = read_pass(tmp_path / "n")
+    np.testing.assert_allclose(r.nav.pose, q.nav.pose, atol=2e-6)
+    np.testing.assert_array_equal(r.nav.current_A, p.nav.current_A)
 
 
 def test_nmea_pass_errors(enu_pass, tmp_path):
@@ -725,3 +751,27 @@ def test_geodetic_and_projected_positions_agree(tmp_path):
         np.column_stack(geodetic2enu(SITE, lat, lon, SITE.height_m - 20.0)),
         atol=1e-6,
     )
+
+
+def test_plan_toml_site_crs_reads_a_utm_layout(tmp_path):
+    """plan.toml [site] with crs and its origin in UTM: the plan reads a UTM layout.csv into
+    the same site ENU as the ENU layout (what plan_to_dir does)."""
+    from arraycal.data import Layout
+    from arraycal.io.planfile import read_plan_config
+
+    text = (ROOT / "scenarios" / "array24-site.toml").read_text()
+    e, n = geodetic2projected(UTM32, SITE.lat_deg, SITE.lon_deg)
+    text = text.split("[site]")[0] + (
+        f'[site]\ncrs = "{UTM32}"\neasting_m = {float(e)!r}\nnorthing_m = {float(n)!r}\n'
+        f"height_m = {SITE.height_m}\n"
+    )
+    (tmp_path / "plan.toml").write_text(text)
+    config = read_plan_config(tmp_path / "plan.toml")
+    assert config.site.crs == UTM32
+    assert config.site.lat_deg == pytest.approx(SITE.lat_deg, abs=1e-9)
+    pose = np.array([[-30.0, 10.0, -25.0, 0.3, 0.01, -0.02], [40.0, -20.0, -27.0, 2.0, 0.0, 0.03]])
+    truth = Layout(["A", "B"], pose, np.full((2, 2), np.nan))
+    _utm_layout(truth, tmp_path / "layout.csv")
+    got = read_layout(tmp_path / "layout.csv", config.site)
+    np.testing.assert_allclose(got.pose[:, :3], pose[:, :3], atol=1e-6)
+    np.testing.assert_allclose(got.pose[:, 3:], pose[:, 3:], atol=1e-8)
