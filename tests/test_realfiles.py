@@ -537,6 +537,20 @@ def test_nmea_pass_matches_the_enu_pass(enu_pass, tmp_path):
     np.testing.assert_array_equal(r.nav.current_A, p.nav.current_A)
 
 
+def test_solve_from_an_nmea_pass_matches_the_enu_solve(enu_pass, tmp_path):
+    from arraycal.api import solve_dirs
+
+    _nmea_pass(enu_pass / "enu", tmp_path / "n", (0.2, -1.0, -0.5))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = solve_dirs([enu_pass / "enu"], tmp_path / "sa")
+        b = solve_dirs([tmp_path / "n"], tmp_path / "sb")
+    assert a.sensors and len(a.sensors) == len(b.sensors)
+    for sa, sb in zip(a.sensors, b.sensors):
+        np.testing.assert_allclose(sb.pose[:3], sa.pose[:3], atol=2e-3)
+        np.testing.assert_allclose(np.degrees(sb.pose[3:]), np.degrees(sa.pose[3:]), atol=5e-3)
+
+
 def test_nmea_pass_errors(enu_pass, tmp_path):
     _nmea_pass(enu_pass / "enu", tmp_path / "f", (0.0, 0.0, 0.0))
     toml = (tmp_path / "f" / "pass.toml").read_text()
@@ -722,6 +736,7 @@ def test_solve_with_a_utm_site_and_layout(enu_pass, tmp_path):
         warnings.simplefilter("ignore")
         a = solve_dirs([enu_pass / "enu"], tmp_path / "sa", layout_path=enu_pass / "layout.csv")
         b = solve_dirs([tmp_path / "utm"], tmp_path / "sb", layout_path=tmp_path / "layout_utm.csv")
+    assert a.sensors and len(a.sensors) == len(b.sensors)
     for sa, sb in zip(a.sensors, b.sensors):
         np.testing.assert_allclose(sb.pose[:3], sa.pose[:3], atol=2e-3)
         np.testing.assert_allclose(np.degrees(sb.pose[3:]), np.degrees(sa.pose[3:]), atol=5e-3)

@@ -154,7 +154,9 @@ def _nmea(d, table, meta, site, offsets):
     toml = d / "pass.toml"
     path = _file(d, table, "nav.nmea")
     sep = table.get("geoid_separation_m")
-    if sep is not None and (isinstance(sep, bool) or not isinstance(sep, int | float)):
+    if sep is not None and (
+        isinstance(sep, bool) or not isinstance(sep, int | float) or not np.isfinite(sep)
+    ):
         raise InputError(f"[nav] geoid_separation_m must be metres, got {sep!r}", toml)
     log = read_nmea(path, _origin(meta, toml, path.name), geoid_separation_m=sep)
     t = log.time_s + offsets["nav"]
