@@ -161,9 +161,11 @@ def test_readers_refuse_broken_files_with_an_input_error(tmp_path, data):
             assert str(path) in str(err)
 
 
-def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
+def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0, latency=0.25):
     """Rewrite the ENU pass ``src`` as a crew would get it: RTKLIB .pos of the antenna (a lever
-    arm away from the coil centre) in GPST, an attitude log, an IAGA-2002 monitor."""
+    arm away from the coil centre) in GPST (18 s ahead of UTC in 2024, which arraycal takes
+    off by itself) stamped ``latency`` s late (declared in offset_s.nav), an attitude log, an
+    IAGA-2002 monitor."""
     p = read_pass(src)
     dst.mkdir(parents=True)
     shutil.copy(src / "sensors.csv", dst / "sensors.csv")
@@ -171,9 +173,10 @@ def _field_pass(src, dst, lever, mount_deg=(0.0, 0.0, 0.0), gpst=18.0):
     c_gb = world2body_matrix(att[:, 0], att[:, 1], att[:, 2])
     antenna = p.nav.pose[:, :3] - np.einsum("nji,j->ni", c_gb, np.asarray(lever))
     lat, lon, h = enu2geodetic(SITE, antenna[:, 0], antenna[:, 1], antenna[:, 2])
+    t_pos = p.nav.time_s + gpst + latency
     write_pos(
         dst / "rover.pos",
-        p.nav.time_s + gpst,
+        t_pos,
         lat_deg=lat,
         lon_deg=lon,
         height_m=h,
@@ -215,12 +218,56 @@ file = "mon.iaga"
 format = "iaga2002"
 [time]
 origin_utc = "{ORIGIN.isoformat()}"
-offset_s = {{ nav = {-gpst} }}
+offset_s = {{ nav = {-latency} }}
 [noise]
 {noise}
 """
     )
     return p
+
+
+def test_gpst_to_utc_false_takes_pos_times_as_written(tmp_path):
+    """With [time] gpst_to_utc = false the leap seconds are the user's (offset_s.nav, the old
+    way): the navigation is the same as with arraycal applying them."""
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=4)
+    write_pass(passes[0], tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "auto", (0.0, 0.0, 0.0))
+    shutil.copytree(tmp_path / "auto", tmp_path / "byhand")
+    toml = (tmp_path / "byhand" / "pass.toml").read_text()
+    (tmp_path / "byhand" / "pass.toml").write_text(
+        toml.replace("nav = -0.25", "nav = -18.25").replace("[time]", "[time]\ngpst_to_utc = false")
+    )
+    a, b = read_pass(tmp_path / "auto"), read_pass(tmp_path / "byhand")
+    np.testing.assert_allclose(b.nav.time_s, a.nav.time_s, atol=1e-9)
+    np.testing.assert_allclose(a.nav.time_s, passes[0].nav.time_s, atol=1e-6)
+    (tmp_path / "byhand" / "pass.toml").write_text(
+        toml.replace("[time]", "[time]\ngpst_to_utc = 1")
+    )
+    with pytest.raises(InputError, match="gpst_to_utc"):
+        read_pass(tmp_path / "byhand")
+
+
+def test_monitor_baseline_declared_in_pass_toml(tmp_path):
+    """A variation HDZ monitor without its '# DECBAS' comment is refused naming the file; the
+    baseline declared in [monitor] makes it read as the full file would."""
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=4)
+    p = passes[0]
+    write_pass(p, tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "f", (0.0, 0.0, 0.0))
+    mon = tmp_path / "f" / "mon.iaga"
+    write_iaga2002(
+        mon, p.monitor.time_s, p.monitor.b_nT, origin_utc=ORIGIN, elements="HDZ", decbas=5527
+    )
+    np.testing.assert_allclose(read_pass(tmp_path / "f").monitor.b_nT, p.monitor.b_nT, atol=0.1)
+    mon.write_text("".join(ln for ln in mon.read_text().splitlines(True) if "DECBAS" not in ln))
+    with pytest.raises(InputError, match="DECBAS") as err:
+        read_pass(tmp_path / "f")
+    assert "mon.iaga" in str(err.value)
+    toml = (tmp_path / "f" / "pass.toml").read_text()
+    (tmp_path / "f" / "pass.toml").write_text(
+        toml.replace('format = "iaga2002"', 'format = "iaga2002"\ndeclination_baseline_min = 552.7')
+    )
+    np.testing.assert_allclose(read_pass(tmp_path / "f").monitor.b_nT, p.monitor.b_nT, atol=0.1)
 
 
 def test_lever_arm_moves_the_reference_point_to_the_coil(tmp_path):
@@ -277,7 +324,8 @@ def test_clear_errors_for_field_inputs(tmp_path):
     cases = {
         "no origin": (toml.replace('origin_utc = "2024-03-01T00:00:00"\n', ""), "origin_utc"),
         "bad format": (toml.replace('format = "iaga2002"', 'format = "cdf"'), "iaga2002"),
-        "no overlap": (toml.replace("nav = -18.0", "nav = 5000.0"), "do not overlap"),
+        "no overlap": (toml.replace("nav = -0.25", "nav = 5000.0"), "do not overlap"),
+        "leaps twice": (toml.replace("nav = -0.25", "nav = -18.0"), "leap seconds"),
         "bad lever": (
             toml.replace("lever_arm_m = [0.0, 0.0, 0.0]", "lever_arm_m = [1, 2]"),
             "lever_arm_m",
@@ -334,17 +382,22 @@ def test_monitor_named_on_the_command_line(tmp_path):
 
 
 _PASS_TABLES = {
-    "nav": ["file", "format", "attitude", "drop_quality"],
-    "monitor": ["file", "format"],
-    "time": ["origin_utc", "offset_s"],
-    "site": ["lat_deg", "lon_deg", "height_m"],
+    "nav": ["file", "format", "attitude", "drop_quality", "current", "geoid_separation_m"],
+    "monitor": ["file", "format", "declination_baseline_min"],
+    "time": ["origin_utc", "offset_s", "gpst_to_utc"],
+    "site": ["lat_deg", "lon_deg", "height_m", "crs", "easting_m", "northing_m"],
 }
 _ANY = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(-100, 100),
+    st.booleans(),
     st.sampled_from(
         [
             "rtklib",
+            "nmea",
+            "EPSG:32632",
+            "EPSG:4326",
+            "absolute",
             "iaga2002",
             "csv",
             "rover.pos",
