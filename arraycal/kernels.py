@@ -27,7 +27,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 CHUNK = 4096  # samples per mapped call of the virtual machine
-THREADS = 2  # the virtual machine's threads per mapped call (the machine has 2 cores)
+
+
+def available_cores():
+    """The cores this process may run on (its CPU affinity; all of them where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
 
 _LOOP = r"""
 #include <stdlib.h>
@@ -128,7 +136,7 @@ class Kernels:
 
     def _run_vm(self, f, z, block, row, *, data, out):
         if f.name() not in self._maps:
-            self._maps[f.name()] = f.map(CHUNK, "thread", THREADS)
+            self._maps[f.name()] = f.map(CHUNK, "thread", available_cores())
         mapped, n = self._maps[f.name()], block.size
         for start in range(0, n, CHUNK):
             rows = np.arange(start, start + CHUNK).clip(max=n - 1)  # the last chunk repeats
@@ -179,9 +187,7 @@ def _compile(functions):
             lib = folder / f"kernels-{key}.so"
             if not lib.exists():
                 _build(source, lib)
-            # idle OpenMP threads sleep instead of spinning on the cores numpy works on next
-            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-            return ctypes.CDLL(str(lib))
+            return _load(lib)
         except (OSError, subprocess.SubprocessError) as exc:
             error = exc
     warnings.warn(
@@ -190,6 +196,19 @@ def _compile(functions):
         stacklevel=3,
     )
     return None
+
+
+def _load(lib):
+    """Load the kernels' library with idle OpenMP threads sleeping instead of spinning on the
+    cores numpy works on next: OpenMP reads OMP_WAIT_POLICY once, as it loads, so it is set
+    for the load alone (unless the user set it) and the environment is left as it was."""
+    before = os.environ.get("OMP_WAIT_POLICY")
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    try:
+        return ctypes.CDLL(str(lib))
+    finally:
+        if before is None:
+            os.environ.pop("OMP_WAIT_POLICY", None)
 
 
 def _build(source, lib):

@@ -38,8 +38,7 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
     cfg = scenario.config(config) if not hasattr(config, "nav") else config
     rng = np.random.default_rng(seed)
     s = scenario
-    errors = {sid: _draw_sensor_errors(rng, cfg.mag, s) for sid in s.sensor_ids}
-    moment_scale = 1.0 + s.moment_error_rel * rng.standard_normal()
+    errors, moment_scale = _draw_array(rng, s, cfg)
     layout = None if noise_seed is None else _nominal_layout(rng, s)
     pass_rng = rng if noise_seed is None else np.random.default_rng([seed, noise_seed])
     passes, biases = [], {}
@@ -62,10 +61,15 @@ def nominal_layout(scenario, config=None, seed=0):
     without simulating a pass: what the crew believes before the first survey."""
     cfg = scenario.config(config) if not hasattr(config, "nav") else config
     rng = np.random.default_rng(seed)
-    for _ in scenario.sensor_ids:  # the same draws as simulate, in the same order
-        _draw_sensor_errors(rng, cfg.mag, scenario)
-    rng.standard_normal()
+    _draw_array(rng, scenario, cfg)
     return _nominal_layout(rng, scenario)
+
+
+def _draw_array(rng, s, cfg):
+    """What belongs to the array, drawn first from ``rng``: each sensor's axis errors and the
+    coil's moment scale (the nominal layout is drawn next, by ``_nominal_layout``)."""
+    errors = {sid: _draw_sensor_errors(rng, cfg.mag, s) for sid in s.sensor_ids}
+    return errors, 1.0 + s.moment_error_rel * rng.standard_normal()
 
 
 _UNIT_SD = {"gaussian": 1.0, "uniform": 1 / np.sqrt(3), "sign": 1.0}  # of _unit_draw

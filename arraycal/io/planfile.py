@@ -33,7 +33,7 @@ from ..settings import GRADES, PlanSettings, Survey
 from .atomic import write_text
 from .csvfile import read_table, write_csv
 from .passdir import read_coil
-from .solution import POSE, SIGMA, json_safe
+from .solution import POSE, SIGMA, json_safe, site_doc
 from .tomlfile import read_toml
 
 PLAN_FORMAT = "arraycal-plan/1"
@@ -177,7 +177,7 @@ def write_plan(plan, out, config, inputs):
         **summary_doc(plan.summary()),
         "survey": json_safe(dataclasses.asdict(plan.survey)),
         "settings": json_safe(dataclasses.asdict(plan.settings)),
-        "site": dataclasses.asdict(config.site) if config.site else None,
+        "site": site_doc(config.site),
         "inputs": inputs,
     }
     write_text(out / "plan.json", json.dumps(json_safe(doc), indent=1) + "\n")

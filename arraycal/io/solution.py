@@ -74,7 +74,7 @@ def write_solution(solution, out, inputs, site=None):
             for p in solution.passes
             if p.navigation_noise is not None
         },
-        "site": dataclasses.asdict(site) if site is not None else None,
+        "site": site_doc(site),
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
     if site is not None:
@@ -83,6 +83,16 @@ def write_solution(solution, out, inputs, site=None):
         ):
             doc_s.update(lat_deg=lat, lon_deg=lon, height_m=h)
     write_text(out / "solution.json", json.dumps(json_safe(doc), indent=1) + "\n")
+
+
+def site_doc(site):
+    """A ``geodesy.Site`` as the output files write it (its CRS only where it has one)."""
+    if site is None:
+        return None
+    doc = dataclasses.asdict(site)
+    if doc.get("crs") is None:
+        doc.pop("crs", None)
+    return doc
 
 
 def parameter_doc(p):
