@@ -9,6 +9,8 @@ Exit codes (documented in the README and ``arraycal --help``):
 3     bad input (a file is missing, malformed or implausible)
 4     at least one sensor failed: the solver did not converge, or its channel is dead
 5     at least one sensor is unobservable from the data given
+6     at least one sensor's fit fails the goodness-of-fit gates (``misfit``): its data or the
+      metadata (coil, navigation, monitor) are wrong, and more lines will not help
 ====  ============================================================
 """
 
@@ -18,6 +20,7 @@ EXIT_USAGE = 2
 EXIT_BAD_INPUT = 3
 EXIT_NOT_CONVERGED = 4
 EXIT_UNOBSERVABLE = 5
+EXIT_MISFIT = 6
 
 
 class ArraycalError(Exception):

@@ -24,6 +24,7 @@ import numpy as np
 from .covariance import posterior
 from .errors import InputError
 from .frames import pose_m_deg
+from .gates import at_bound, check_fits, diagnose
 from .joint import JointNLP
 from .kernels import blas_single_threaded
 from .nlp import PASS_NAMES, Samples
@@ -120,6 +121,11 @@ def _solve(observations, settings, layout, progress):
         def factor(chi2, dof):
             return max(1.0, chi2 / dof)
 
+    checks, bounded = None, []
+    if opt.method == "full" and status in GOOD_STATUS:
+        plain, *_ = reweight(problem, samples, x, sensor_sigma, opt=opt, robust=False)
+        checks = check_fits(problem, samples, x, plain)
+        bounded = at_bound(problem, x, lbx, ubx)
     h, _, sq = samples.normals(*samples.linearised(x, weights))
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
     raws = samples.split(samples.raw_residual(x))
@@ -139,8 +145,12 @@ def _solve(observations, settings, layout, progress):
         )
         for k, sid in enumerate(ids)
     ]
+    if checks is not None:
+        results = _gated(results, problem, checks, bounded)
     results += _no_data(layout, ids)
-    moment, passes = _shared_report(problem, x, post, nav_factor if opt.nav_weighting else None)
+    moment, passes = _shared_report(
+        problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
+    )
     return Solution(results, status, iterations, settings, moment, passes, irls)
 
 
@@ -291,7 +301,43 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _shared_report(problem, x, post, nav_factor):
+def _gated(results, problem, checks, bounded):
+    """Results with the goodness-of-fit gates applied (``arraycal.gates``): a sensor whose
+    residuals fail them, or whose fit shares a parameter held at its bound, is ``misfit``."""
+    unk = problem.unknowns
+    notes = diagnose(checks, problem.sensor_ids)
+    held = {}
+    for i in bounded:
+        j = next((j for j in range(len(unk.pass_names)) if i in unk.passes(j)), None)
+        what = (
+            "the coil moment scale"
+            if i == unk.moment
+            else f"{PARAMETER_WORDS[list(unk.passes(j)).index(i)]} of pass {unk.pass_names[j]}"
+        )
+        for k, bs in enumerate(problem.by_sensor):
+            if j is None or any(b.pass_index == j for b in bs):
+                held.setdefault(k, []).append(what)
+    out = []
+    for k, res in enumerate(results[: len(checks)]):
+        res = replace(res, fit=checks[k])
+        if res.status in ("ok", "weak") and (checks[k].failed or k in held):
+            note = notes.get(res.sensor_id, "misfit")
+            if k in held:
+                note = (
+                    f"misfit: {' and '.join(held[k])} sits at its bound: the data ask for more "
+                    "than the bound allows, so the fit is biased (check the coil's turns, "
+                    "sides and current, the navigation's attitude and the clocks)"
+                    + ("; " + note.removeprefix("misfit: ") if checks[k].failed else "")
+                )
+            res = replace(res, status="misfit", note=note)
+        out.append(res)
+    return out + results[len(checks) :]
+
+
+PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
+
+
+def _shared_report(problem, x, post, nav_factor, *, bounded=()):
     """The moment scale's ``SharedParameter`` and each pass's ``PassParameters`` (with the
     navigation noise its weights used, where ``nav_factor`` (passes, 2) is given)."""
     unk, sig, free = problem.unknowns, problem.sigma, problem.free
@@ -311,6 +357,7 @@ def _shared_report(problem, x, post, nav_factor):
             sigma=float(s),
             prior_sigma=float(prior),
             determined=bool(np.isfinite(s) and s < 0.7 * prior),
+            at_bound=i in bounded,
         )
 
     moment = entry(unk.moment, 1.0, "relative")
@@ -322,10 +369,15 @@ def _shared_report(problem, x, post, nav_factor):
             None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
-    if any(
-        p.estimated and not p.determined
-        for p in [moment] + [q for p in passes for q in p.parameters]
-    ):
+    every = [moment] + [q for p in passes for q in p.parameters]
+    for p in every:
+        if p.at_bound:
+            warnings.warn(
+                f"a shared parameter sits at its bound ({p.value:.4g} {p.unit}): the fits that "
+                "share it are marked misfit",
+                stacklevel=3,
+            )
+    if any(p.estimated and not p.determined for p in every):
         warnings.warn(
             "some shared parameters are not determined by the data (see solution.json"
             " 'shared'); their estimates are their priors",

@@ -295,7 +295,12 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
     depth = survey.coil_z_m - poses[:, 2]
     meets = before.meets(settings.target)
-    need = [k for k, sid in enumerate(ids) if not meets[k] or status[sid] != "ok"]
+    # a misfit sensor needs its data or metadata fixed, not more lines
+    need = [
+        k
+        for k, sid in enumerate(ids)
+        if (not meets[k] or status[sid] != "ok") and status[sid] != "misfit"
+    ]
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = sensor_information([], priors)
@@ -322,7 +327,12 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     plan = Plan(
         "follow-up", lines, _transits(lines, area), prediction, survey, settings, poses, before
     )
-    plan.notes = _missing_notes(plan, layout, area)
+    plan.notes = _missing_notes(plan, layout, area) | {
+        sid: "misfit in the solve: no line is planned for it; its data or the metadata (coil, "
+        "navigation, monitor) must be fixed first, see its note in solution.json"
+        for sid in ids
+        if status[sid] == "misfit"
+    }
     return plan
 
 

@@ -27,9 +27,12 @@ class SharedParameter:
     prior_sigma: float = np.nan
     determined: bool = True
     applied_by_reinterpolation: float | None = None  # clock offsets: the part applied as such
+    at_bound: bool = False  # the estimate sits at its bound: the data asked for more
 
     @property
     def note(self):
+        if self.at_bound:
+            return "at its bound: the data ask for more; the fits that share it are misfit"
         if self.estimated and not self.determined:
             return "not determined by the data: the estimate is the prior's"
         return ""
@@ -94,6 +97,7 @@ class SensorResult:
     chi2_per_dof: float = np.nan
     alternatives: list = field(default_factory=list)  # [(pose (6,), delta chi-square)]
     fits: list = field(default_factory=list)  # Fit per pass
+    fit: object = None  # gates.FitCheck: the goodness-of-fit gates' verdict (method full)
 
     @property
     def sigma(self):

@@ -10,7 +10,14 @@ import click
 import numpy as np
 
 from .. import __version__
-from ..errors import EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNOBSERVABLE, ArraycalError
+from ..errors import (
+    EXIT_INTERNAL,
+    EXIT_MISFIT,
+    EXIT_NOT_CONVERGED,
+    EXIT_OK,
+    EXIT_UNOBSERVABLE,
+    ArraycalError,
+)
 from ..frames import pose_m_deg
 from ..settings import SolveSettings
 from .progress import Progress
@@ -19,7 +26,9 @@ REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad input (the message
 names the file, line or column); 4 some sensor failed (the solver did not converge, or its
-channel is dead); 5 some sensor is unobservable from the data (its row says so)."""
+channel is dead); 5 some sensor is unobservable from the data (its row says so); 6 some
+sensor's fit fails the goodness-of-fit gates (misfit: wrong data or metadata, its note says
+what the residuals look like)."""
 
 
 def _guard(func):
@@ -482,11 +491,13 @@ def _run_loop(*, scenario, plan_config, out, config, seed, report):
 
 
 def exit_code(statuses):
-    """The exit code of a run whose sensors ended with ``statuses``: 4 if any failed, else 5 if
-    any is unobservable, else 0."""
+    """The exit code of a run whose sensors ended with ``statuses``: 4 if any failed, else 6 if
+    any is misfit, else 5 if any is unobservable, else 0."""
     status = set(statuses)
     if "failed" in status:
         return EXIT_NOT_CONVERGED
+    if "misfit" in status:
+        return EXIT_MISFIT
     if "unobservable" in status:
         return EXIT_UNOBSERVABLE
     return EXIT_OK

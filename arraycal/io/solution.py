@@ -107,6 +107,8 @@ def parameter_doc(p):
         "estimated": True,
         "determined": p.determined,
     }
+    if p.at_bound:
+        doc["at_bound"] = True
     if p.note:
         doc["note"] = p.note
     if p.applied_by_reinterpolation is not None:
@@ -175,6 +177,13 @@ def _sensor_doc(s):
             ],
         }
     )
+    if s.status == "misfit" and s.fit is not None:
+        doc["fit"] = {
+            "chi2_per_dof": s.fit.chi2_per_dof,
+            "lines": [dataclasses.asdict(ln) for ln in s.fit.lines],
+            "coil_field_share": s.fit.coil_scale,
+            "monitor_share": s.fit.monitor_scale,
+        }
     return doc
 
 
