@@ -8,10 +8,18 @@ import pytest
 from click.testing import CliRunner
 
 from arraycal.cli.main import main
+from arraycal.io import csvfile
 from arraycal.io.passdir import write_layout, write_pass
 from arraycal.simulate import simulate
 
 from .conftest import scenario
+
+
+@pytest.fixture(autouse=True, params=["row by row", "pyarrow"])
+def reader(request, monkeypatch):
+    """Every case through both CSV readers: the C parser must hand each broken file to the
+    row-by-row reader, whose message stands."""
+    monkeypatch.setattr(csvfile, "FAST_MIN_BYTES", 0 if request.param == "pyarrow" else 1 << 62)
 
 
 @pytest.fixture(scope="module")

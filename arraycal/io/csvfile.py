@@ -1,9 +1,14 @@
-"""CSV tables of the file contract: comment lines, columns found by name, line-numbered errors."""
+"""CSV tables of the file contract: comment lines, columns found by name, line-numbered errors.
+
+A file is read by a C parser (``fastcsv``, pyarrow) when it can vouch for giving exactly what
+the row-by-row reader here gives (the same rows, cells and line numbers); otherwise, and
+whenever a value fails a check there, the row-by-row reader reads the file again and its
+answer (or its precise error: file, line, column) stands.
+"""
 
 import csv
 import io
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -11,15 +16,18 @@ import numpy as np
 from ..errors import InputError
 from .atomic import write_text
 
+# below this size the row-by-row reader is as fast as starting the C parser (bytes)
+FAST_MIN_BYTES = 1 << 18
 
-@dataclass
+
 class Table:
-    """A CSV file read into columns. ``lines[k]`` is the file line number of data row k."""
+    """A CSV file read into columns. ``lines[k]`` is the file line number of data row k;
+    ``columns`` maps each name (in file order) to its stripped cells (a list of str)."""
 
-    path: Path
-    columns: dict
-    lines: np.ndarray
-    extra: list = field(default_factory=list)
+    def __init__(self, path, columns, lines):
+        self.path = Path(path)
+        self.columns = columns
+        self.lines = lines
 
     def __len__(self):
         return len(self.lines)
@@ -29,11 +37,20 @@ class Table:
 
     def text(self, name):
         """Column ``name`` as an array of stripped strings; a missing or empty cell is an error."""
+        keys, codes = self.codes(name)
+        return np.array(keys, dtype=object)[codes]
+
+    def codes(self, name):
+        """Column ``name`` as its distinct stripped strings ``keys`` (a list, in no promised
+        order) and ``codes`` (int array): cell k is ``keys[codes[k]]``. An empty cell is an
+        error."""
         col = self._get(name)
-        for k, v in enumerate(col):
-            if not v:
-                raise InputError("empty value", self.path, int(self.lines[k]), name)
-        return np.array(col, dtype=object)
+        index = {}
+        codes = np.fromiter((index.setdefault(v, len(index)) for v in col), np.intp, len(col))
+        if "" in index:
+            k = int(np.flatnonzero(codes == index[""])[0])
+            raise InputError("empty value", self.path, int(self.lines[k]), name)
+        return list(index), codes
 
     def number(self, name, finite=True):
         """Column ``name`` as floats; non-numeric (or with ``finite`` NaN/inf) cells are errors."""
@@ -63,22 +80,51 @@ class Table:
     def require(self, names):
         """Raise InputError naming the first of ``names`` that is not a column."""
         for name in names:
-            self._get(name)
+            self._check(name)
 
-    def _get(self, name):
+    def _check(self, name):
         if name not in self.columns:
             raise InputError(
                 f"missing column '{name}' (columns found: {', '.join(self.columns)})", self.path
             )
+
+    def _get(self, name):
+        self._check(name)
         return self.columns[name]
 
 
-def read_table(path, required=()):
+def read_table(path, required=(), text=()):
     """Read a contract CSV file: ``#`` comment lines before the header, one header row, data rows.
 
     Raises InputError naming the file (and line) if it is missing, empty, ragged or lacks one of
-    the ``required`` columns.
+    the ``required`` columns. ``text`` names columns that hold text (read as such by the C
+    parser; a hint for speed, the result is the same without it).
     """
+    path = Path(path)
+    data = read_bytes(path)
+    table = None
+    if len(data) >= FAST_MIN_BYTES:
+        from .fastcsv import fast_table
+
+        table = fast_table(path, data, text)
+    del data
+    if table is None:
+        table = exact_table(path)
+    table.require(required)
+    return table
+
+
+def read_bytes(path):
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("file not found", path) from None
+    except OSError as err:
+        raise InputError(f"cannot read: {err.strerror}", path) from None
+
+
+def exact_table(path):
+    """The row-by-row reader (Python's csv module): the reference for every file."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -94,12 +140,9 @@ def read_table(path, required=()):
     for row in rows:
         lineno = rows.line_num
         if header is None:
-            if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+            if is_preamble(row):
                 continue
-            header, header_line = [h.strip() for h in row], lineno
-            dup = {h for h in header if header.count(h) > 1}
-            if dup:
-                raise InputError(f"duplicate column name(s) {sorted(dup)}", path, lineno)
+            header, header_line = header_names(row, path, lineno), lineno
             names = header
             continue
         if not row or not "".join(row).strip():
@@ -113,9 +156,21 @@ def read_table(path, required=()):
     if not cells:
         raise InputError(f"no data rows after the header on line {header_line}", path)
     columns = {n: [r[i] for r in cells] for i, n in enumerate(names)}
-    table = Table(path, columns, np.array(lines))
-    table.require(required)
-    return table
+    return Table(path, columns, np.array(lines))
+
+
+def is_preamble(row):
+    """A row before the header that is not the header: blank, or a ``#`` comment."""
+    return not row or not "".join(row).strip() or row[0].lstrip().startswith("#")
+
+
+def header_names(row, path, lineno):
+    """The stripped column names of header ``row``; duplicates are an error."""
+    header = [h.strip() for h in row]
+    dup = {h for h in header if header.count(h) > 1}
+    if dup:
+        raise InputError(f"duplicate column name(s) {sorted(dup)}", path, lineno)
+    return header
 
 
 def format_csv(columns, comments=()):

@@ -5,7 +5,7 @@ import numpy as np
 from ..data import Nav, Series
 from ..errors import InputError
 from ..geodesy import geodetic2enu
-from .csvfile import read_table
+from .csvfile import Table, read_table
 
 NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
 SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
@@ -83,22 +83,27 @@ def read_sensors(path, dead=None):
     """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
     (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
     implausibly, the file's unit is wrong and it is refused."""
-    t = read_table(path, SENSOR_COLUMNS)
-    ids, time, b = t.text("sensor_id"), t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
+    t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",))
+    keys, codes = t.codes("sensor_id")
+    time, b = t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
+    # each sensor's rows in file order, the sensors in order of first appearance: one sort
+    order = np.argsort(codes, kind="stable")
+    ends = np.cumsum(np.bincount(codes, minlength=len(keys)))
+    starts = ends - np.diff(ends, prepend=0)
     sensors, problems = {}, {}
-    for sid in dict.fromkeys(ids):
-        rows = np.flatnonzero(ids == sid)
-        sub = type(t)(t.path, {}, t.lines[rows])
+    for c in np.argsort(order[starts]):
+        sid, rows = str(keys[c]), order[starts[c] : ends[c]]
+        sub = Table(t.path, {}, t.lines[rows])
         _increasing(time[rows], sub, f" for sensor '{sid}'")
         try:
             _plausible_field(b[rows], sub)
         except InputError as err:
-            problems[str(sid)] = str(err)
+            problems[sid] = str(err)
             continue
         if len(rows) > 2 and np.all(np.ptp(b[rows], axis=0) == 0):
-            problems[str(sid)] = f"{path}: sensor '{sid}' output is constant: a dead channel"
+            problems[sid] = f"{path}: sensor '{sid}' output is constant: a dead channel"
             continue
-        sensors[str(sid)] = Series(time[rows], b[rows])
+        sensors[sid] = Series(time[rows], b[rows])
     if not sensors:
         raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
     if dead is not None:

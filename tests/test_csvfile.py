@@ -1,0 +1,158 @@
+"""The C parser (io/fastcsv, pyarrow) against the row-by-row reader (io/csvfile): on any file
+where it answers, the same columns, line numbers, values (to the byte) and errors."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from arraycal.errors import InputError
+from arraycal.io import csvfile, fastcsv
+from arraycal.io.passdir import read_pass, write_pass
+from arraycal.simulate import simulate
+
+from .conftest import scenario
+
+
+def outcome(func):
+    try:
+        r = func()
+    except InputError as err:
+        return "error", str(err)
+    if isinstance(r, tuple):  # codes
+        keys, codes = r
+        return "codes", [keys[c] for c in codes]
+    return "value", r.tobytes() if r.dtype.kind == "f" else list(r)
+
+
+def describe(t):
+    out = {"names": list(t.columns), "lines": [int(k) for k in t.lines]}
+    for n in t.columns:
+        out[n] = [outcome(lambda n=n: t.number(n)), outcome(lambda n=n: t.codes(n))]
+        out[n].append(outcome(lambda n=n: t.text(n)))
+    return out
+
+
+def same_as_exact(path, text=()):
+    """Assert that the fast reader, if it answers, agrees with the exact one; return whether
+    it answered."""
+    fast = fastcsv.fast_table(path, path.read_bytes(), text)
+    if fast is None:
+        return False
+    assert describe(fast) == describe(csvfile.exact_table(path))
+    return True
+
+
+CELLS = [
+    *("1", "2.5", "-3e2", " 4 ", "1.", ".5", "+1", "-0", "1e999", "4.9e-324", "00012"),
+    *("nan", "inf", "-Infinity", "NaN", "nan(1)", "1_0", "0x1", "1e", "\t5", "\u00a07", "١"),
+    *("", " ", "a", "A001", "é", "#", "# c", "\ufeff1", "1\r"),
+    *('"1"', '"a,b"', '" a"', '"a""b"', 'a"b', '"a"b', '""', '"', '"a\nb"', '"1\r\n2"', '"x'),
+]
+number = st.floats(allow_nan=False, allow_infinity=False).map(repr)
+cell = st.one_of(number, number, st.sampled_from(CELLS))
+
+
+@st.composite
+def csv_files(draw):
+    ncol = draw(st.integers(1, 4))
+    names = [f"c{i}" for i in range(ncol)]
+    lines = draw(
+        st.lists(st.sampled_from(["# comment", "#a,b", "", "  ", '# "q', ","]), max_size=2)
+    )
+    lines.append(",".join(names))
+    for _ in range(draw(st.integers(1, 6))):
+        if draw(st.integers(0, 12)) == 0:  # blank, comma-only or comment lines among the data
+            lines.append(draw(st.sampled_from(["", " ", ",", "# trailing", ",,,"])))
+            continue
+        k = ncol + draw(st.sampled_from([0] * 18 + [-1, 1]))  # now and then a ragged row
+        lines.append(",".join(draw(st.lists(cell, min_size=k, max_size=k))))
+    newline = draw(st.sampled_from(["\n", "\r\n"]))
+    end = draw(st.sampled_from(["", newline, newline * 2]))
+    raw = (newline.join(lines) + end).encode()
+    if draw(st.integers(0, 20)) == 0:  # a byte that is not UTF-8
+        k = draw(st.integers(0, len(raw)))
+        raw = raw[:k] + b"\xff" + raw[k:]
+    hint = tuple(n for n in names if draw(st.booleans()))
+    return raw, hint
+
+
+@settings(
+    max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(f=csv_files())
+def test_fast_reader_agrees_with_the_exact_one(tmp_path, f):
+    raw, hint = f
+    path = tmp_path / "t.csv"
+    path.write_bytes(raw)
+    same_as_exact(path, hint)
+
+
+EDGES = {
+    "plain": "a,b\n1,2\n3,4\n",
+    "comments and blank lines before the header": "# made by x\n\n# y, z\na,b\n1,2\n",
+    "CRLF": "# c\r\na,b\r\n1,2\r\n3,4\r\n",
+    "blank lines among the data": "a,b\n1,2\n\n3,4\n\n",
+    "blank CRLF lines": "a,b\r\n1,2\r\n\r\n3,4\r\n\r\n",
+    "no final newline": "a,b\n1,2\n3,4",
+    "quoted fields": 'id,x\n"A1",1.5\n"B,2","2"\n',
+    "quoted header": '"id","x"\n"A1",1.5\n',
+    "whitespace around cells": "id , x\n A1 , 1.5 \nA1,  2\n",
+    "text ids that look like numbers": "id,x\n007,1\n7,2\n",
+    "NaN and inf text": "x,y\n1,nan\n2,-inf\n3,Infinity\n",
+    "unknown columns": "x,note,y\n1,hello,2\n3,4,5\n",
+}
+FAIL = {
+    "ragged row": "a,b\n1,2\n3\n",
+    "a trailing comment line": "a,b\n1,2\n# end\n",
+    "not a number": "a,b\n1,2\n3,x\n",
+    "empty cell": "id,x\nA,1\n,2\n",
+    "quoted newline": 'id,x\n"A\nB",1\n',
+    "lone carriage returns": "a,b\r1,2\r",
+}
+
+
+@pytest.mark.parametrize("name", list(EDGES) + list(FAIL))
+def test_edge_cases(tmp_path, name):
+    path = tmp_path / "t.csv"
+    path.write_bytes((EDGES | FAIL)[name].encode())
+    answered = same_as_exact(path, ("id",))
+    if name in EDGES:  # the C parser takes the common cases itself
+        assert answered or name == "NaN and inf text"
+
+
+def test_bad_value_is_located_by_the_exact_reader(tmp_path):
+    """A bad cell deep in a large file: the message names its line and column."""
+    rows = [f"{k * 0.2!r},A{k % 3},1.5,2.5,3.5" for k in range(20_000)]
+    rows[12_345] = rows[12_345].replace("2.5", "2,5")
+    path = tmp_path / "s.csv"
+    path.write_text("# c\ntime_s,sensor_id,bx_nT,by_nT,bz_nT\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputError, match="line 12348: 6 fields, header has 5"):
+        csvfile.read_table(path)
+    rows[12_345] = rows[12_345].replace("2,5", "2.5x")
+    path.write_text("# c\ntime_s,sensor_id,bx_nT,by_nT,bz_nT\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=r"line 12348, column 'by_nT': not a number: '2.5x'"):
+        csvfile.read_table(path).number("by_nT")
+    rows[12_345] = rows[12_345].replace("2.5x", "NaN")  # read by the C parser, refused after
+    path.write_text("# c\ntime_s,sensor_id,bx_nT,by_nT,bz_nT\n" + "\n".join(rows) + "\n")
+    t = csvfile.read_table(path)
+    assert isinstance(t, fastcsv.FastTable)
+    assert t.number("bx_nT").shape == (20_000,)
+    with pytest.raises(InputError, match=r"line 12348, column 'by_nT': not a finite number: 'NaN'"):
+        t.number("by_nT")
+
+
+def test_pass_read_the_same_by_both_readers(tmp_path, monkeypatch):
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=0)
+    write_pass(passes[0], tmp_path / "p")
+    monkeypatch.setattr(csvfile, "FAST_MIN_BYTES", 0)
+    fast = read_pass(tmp_path / "p")
+    monkeypatch.setattr(csvfile, "FAST_MIN_BYTES", 1 << 62)
+    exact = read_pass(tmp_path / "p")
+    assert list(fast.sensors) == list(exact.sensors)
+    for sid, s in fast.sensors.items():
+        assert s.time_s.tobytes() == exact.sensors[sid].time_s.tobytes()
+        assert s.b_nT.tobytes() == exact.sensors[sid].b_nT.tobytes()
+    for a, b in ((fast.nav, exact.nav), (fast.monitor, exact.monitor)):
+        for x, y in zip(vars(a).values(), vars(b).values()):
+            assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
