@@ -92,6 +92,7 @@ def solve_dirs(
     monitor=None,
     area=None,
     progress=None,
+    figures=True,
 ):
     """Read pass directories (and a layout), solve every sensor jointly, write the solution.
 
@@ -99,8 +100,9 @@ def solve_dirs(
     layout sensors without data as unobservable. With ``report``, also the fit of each sensor
     (``fits/<id>.png``, the 30 worst fits for larger arrays) and ``report.html``. ``monitor``
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
-    drawn on the survey map; ``progress(done, total)`` hears of each solver round. Returns the
-    ``Solution``.
+    drawn on the survey map; ``progress(done, total)`` hears of each solver round. The numbers
+    come first: solution.csv, then (with ``figures``) survey_map.png, then solution.json, last.
+    Returns the ``Solution``.
     """
     settings = settings or SolveSettings()
     if not pass_dirs:
@@ -137,10 +139,13 @@ def solve_dirs(
         inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
     if monitor:
         inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
-    from .plots import save_figure, survey_map
 
-    save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
-    write_solution(solution, out, inputs, site)
+    def draw():
+        from .plots import save_figure, survey_map
+
+        save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
+
+    write_solution(solution, out, inputs, site, before_json=draw if figures else None)
     if report:
         _write_fits(solution, out / "fits")
         write_report(out)

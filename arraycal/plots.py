@@ -5,6 +5,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 
 from .io.atomic import write_atomic  # noqa: E402
 
@@ -79,13 +80,17 @@ def save_figure(fig, path, dpi=110):
 STATUS_COLOURS = {"ok": "C2", "weak": "C1", "unobservable": "C3", "failed": "k"}
 
 
-def _plan_view(ax, title):
-    """Equal-aspect east/north axes with grid, legend and title."""
+def _plan_view(ax, title, outside=False):
+    """Equal-aspect east/north axes with grid, legend and title; ``outside`` puts the legend
+    right of the axes (where "best" would search every artist for a free corner: slow)."""
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    if outside:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    else:
+        ax.legend(fontsize=8, loc="best")
     ax.set_title(title)
 
 
@@ -103,13 +108,15 @@ def _draw_area(ax, area):
 def survey_map(passes, solution, layout=None, ellipse_scale=None, area=None):
     """Plan view: survey area and keep-out zones (if given), coil-on tracks, nominal and solved
     sensor positions, 2-sigma horizontal error ellipses (magnified, the factor stated), coloured
-    by status. Returns a Figure."""
-    fig, ax = plt.subplots(figsize=(8, 7), layout="constrained")
+    by status. Returns a Figure. A few artists whatever the array's size: one line per pass
+    (tracks thinned to a point per metre or so), one marker set and one line collection of
+    ellipses per status, the labels as plain text."""
+    fig, ax = plt.subplots(figsize=(8.5, 7), layout="constrained")
     _draw_area(ax, area)
     for p in passes:
         on = p.nav.current_A != 0
         xy = np.where(on[:, None], p.nav.pose[:, :2], np.nan)
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="0.6", lw=0.8)
+        ax.plot(*_thin_track(xy).T, "-", color="0.6", lw=0.8)
     ax.plot([], [], "-", color="0.6", label="coil-on track")
     ok = [s for s in solution.sensors if np.all(np.isfinite(s.cov[:2, :2]))]
     if ellipse_scale is None:
@@ -117,29 +124,49 @@ def survey_map(passes, solution, layout=None, ellipse_scale=None, area=None):
         span = np.ptp(np.concatenate([p.nav.pose[:, :2] for p in passes]), axis=0).max()
         ellipse_scale = float(10 ** np.floor(np.log10(max(0.02 * span / max(worst, 1e-9), 1))))
     t = np.linspace(0, 2 * np.pi, 60)
+    circle = np.vstack([np.cos(t), np.sin(t)])
+    for status in list(STATUS_COLOURS) + sorted(
+        {s.status for s in solution.sensors} - set(STATUS_COLOURS)
+    ):
+        colour = STATUS_COLOURS.get(status, "k")
+        mine = [s for s in solution.sensors if s.status == status]
+        xy = np.array([s.pose[:2] for s in mine if np.all(np.isfinite(s.pose[:2]))])
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], "o", color=colour, ms=5, label=status)
+        elif mine:
+            ax.plot([], [], "o", color=colour, label=status)
+        rings = []
+        for s in mine:
+            if s in ok:
+                vals, vecs = np.linalg.eigh(s.cov[:2, :2])
+                ring = vecs @ (2 * np.sqrt(np.maximum(vals, 0))[:, None] * circle)
+                rings.append((s.pose[:2, None] + ellipse_scale * ring).T)
+        if rings:
+            ax.add_collection(LineCollection(rings, colors=colour, linewidths=1))
     for s in solution.sensors:
-        colour = STATUS_COLOURS.get(s.status, "k")
         if np.all(np.isfinite(s.pose[:2])):
-            ax.plot(*s.pose[:2], "o", color=colour, ms=5)
             ax.annotate(
                 s.sensor_id, s.pose[:2], fontsize=7, xytext=(3, 3), textcoords="offset points"
-            )
-        if s in ok:
-            vals, vecs = np.linalg.eigh(s.cov[:2, :2])
-            ring = vecs @ (2 * np.sqrt(vals)[:, None] * np.vstack([np.cos(t), np.sin(t)]))
-            ax.plot(
-                s.pose[0] + ellipse_scale * ring[0],
-                s.pose[1] + ellipse_scale * ring[1],
-                color=colour,
-                lw=1,
-            )
+            ).set_in_layout(False)  # inside the axes: the layout need not measure each
     if layout is not None:
         ax.plot(layout.pose[:, 0], layout.pose[:, 1], "+", color="C0", ms=8, label="nominal")
-    for status, colour in STATUS_COLOURS.items():
-        if any(s.status == status for s in solution.sensors):
-            ax.plot([], [], "o", color=colour, label=status)
-    _plan_view(ax, f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
+    _plan_view(
+        ax,
+        f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}",
+        outside=True,
+    )
     return fig
+
+
+def _thin_track(xy, spacing_m=1.0):
+    """The points (n, 2) of a track (NaN rows break it) at least ``spacing_m`` apart along
+    it, with every break and end kept: the same line, drawn from fewer vertices."""
+    gap = ~np.all(np.isfinite(xy), axis=1)
+    step = np.r_[np.inf, np.hypot(*np.diff(np.where(gap[:, None], 0.0, xy), axis=0).T)]
+    keep = gap | np.r_[gap[1:], True] | np.r_[True, gap[:-1]]
+    along = np.cumsum(np.where(gap, 0.0, np.minimum(step, 1e9)))
+    keep |= np.r_[True, np.diff(np.floor(along / spacing_m)) > 0]
+    return xy[keep]
 
 
 def plan_map(plan, layout, area=None):

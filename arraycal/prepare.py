@@ -76,15 +76,18 @@ def prepare(passes, sensor_ids=None, time_offsets=None):
 
     A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
     when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
-    or when streams do not overlap in time.
+    or when streams do not overlap in time. Sensors of a pass sampled at the same times share
+    what depends on the times alone (the navigation and monitor there: computed once, the
+    arrays shared).
     """
     out = []
     for p in passes:
+        shared = {}
         for sid, series in p.sensors.items():
             if sensor_ids is not None and sid not in sensor_ids:
                 continue
             tau = (time_offsets or {}).get(p.name, 0.0)
-            obs = _prepare_one(p, sid, series, tau)
+            obs = _prepare_one(p, sid, series, tau, shared)
             if obs is not None:
                 out.append(obs)
     return out
@@ -144,7 +147,55 @@ def in_gap(times, stream, factor=5.0):
     return out, gaps
 
 
-def _prepare_one(p, sid, series, tau=0.0):
+@dataclass
+class _Timebase:
+    """What a pass gives at one set of sample times, whichever sensor took them: the coil
+    state, the navigation and monitor gaps they meet, and at the coil-on samples (``on``,
+    before any is dropped for the monitor: ``cover``) the navigation, its rate and current."""
+
+    t: np.ndarray
+    on: np.ndarray
+    off: np.ndarray
+    lost: int
+    gaps: list
+    cover: np.ndarray = None
+    monitor_gaps: list = None
+    mon: np.ndarray = None
+    pose: np.ndarray = None
+    rate: np.ndarray = None
+    current: np.ndarray = None
+
+
+def _timebase(p, t, shared):
+    key = (t.size, hash(t.tobytes()))
+    tb = shared.get(key)
+    if tb is not None and np.array_equal(tb.t, t):
+        return tb
+    interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    state = classify_coil(p.nav, t, interval)
+    nav_gap, gaps = in_gap(t, p.nav.time_s)
+    lost = int(((state == 1) & nav_gap & (t > p.nav.time_s[0]) & (t < p.nav.time_s[-1])).sum())
+    state[nav_gap] = -1
+    tb = shared[key] = _Timebase(t, state == 1, state == 0, lost, gaps)
+    if not tb.on.any() or tb.off.sum() < MIN_BACKGROUND_SAMPLES:
+        return tb
+    on = tb.on
+    if p.monitor is not None:
+        mt = p.monitor.time_s
+        outside, tb.monitor_gaps = in_gap(t, mt)
+        tb.cover = ~outside
+        if not tb.cover[on].any():
+            return tb
+        on = on & tb.cover
+        tb.mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
+    tb.pose = interpolate_nav(p.nav, t[on])
+    h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
+    tb.rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
+    tb.current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
+    return tb
+
+
+def _prepare_one(p, sid, series, tau=0.0, shared=None):
     t = series.time_s - p.sensor_lag_s + tau
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     nav_where = p.path / "nav.csv" if p.path else f"pass {p.name}"
@@ -155,19 +206,15 @@ def _prepare_one(p, sid, series, tau=0.0):
             "(clocks or lag wrong?)",
             nav_where,
         )
-    interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    state = classify_coil(p.nav, t, interval)
-    nav_gap, gaps = in_gap(t, p.nav.time_s)
-    lost = int(((state == 1) & nav_gap & (t > p.nav.time_s[0]) & (t < p.nav.time_s[-1])).sum())
-    if lost:
+    tb = _timebase(p, t, {} if shared is None else shared)
+    if tb.lost:
         warnings.warn(
-            f"pass {p.name}, sensor {sid}: {lost} coil-on samples fall in navigation "
-            f"gaps ({', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)}) and were left "
+            f"pass {p.name}, sensor {sid}: {tb.lost} coil-on samples fall in navigation "
+            f"gaps ({', '.join(f'{a:.1f}-{b:.1f} s' for a, b in tb.gaps)}) and were left "
             "out",
             stacklevel=3,
         )
-    state[nav_gap] = -1
-    on, off = state == 1, state == 0
+    on, off = tb.on, tb.off
     if not on.any():
         return None
     if off.sum() < MIN_BACKGROUND_SAMPLES:
@@ -176,11 +223,9 @@ def _prepare_one(p, sid, series, tau=0.0):
             f"its background needs at least {MIN_BACKGROUND_SAMPLES}",
             where,
         )
-    off &= _not_spike(series.b_nT, off)
+    off = off & _not_spike(series.b_nT, off)
     if p.monitor is not None:
-        mt = p.monitor.time_s
-        outside, gaps = in_gap(t, mt)
-        cover = ~outside
+        mt, cover = p.monitor.time_s, tb.cover
         if not cover[on].any():
             raise InputError(
                 f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
@@ -189,33 +234,29 @@ def _prepare_one(p, sid, series, tau=0.0):
             )
         dropped = int((on & ~cover).sum())
         if dropped:
+            gaps = tb.monitor_gaps
             said = f" (gaps {', '.join(f'{a:.1f}-{b:.1f} s' for a, b in gaps)})" if gaps else ""
             warnings.warn(
                 f"pass {p.name}, sensor {sid}: {dropped} coil-on samples outside the "
                 f"monitor record{said} were left out",
                 stacklevel=3,
             )
-        on &= cover
-        off &= cover
-        mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
-        dmon = mon - mon[off].mean(axis=0)
+        on = on & cover
+        off = off & cover
+        dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
     else:
-        dmon = np.zeros((t.size, 3))
+        dmon = np.zeros((int(on.sum()), 3))
     background = series.b_nT[off].mean(axis=0)
-    pose = interpolate_nav(p.nav, t[on])
-    h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
-    rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
-    current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
     return Observations(
         sid,
         p.name,
         p.coil,
         t[on],
-        pose,
-        rate,
-        p.coil.turns * current,
+        tb.pose,
+        tb.rate,
+        p.coil.turns * tb.current,
         series.b_nT[on] - background,
-        dmon[on],
+        dmon,
         background,
         int(off.sum()),
         p.monitor is not None,

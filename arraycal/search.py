@@ -64,8 +64,8 @@ def search_minima(
     chi-square from the best).
 
     Searches a horizontal grid at depths ``depths_m`` below the mean coil height (``step_m``
-    apart, or depth / DEPTH_STEPS where that is coarser), then finer grids around the best
-    ``1 + alternatives`` distinct grid points. The grid covers the coil
+    apart, or depth / DEPTH_STEPS where that is coarser), then a pattern search (``_refine``)
+    from each of the best ``1 + alternatives`` distinct grid points. The grid covers the coil
     positions of the strongest readings (the field magnitude does not depend on the unknown
     attitude) plus 40 m, or, with ``near = (x, y, z, radius, z_radius)`` (a layout position and
     its uncertainty), that box. Delta chi-square uses the noise variance implied by the best fit,
@@ -110,18 +110,35 @@ def search_minima(
             break
     found = []
     for j in seeds:
-        pos, c = cand[j], cost[j]
-        for fine in (cstep[j] / 4, cstep[j] / 16):
-            off = np.arange(-3, 4) * fine
-            local = pos + np.array(np.meshgrid(off, off, off * 2, indexing="ij")).reshape(3, -1).T
-            local = np.vstack([local[local[:, 2] < z0 - 1.0], pos[None]])
-            lc, rot = _costs(local, *data)
-            k = int(np.argmin(lc))
-            pos, c, r = local[k], lc[k], rot[k]
-        found.append((np.concatenate([pos, matrix2angles(r)]), c))
+        pos, c = _refine(cand[j], cost[j], cstep[j], z0, data)
+        c, r = _costs(pos[None], *data)
+        found.append((np.concatenate([pos, matrix2angles(r[0])]), c[0]))
     found.sort(key=lambda f: f[1])
     s2 = max(found[0][1], 1e-30) / max(3 * len(pick) - 6, 1)
     return [(p, (c - found[0][1]) / s2) for p, c in found]
+
+
+_CUBE = np.array(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij")).reshape(3, -1).T * [1, 1, 2]
+
+
+def _refine(pos, cost, step, z0, data, levels=4, moves=4):
+    """Pattern search from grid point ``pos`` (3,) of cost ``cost``: the 26 neighbours at
+    half the grid ``step`` (twice that in depth), moving to the best while it improves (up to
+    ``moves`` times), then at half that step, ``levels`` times: position to ``step / 16``
+    as a 7 x 7 x 7 grid at each of two finer steps would give, from a sixth of the
+    evaluations. Returns (position (3,), cost)."""
+    h = step
+    for _ in range(levels):
+        h /= 2
+        for _ in range(moves):
+            local = pos + _CUBE * h
+            local = local[local[:, 2] < z0 - 1.0]
+            lc, _ = _costs(local, *data, rotations=False)
+            k = int(np.argmin(lc))
+            if not lc[k] < cost:
+                break
+            pos, cost = local[k], lc[k]
+    return pos, cost
 
 
 def _costs(cand, coil_pose, at, w, dmon, coil, rotations=True, chunk=2000):

@@ -169,6 +169,12 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
 @click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw survey_map.png (after solution.csv is written, before solution.json).",
+)
+@click.option(
     "--monitor",
     type=click.Path(dir_okay=False),
     default=None,
@@ -196,6 +202,7 @@ def solve(
     start,
     verbose,
     report,
+    figures,
     monitor,
     plan_config,
 ):
@@ -223,6 +230,7 @@ def solve(
         monitor,
         area,
         progress,
+        figures,
     )
     progress.close()
     _say(_solution_table(sol))

@@ -53,15 +53,18 @@ def file_digest(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def write_solution(solution, out, inputs, site=None):
+def write_solution(solution, out, inputs, site=None, before_json=None):
     """Write solution.csv and then solution.json into directory ``out``.
 
     ``inputs`` is a JSON-able description of what was read (paths and hashes); with a ``site``
-    both carry the sensors' WGS84 positions too.
+    both carry the sensors' WGS84 positions too. ``before_json()``, if given, runs between the
+    two (the figures: solution.json, written last, says that everything is there).
     """
     out = Path(out)
     rows = sensor_rows(solution, site)
     write_csv(out / "solution.csv", rows)
+    if before_json is not None:
+        before_json()
     doc = {
         "format": SOLUTION_FORMAT,
         "arraycal_version": __version__,
