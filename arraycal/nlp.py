@@ -241,7 +241,8 @@ def navigation_covariance(jn, nav_variance):
     """Covariance (n, 3, 3) nT^2 of the model reading from navigation noise of variances
     ``nav_variance`` ((6,) or per sample (n, 6)), propagated to first order by the Jacobians
     ``jn`` (n, 3, 6)."""
-    return np.einsum("nij,nkj->nik", jn * np.asarray(nav_variance)[..., None, :], jn)
+    # batched matmul: several times faster than the same product by einsum
+    return (jn * np.asarray(nav_variance)[..., None, :]) @ np.swapaxes(jn, -1, -2)
 
 
 def whitening(cov):

@@ -61,7 +61,7 @@ def write_case(n, root):
         rows += _write_sensors(p.sensors, root / p.name / "sensors.csv")
     write_layout(layout, root / "layout.csv")
     write_layout(
-        Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan)), root / "t.csv"
+        Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan)), root / "truth.csv"
     )
     return rows
 

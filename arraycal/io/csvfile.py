@@ -101,17 +101,22 @@ def read_table(path, required=(), text=()):
     parser; a hint for speed, the result is the same without it).
     """
     path = Path(path)
-    data = read_bytes(path)
     table = None
-    if len(data) >= FAST_MIN_BYTES:
+    if _size(path) >= FAST_MIN_BYTES:
         from .fastcsv import fast_table
 
-        table = fast_table(path, data, text)
-    del data
+        table = fast_table(path, read_bytes(path), text)
     if table is None:
         table = exact_table(path)
     table.require(required)
     return table
+
+
+def _size(path):
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0  # the row-by-row reader says what is wrong
 
 
 def read_bytes(path):
