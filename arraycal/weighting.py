@@ -4,7 +4,6 @@ less), the sensor noise, and with it the navigation noise, estimated from the re
 pass.toml does not give them, and Huber weights."""
 
 import numpy as np
-from scipy.optimize import nnls
 
 from .nlp import navigation_covariance, whitening
 
@@ -124,6 +123,8 @@ def variance_components(r2, sensor, pass_of, traces, sigma, estimated, known, ro
                 rows = (pass_of == j) & keep
                 sw = np.sqrt(w[rows])
                 y = r2[rows] - 3 * s2[sensor[rows]] - traces[rows][:, ~free] @ factor[j, ~free]
+                from scipy.optimize import nnls  # 0.4 s to import: only when needed
+
                 factor[j, free] = nnls(traces[rows][:, free] * sw[:, None], y * sw)[0]
     return list(np.sqrt(s2)), factor
 

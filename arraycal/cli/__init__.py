@@ -1,5 +1,23 @@
 """The ``arraycal`` command line: parses options, calls one library function, writes or prints."""
 
-from .main import main
+import ctypes
+import sys
+
+
+def _return_large_frees():
+    """Have glibc give every block of 256 kB or more back to the system when it is freed. By
+    default it raises that threshold after the first large free (up to 32 MB) and keeps later
+    blocks in its heap, where a solve's passing arrays (tens of MB each) pile up: 15 % of the
+    peak memory of a 100-sensor solve. A process-wide setting, so here and not in the library."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 18)  # M_MMAP_THRESHOLD
+        except (OSError, AttributeError):
+            pass
+
+
+_return_large_frees()
+
+from .main import main  # noqa: E402
 
 __all__ = ["main"]

@@ -9,6 +9,7 @@ answer (or its precise error: file, line, column) stands.
 import csv
 import io
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -110,6 +111,13 @@ def read_table(path, required=(), text=()):
         table = exact_table(path)
     table.require(required)
     return table
+
+
+def release_unused():
+    """Give the memory the C parser's pool holds free back to the system (it keeps it for
+    reuse; after the large files nothing reuses it)."""
+    if "pyarrow" in sys.modules:
+        sys.modules["pyarrow"].default_memory_pool().release_unused()
 
 
 def _size(path):

@@ -5,7 +5,7 @@ import numpy as np
 from ..data import Nav, Series
 from ..errors import InputError
 from ..geodesy import geodetic2enu
-from .csvfile import Table, read_table
+from .csvfile import Table, read_table, release_unused
 
 NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
 SENSOR_COLUMNS = ("time_s", "sensor_id", "bx_nT", "by_nT", "bz_nT")
@@ -104,6 +104,8 @@ def read_sensors(path, dead=None):
             problems[sid] = f"{path}: sensor '{sid}' output is constant: a dead channel"
             continue
         sensors[sid] = Series(time[rows], b[rows])
+    del t
+    release_unused()
     if not sensors:
         raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
     if dead is not None:
