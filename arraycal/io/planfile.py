@@ -83,7 +83,7 @@ def read_plan_config(path=None, grade=None, **overrides):
         v = table.get(key, default)
         if v is None:
             return None
-        if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < np.inf:
             raise InputError(f"[{name}] {key} must be a positive number, got {v!r}", path)
         return float(v)
 
