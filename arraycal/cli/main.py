@@ -186,6 +186,12 @@ def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
 @click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw survey_map.png (after solution.csv is written, before solution.json).",
+)
+@click.option(
     "--monitor",
     type=click.Path(dir_okay=False),
     default=None,
@@ -214,6 +220,7 @@ def solve(
     start,
     verbose,
     report,
+    figures,
     monitor,
     plan_config,
 ):
@@ -241,6 +248,7 @@ def solve(
         monitor=monitor,
         area=area,
         progress=progress,
+        figures=figures,
     )
     progress.close()
     _say(_solution_table(sol))
