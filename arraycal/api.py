@@ -13,7 +13,8 @@ from .data import Layout
 from .errors import InputError
 from .estimate import SensorResult, SolveSettings, solve
 from .geodesy import Site
-from .io.atomic import prepare_output_dir, write_text
+from .io.atomic import prepare_output_dir, removed_on_failure, write_text
+from .io.fitfile import write_fit_series
 from .io.passdir import read_layout, read_pass, write_layout, write_pass
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
@@ -24,6 +25,7 @@ from .scenario import load_scenario, pass_plan
 from .simulate import simulate
 
 
+@removed_on_failure()
 def simulate_to_dir(
     scenario_path, out, config=None, seed=0, plan_path=None, pass_name=None, noise_seed=None
 ):
@@ -83,6 +85,7 @@ def simulate_to_dir(
     return dirs
 
 
+@removed_on_failure()
 def solve_dirs(
     pass_dirs,
     out,
@@ -95,9 +98,11 @@ def solve_dirs(
 ):
     """Read pass directories (and a layout), solve every sensor jointly, write the solution.
 
-    With a layout the solver starts from it (unless ``settings.start`` says otherwise) and reports
-    layout sensors without data as unobservable. With ``report``, also the fit of each sensor
-    (``fits/<id>.png``, the 30 worst fits for larger arrays) and ``report.html``. ``monitor``
+    With a layout the solver starts near it (unless ``settings.start`` says otherwise: an explicit
+    'search' searches the whole survey, the layout then serving as a prior only) and reports
+    layout sensors without data as unobservable. Always writes ``fits.csv.gz`` (the samples of
+    each sensor's fit, the 30 worst for larger arrays: ``io.fitfile``), from which ``report``
+    draws ``fits/<id>.png``; with ``report``, also ``report.html`` and those figures. ``monitor``
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
     drawn on the survey map; ``progress(done, total)`` hears of each solver round. Returns the
     ``Solution``.
@@ -105,6 +110,8 @@ def solve_dirs(
     settings = settings or SolveSettings()
     if not pass_dirs:
         raise InputError("no pass directory given")
+    if settings.start == "layout" and layout_path is None:
+        raise InputError("start 'layout' needs a layout: give --array layout.csv")
     out = prepare_output_dir(out, list(pass_dirs) + [p for p in (layout_path, monitor) if p])
     passes = [read_pass(d, monitor) for d in pass_dirs]
     names = [p.name for p in passes]
@@ -121,8 +128,6 @@ def solve_dirs(
                         f"sensor '{sid}' is in the data but not in the layout {layout_path}",
                         p.path / "sensors.csv",
                     )
-        if settings.start == "search":
-            settings = dataclasses.replace(settings, start="layout")
     solution = solve_passes(passes, settings, layout, progress=progress)
     inputs = {
         "passes": [
@@ -140,21 +145,11 @@ def solve_dirs(
     from .plots import save_figure, survey_map
 
     save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
+    write_fit_series(solution, out)
     write_solution(solution, out, inputs, site)
     if report:
-        _write_fits(solution, out / "fits")
         write_report(out)
     return solution
-
-
-def _write_fits(solution, directory, most=30):
-    from .plots import save_figure, sensor_fit_figure
-
-    directory.mkdir(exist_ok=True)
-    fitted = [s for s in solution.sensors if s.fits]
-    worst = sorted(fitted, key=lambda s: -np.nan_to_num(s.chi2_per_dof, nan=np.inf))[:most]
-    for s in sorted(worst, key=lambda s: s.sensor_id):
-        save_figure(sensor_fit_figure(s), directory / f"{s.sensor_id}.png", dpi=60)
 
 
 def solve_passes(passes, settings=None, layout=None, rounds=3, progress=None):
@@ -201,6 +196,7 @@ def _with_dead_sensors(sol, passes):
     return sol
 
 
+@removed_on_failure()
 def plan_to_dir(
     layout_path,
     out,

@@ -39,7 +39,9 @@ class SolveSettings:
     """Settings of ``solve``. Targets are on 1-sigma: 3-D position sigma and largest angle sigma."""
 
     method: str = "full"
-    start: str = "search"  # 'search' (grid + Wahba), 'layout', or 'paper' (fixed start below)
+    # 'search' (grid + Wahba over the whole survey), 'layout' (the search near each layout
+    # position), 'paper' (fixed start below); None: 'layout' where a layout is given, else 'search'
+    start: str | None = None
     paper_start: tuple = (0.0, 0.0, -31.0, 0.0, 0.0, 0.0)  # m, deg
     self_calibration: bool = True
     moment_scale: bool = True
@@ -145,9 +147,10 @@ def solve(observations, settings=None, layout=None, progress=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
-    ``settings.start == 'layout'``, a prior with its sigmas (method ``full``), and lists sensors
-    that have no data (reported unobservable). ``progress(done, total)`` hears of each
-    iteratively reweighted round. Returns a ``Solution``; check ``Solution.converged`` and each
+    ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
+    prior with its sigmas (method ``full``), and lists sensors that have no data (reported
+    unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
+    Returns a ``Solution``; check ``Solution.converged`` and each
     sensor's ``status``.
     """
     with blas_single_threaded():
@@ -156,6 +159,8 @@ def solve(observations, settings=None, layout=None, progress=None):
 
 def _solve(observations, settings, layout, progress):
     settings = settings or SolveSettings()
+    if settings.start is None:
+        settings = replace(settings, start="search" if layout is None else "layout")
     if settings.method not in METHODS:
         raise InputError(f"unknown method {settings.method!r} (available: {', '.join(METHODS)})")
     opt = settings.effective()

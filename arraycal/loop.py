@@ -15,7 +15,7 @@ import numpy as np
 from .api import plan_to_dir, simulate_to_dir, solve_dirs
 from .estimate import SolveSettings
 from .frames import angle_diff_deg
-from .io.atomic import prepare_output_dir, write_text
+from .io.atomic import prepare_output_dir, removed_on_failure, write_text
 from .io.passdir import read_layout, write_layout
 from .io.planfile import read_plan_config
 from .io.solution import json_safe
@@ -29,6 +29,7 @@ class LoopResult:
     table: list  # per sensor rows (dicts)
 
 
+@removed_on_failure()
 def closed_loop(scenario_path, plan_config, out, config=None, seed=0, progress=None, report=False):
     """Run the loop into ``out`` (see the module docstring); returns a ``LoopResult`` and writes
     ``out/loop.json``. ``progress(step, total)`` is told as each of the seven steps ends. With

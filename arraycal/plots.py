@@ -183,23 +183,41 @@ def plan_map(plan, layout, area=None):
         )
         ax.scatter([], [], s=40, facecolors="none", edgecolors="C3", label="misses the target")
         _plan_view(ax, f"predicted 3-D position sigma, {title}: {int(miss.sum())} miss")
-    fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
+    bar = fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
+    ticks = sigma_ticks(norm.vmin, norm.vmax, target)
+    bar.ax.minorticks_off()
+    bar.set_ticks(ticks, labels=[f"{v:g}" + (" target" if v == target else "") for v in ticks])
     fig.suptitle(
         f"{plan.kind} plan: {len(plan.lines)} lines, {plan.coil_on_length_m:.0f} m coil-on, "
-        f"{plan.sailing_time_s / 60:.0f} min sailing"
+        f"{plan.sailing_time_s / 60:.1f} min sailing"
     )
     return fig
 
 
-def sensor_fit_figure(sensor):
-    """Measured against modelled field of one sensor (``SensorResult`` with its ``fits``), per
+def sigma_ticks(vmin, vmax, target):
+    """Readable ticks for a logarithmic colour bar from ``vmin`` to ``vmax``: the 1-2-3-5 series
+    inside it, with ``target`` among them (a 1-2-3-5 value too close to it is left out)."""
+    decades = np.arange(np.floor(np.log10(vmin)), np.ceil(np.log10(vmax)) + 1)
+    series = [m * 10**d for d in decades for m in (1, 2, 3, 5)]
+    ticks = [float(f"{v:.3g}") for v in series if vmin <= v <= vmax]
+    ticks = [v for v in ticks if abs(np.log10(v / target)) > 0.12] + [target]
+    return sorted(ticks)
+
+
+def sensor_fit_figure(fits, *, sensor_id, status, rms_nT, samples):
+    """Measured against modelled field of one sensor (``fits``: ``estimate.Fit`` per pass), per
     axis along time, and the residuals below; the coil-on windows (runs of fitted samples) are
-    shaded. One column per pass."""
-    fits = sensor.fits or []
+    shaded. One column per pass. The model is drawn over the measured dots (a dark line with a
+    white edge), so that it shows where the dots are dense; ``status``, ``rms_nT`` (nT) and
+    ``samples`` go into the title."""
+    from matplotlib import patheffects
+
+    fits = fits or []
     n = max(len(fits), 1)
     fig, axes = plt.subplots(
         2, n, figsize=(7 * n, 5.5), layout="constrained", squeeze=False, sharex="col"
     )
+    edge = [patheffects.withStroke(linewidth=2.2, foreground="white")]
     for j, fit in enumerate(fits):
         top, bottom = axes[0, j], axes[1, j]
         t = fit.time_s - fit.time_s[0]
@@ -213,18 +231,32 @@ def sensor_fit_figure(sensor):
             m, p = fit.measured_nT[:, i], fit.modelled_nT[:, i]
             gap = np.r_[np.diff(t) > 3 * dt, False]
             line = np.where(gap, np.nan, p)  # no line across coil-off gaps
-            top.plot(t, m, ".", ms=1.5, color=f"C{i}", alpha=0.4, rasterized=True)
-            top.plot(t, line, "-", lw=1, color=f"C{i}", label=f"b{axis}")
+            top.plot(t, m, ".", ms=2.5, color=f"C{i}", alpha=0.5, zorder=2, rasterized=True)
+            top.plot(
+                t,
+                line,
+                "-",
+                lw=0.9,
+                color=_darker(f"C{i}"),
+                zorder=3,
+                path_effects=edge,
+                label=f"b{axis}",
+            )
             bottom.plot(t, m - p, ".", ms=2, color=f"C{i}")
         top.set_title(f"pass {fit.pass_name}")
-        top.set_ylabel("field (nT): dots measured, lines model")
+        top.set_ylabel("field (nT): light dots measured,\ndark lines model")
         bottom.set_ylabel("measured - model (nT)")
         bottom.set_xlabel("time from the first fitted sample (s); shaded: coil-on windows")
         top.legend(fontsize=8, loc="upper right")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
     fig.suptitle(
-        f"sensor {sensor.sensor_id}: {sensor.status}, residual rms {sensor.rms_nT:.3f} nT over "
-        f"{sensor.samples} samples"
+        f"sensor {sensor_id}: {status}, residual rms {rms_nT:.3f} nT over {samples} samples"
     )
     return fig
+
+
+def _darker(colour, factor=0.6):
+    """``colour`` with its RGB scaled by ``factor`` (darker for factor < 1)."""
+    r, g, b = matplotlib.colors.to_rgb(colour)
+    return (r * factor, g * factor, b * factor)

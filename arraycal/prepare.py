@@ -147,13 +147,13 @@ def in_gap(times, stream, factor=5.0):
 def _prepare_one(p, sid, series, tau=0.0):
     t = series.time_s - p.sensor_lag_s + tau
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
-    nav_where = p.path / "nav.csv" if p.path else f"pass {p.name}"
     if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
+        nav_file = (p.meta.get("nav") or {}).get("file", "nav.csv")
         raise InputError(
-            f"sensor '{sid}' samples {t[0]:.3f}-{t[-1]:.3f} s and the navigation "
+            f"sensor '{sid}' samples {t[0]:.3f}-{t[-1]:.3f} s and the navigation ({nav_file}) "
             f"{p.nav.time_s[0]:.3f}-{p.nav.time_s[-1]:.3f} s do not overlap in time "
             "(clocks or lag wrong?)",
-            nav_where,
+            where,
         )
     interval = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     state = classify_coil(p.nav, t, interval)

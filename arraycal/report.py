@@ -11,6 +11,7 @@ from . import __version__
 from .errors import InputError
 from .io.atomic import write_text
 from .io.csvfile import read_table
+from .io.fitfile import FIT_FILE, read_fit_series
 
 STYLE = """
 body { font-family: sans-serif; margin: 2em; color: #222; max-width: 1400px; }
@@ -25,8 +26,17 @@ img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
 
 def write_report(directory):
     """Write ``directory/report.html`` for a solution (solution.json) or plan (plan.json)
-    directory; returns its path. Raises InputError if the directory holds neither."""
+    directory; returns its path. For a solution the fit of each sensor is drawn into
+    ``fits/<id>.png`` from the solve's ``fits.csv.gz`` (``io.fitfile``). Raises InputError if
+    the directory does not exist or holds neither."""
     d = Path(directory)
+    if not d.is_dir():
+        raise InputError(
+            "no such directory (give a solve or plan output directory)"
+            if not d.exists()
+            else "not a directory (give a solve or plan output directory)",
+            d,
+        )
     try:
         if (d / "solution.json").is_file():
             body = _solution_body(d)
@@ -111,16 +121,50 @@ def _solution_body(d):
     ]
     parts += ["<h2>Sensors</h2>", _table(head, rows, [s["status"] for s in sensors])]
     parts += ["<h2>Shared parameters</h2>", _table(*_shared_rows(doc["shared"]))]
-    fits = sorted((d / "fits").glob("*.png")) if (d / "fits").is_dir() else []
-    if fits:
-        parts.append("<h2>Model against the recorded field</h2>")
-        parts += [_img(f, f"fit of {f.stem}") for f in fits]
+    parts.append("<h2>Model against the recorded field</h2>")
+    if (d / FIT_FILE).is_file():
+        figures = _draw_fits(d, sensors)
+        if len(figures) < len(sensors):
+            parts.append(
+                f'<p class="note">{len(figures)} of {len(sensors)} sensors: the worst fits '
+                "(largest chi-square per degree of freedom) and only sensors with data.</p>"
+            )
+        parts += [_img(f, f"fit of {f.stem}") for f in figures]
+    else:
+        parts.append(
+            f'<p class="note">No {FIT_FILE} in this directory (every solve writes it; this '
+            "one was solved by an older arraycal): solve again to see the fits.</p>"
+        )
     parts += ["<h2>Inputs</h2>", _inputs(doc["inputs"])]
     parts += [
         "<h2>Settings</h2>",
         f"<pre>{html.escape(json.dumps(doc['settings'], indent=1))}</pre>",
     ]
     return "\n".join(parts)
+
+
+def _draw_fits(d, sensors):
+    """Draw ``d/fits/<id>.png`` for every sensor in ``d/fits.csv.gz``; returns their paths, in
+    sensor order."""
+    from .estimate import Fit
+    from .plots import save_figure, sensor_fit_figure
+
+    series = read_fit_series(d / FIT_FILE)
+    by_id = {s["sensor_id"]: s for s in sensors}
+    (d / "fits").mkdir(exist_ok=True)
+    paths = []
+    for sid in sorted(series):
+        s = by_id.get(sid, {})
+        fig = sensor_fit_figure(
+            [Fit(*f) for f in series[sid]],
+            sensor_id=sid,
+            status=s.get("status", "?"),
+            rms_nT=s.get("rms_nT") if s.get("rms_nT") is not None else float("nan"),
+            samples=s.get("samples", 0),
+        )
+        save_figure(fig, d / "fits" / f"{sid}.png", dpi=80)
+        paths.append(d / "fits" / f"{sid}.png")
+    return paths
 
 
 def _shared_rows(shared, prefix=""):

@@ -16,6 +16,7 @@ import numpy as np
 from .api import solve_passes
 from .estimate import SolveSettings
 from .frames import angle_diff_deg
+from .io.atomic import removed_on_failure
 from .scenario import load_scenario
 from .simulate import simulate
 
@@ -165,6 +166,7 @@ def format_table(results):
     return "\n".join(lines)
 
 
+@removed_on_failure()
 def write_table(results, out, meta):
     """Write table4.csv, table4.json (every run's errors) and table4.png into ``out``."""
     from .io.atomic import prepare_output_dir, write_text

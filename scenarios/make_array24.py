@@ -1,4 +1,5 @@
-"""Write scenarios/array24.toml: 24 sensors under a crossing-line survey (seeded, reproducible).
+"""Write arraycal/scenarios/array24.toml (scenarios/array24.toml links to it): 24 sensors under a
+crossing-line survey (seeded, reproducible).
 
 Run from the repository: ``python scenarios/make_array24.py``. The array is a 6 x 4 grid with 25 m
 spacing (``arraycal.arrays.grid_array``: depths 20-40 m, any heading, tilts up to 15 deg); the
@@ -52,4 +53,5 @@ for s in sensors:
 lines += table("[[passes]]", {"name": survey["name"], "start_time_s": survey["start_time_s"]})
 for leg in survey["legs"]:
     lines += table("[[passes.legs]]", leg)
-Path(__file__).with_name("array24.toml").write_text("\n".join(lines))
+OUT = Path(__file__).resolve().parents[1] / "arraycal" / "scenarios" / "array24.toml"
+OUT.write_text("\n".join(lines))

@@ -178,9 +178,9 @@ CASES = {
         lambda d: (d / SEN).write_bytes(b"time_s,sensor_id\n\xff\xfe\n"),
         "not UTF-8",
     ),
-    "sensors and nav do not overlap": (
+    "sensors and nav do not overlap": (  # named: the stream whose times are off
         lambda d: edit(d / SEN, shift_time(1e5)),
-        "do not overlap in time",
+        "sensors.csv: sensor 'S1' samples",
     ),
     "monitor in tesla": (
         lambda d: edit(d / MON, scale_columns(["be_nT", "bn_nT", "bu_nT"], 1e-9)),
@@ -223,6 +223,7 @@ def test_broken_input_is_refused_cleanly(good, tmp_path, name):
     assert message in err, err
     assert "Traceback" not in err
     assert not (out / "solution.json").exists() and not (out / "solution.csv").exists()
+    assert not out.exists(), sorted(out.iterdir())  # a refused solve leaves no --out behind
 
 
 def test_the_corpus_has_at_least_30_kinds():

@@ -85,6 +85,9 @@ def test_report_command_on_a_plan_directory(tmp_path):
     page.feed((tmp_path / "p" / "report.html").read_text())
     assert page.rows > 24 and len(page.images) == 1
     r = run("report", tmp_path / "nothing-here")
+    assert r.returncode == 3 and "nothing-here: no such directory" in r.stderr
+    (tmp_path / "empty").mkdir()
+    r = run("report", tmp_path / "empty")
     assert r.returncode == 3 and "no solution.json or plan.json" in r.stderr
     (tmp_path / "p" / "plan.json").write_text('{"kind": "initial"')  # cut short
     r = run("report", tmp_path / "p")
@@ -119,7 +122,15 @@ def test_report_renders_in_headless_chromium(solved):
 
 
 def test_every_command_has_an_example_and_the_exit_codes():
-    for cmd in ("simulate", "solve", "plan", "report", "reproduce", "loop", "demo"):
+    for cmd in ("simulate", "solve", "plan", "report", "reproduce", "loop", "demo", "example"):
         r = run(cmd, "--help")
         assert r.returncode == 0 and "Exit codes" in r.stdout, cmd
-        assert cmd == "demo" or "Example" in r.stdout, cmd
+        assert "Example" in r.stdout, cmd
+    r = run("reproduce", "--help")
+    for option, words in (
+        ("--runs", "Monte Carlo runs per configuration"),
+        ("--seed", "Seed of the runs"),
+        ("--workers", "Processes"),
+    ):
+        line = next(ln for ln in r.stdout.splitlines() if ln.strip().startswith(option))
+        assert words in " ".join(line.split()), line

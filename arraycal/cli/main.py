@@ -15,8 +15,6 @@ from ..estimate import SolveSettings
 from ..frames import angle_diff_deg
 from .progress import Progress
 
-REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-
 EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad input (the message
 names the file, line or column); 4 some sensor failed (the solver did not converge, or its
 channel is dead); 5 some sensor is unobservable from the data (its row says so)."""
@@ -120,7 +118,9 @@ def main():
     "--noise-seed",
     type=int,
     default=None,
-    help="Draw the pass noise from (seed, noise-seed): the same array surveyed again.",
+    help="Draw the pass noise from (seed, noise-seed): the same array surveyed again; the "
+    "layout.csv written is then the same for every noise seed (the one `arraycal example` and "
+    "`arraycal demo` write). Without it, --seed draws everything, layout.csv included.",
 )
 @_output_options
 @_guard
@@ -129,6 +129,7 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
     from ..api import simulate_to_dir
 
     dirs = simulate_to_dir(scenario, out, config, seed, plan_path, pass_name, noise_seed)
+    dirs = [Path(out) / Path(d).name for d in dirs]  # as --out was given, like the layout
     _say(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
     _emit({"passes": [str(d) for d in dirs], "layout": str(Path(out) / "layout.csv"), "seed": seed})
 
@@ -161,10 +162,10 @@ def simulate(scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @click.option(
     "--start",
     type=click.Choice(["search", "layout", "paper"]),
-    default="search",
-    show_default=True,
-    help="Starting poses: grid search + Wahba (no prior needed), the "
-    "layout, or the paper's fixed start (0, 0, -31 m, 0, 0, 0).",
+    default=None,
+    help="Starting poses: grid search + Wahba over the whole survey (no prior needed), the "
+    "same search near each --array position, or the paper's fixed start (0, 0, -31 m, 0, 0, "
+    "0).  [default: layout with --array, else search]",
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
@@ -363,12 +364,29 @@ def report(directory):
     epilog="Example:\n\n  arraycal reproduce scenarios/paper.toml --runs 50 --out table4"
     "\n\n" + EXIT_CODES
 )
-@click.argument(
-    "scenario", type=click.Path(dir_okay=False), default=str(REPO_SCENARIOS / "paper.toml")
+@click.argument("scenario", type=click.Path(dir_okay=False), required=False, default=None)
+@click.option(
+    "--runs",
+    default=50,
+    show_default=True,
+    type=click.IntRange(1),
+    help="Monte Carlo runs per configuration (each a new simulated survey).",
 )
-@click.option("--runs", default=50, show_default=True, type=click.IntRange(1))
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
+@click.option(
+    "--seed",
+    default=0,
+    show_default=True,
+    type=int,
+    help="Seed of the runs: run k of every configuration simulates with seed x 100000 + k; "
+    "both methods solve the same data.",
+)
+@click.option(
+    "--workers",
+    default=2,
+    show_default=True,
+    type=click.IntRange(1),
+    help="Processes to run the Monte Carlo runs in (one per core).",
+)
 @click.option(
     "--out",
     type=click.Path(file_okay=False),
@@ -378,8 +396,12 @@ def report(directory):
 @_output_options
 @_guard
 def reproduce(scenario, runs, seed, workers, out):
-    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs."""
+    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs, on SCENARIO
+    (default: the built-in paper.toml)."""
+    from ..examples import scenario_path
     from ..reproduce import format_table, reproduce, write_table
+
+    scenario = scenario or str(scenario_path("paper.toml"))
 
     results = reproduce(scenario, runs, seed, workers, progress=_progress("reproduce"))
     _say(format_table(results))
@@ -418,36 +440,73 @@ def reproduce(scenario, runs, seed, workers, out):
 def loop(scenario, plan_config, out, config, seed, report):
     """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
     both; then the result against the truth."""
-    return _run_loop(scenario, plan_config, out, config, seed, report)
+    from ..loop import closed_loop
+
+    return _run_loop(
+        lambda progress: closed_loop(scenario, plan_config, out, config, seed, progress, report),
+        Path(scenario).name,
+        out,
+        seed,
+        report,
+    )
 
 
-@main.command(epilog=EXIT_CODES)
+@main.command(
+    epilog="Example:\n\n  arraycal demo --out arraycal-demo\n\n"
+    "  then open arraycal-demo/solution2/report.html\n\n" + EXIT_CODES
+)
 @click.option(
     "--out",
     type=click.Path(file_okay=False),
     default="arraycal-demo",
     show_default=True,
-    help="Where the plans, simulated passes and solutions go.",
+    help="Where the example files, plans, simulated passes and solutions go.",
 )
-@click.option("--seed", default=3, show_default=True, type=int)
+@click.option("--seed", default=3, show_default=True, type=int, help="Seed of the array.")
 @_output_options
 @_guard
 def demo(out, seed):
-    """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
-    of scenarios/array24-site.toml): plan the first pass, sail it, solve, plan the follow-up
-    over the sensors it left short, sail that, solve both; print the result beside the truth
-    and write the reports (plans and final solution)."""
+    """The closed loop on the built-in 24-sensor array: write the example of `arraycal example
+    array24` into --out (array24.toml, its harbour array24-site.toml, layout.csv), then plan the
+    first pass, sail it, solve, plan the follow-up over the sensors it left short, sail that,
+    solve both; print the result beside the truth and write the reports (plans and final
+    solution). The same steps as the README's step-by-step."""
+    from ..examples import demo as run_demo
+
     return _run_loop(
-        REPO_SCENARIOS / "array24.toml", REPO_SCENARIOS / "array24-site.toml", out, None, seed, True
+        lambda progress: run_demo(out, seed, progress), "array24.toml", out, seed, True
     )
 
 
-def _run_loop(scenario, plan_config, out, config, seed, report):
-    from ..loop import closed_loop, format_loop
+@main.command(
+    epilog="Examples:\n\n  arraycal example array24 --out .\n\n"
+    "  arraycal example paper --out mine\n\n" + EXIT_CODES
+)
+@click.argument("name", type=click.Choice(["array24", "paper"]))
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@click.option(
+    "--seed", default=3, show_default=True, type=int, help="Seed of the nominal layout (array24)."
+)
+@_output_options
+@_guard
+def example(name, out, seed):
+    """Write a built-in example into --out: array24 writes its scenario (array24.toml and its
+    base paper.toml), the harbour's plan file (array24-site.toml) and the nominal layout
+    (layout.csv, the one `simulate --seed SEED --noise-seed N` writes); paper writes the
+    paper's scenario (paper.toml). Existing files are not overwritten."""
+    from ..examples import write_example
+
+    written = write_example(name, out, seed)
+    _say(f"wrote {', '.join(str(p) for p in written)}")
+    _emit({"files": [str(p) for p in written], "seed": seed})
+
+
+def _run_loop(run, scenario_name, out, seed, report):
+    from ..loop import format_loop
 
     progress = _progress("closed loop")
-    result = closed_loop(scenario, plan_config, out, config, seed, progress, report)
-    _say(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
+    result = run(progress)
+    _say(f"arraycal closed loop: {scenario_name}, seed {seed}; everything in {out}")
     _say(format_loop(result))
     if report:
         _say(

@@ -1,6 +1,9 @@
 """Atomic output: every file goes via a temporary file and a rename; inputs are never touched."""
 
+import functools
+import inspect
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -48,3 +51,30 @@ def prepare_output_dir(out, inputs=()):
         raise InputError("--out exists and is not a directory", out)
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def removed_on_failure(param="out"):
+    """Decorate a function that writes into the directory named by its argument ``param``: if
+    the call fails (any exception: bad input, a bug, an interrupt) and that directory did not
+    exist before the call, the directory is removed again, so that a refused command leaves no
+    empty or half-written --out behind. A directory that existed before is left alone (its
+    files are replaced atomically; an output's last file, such as solution.json, says it
+    finished)."""
+
+    def decorate(func):
+        signature = inspect.signature(func)
+
+        @functools.wraps(func)
+        def wrapper(*args, **kwargs):
+            out = Path(signature.bind(*args, **kwargs).arguments[param]).absolute()
+            existed = out.exists() or out.is_symlink()
+            try:
+                return func(*args, **kwargs)
+            except BaseException:
+                if not existed and out.is_dir() and not out.is_symlink():
+                    shutil.rmtree(out, ignore_errors=True)
+                raise
+
+        return wrapper
+
+    return decorate
