@@ -3,7 +3,7 @@
 The coil lies in its x_b-y_b plane, centred at the origin, side ``side_x`` along x_b and ``side_y``
 along y_b. A positive current makes a moment along +z_b (right-hand rule; counter-clockwise seen
 from +z_b), of magnitude ``ampere_turns * side_x * side_y``. The formula as printed in the paper
-gives the opposite sign (see ``shared/spec/paper-model.md``), so it is used here with its sign
+gives the opposite sign (see ``docs/model.md``), so it is used here with its sign
 flipped; ``tests/test_coil.py`` checks it against numerical Biot-Savart integration and magpylib.
 
 Units: metres, ampere-turns, field in nanotesla.

@@ -43,7 +43,8 @@ def write_example(name, out, seed=DEMO_SEED, overwrite=False):
     """Write the example ``name`` (a key of ``EXAMPLES``) into directory ``out``: its scenario
     files, its plan file and, for a scenario with a site (``array24``), the nominal layout
     ``layout.csv`` drawn at ``seed`` (the layout ``simulate --seed SEED --noise-seed N``
-    writes). Existing files are refused unless ``overwrite``. Returns the paths written."""
+    writes). Existing files are refused unless ``overwrite``. Returns the paths written (under
+    ``out`` as given)."""
     if name not in EXAMPLES:
         raise InputError(f"unknown example {name!r} (available: {', '.join(EXAMPLES)})")
     scenarios, plan_file = EXAMPLES[name]
@@ -59,12 +60,9 @@ def write_example(name, out, seed=DEMO_SEED, overwrite=False):
                     "(remove it or choose another --out)",
                     path,
                 )
-    out = prepare_output_dir(out)
-    written = []
+    prepare_output_dir(out)
     for filename in scenarios + ((plan_file,) if plan_file else ()):
-        text = scenario_path(filename).read_text(encoding="utf-8")
-        write_text(out / filename, text)
-        written.append(out / filename)
+        write_text(out / filename, scenario_path(filename).read_text(encoding="utf-8"))
     if plan_file:
         scenario = load_scenario(out / scenarios[0])
         write_layout(
@@ -72,8 +70,7 @@ def write_example(name, out, seed=DEMO_SEED, overwrite=False):
             out / "layout.csv",
             [layout_comment(scenarios[0], seed)],
         )
-        written.append(out / "layout.csv")
-    return written
+    return targets
 
 
 @removed_on_failure()

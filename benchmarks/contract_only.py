@@ -1,6 +1,6 @@
 """Table 4's full method on passes that carry the file contract alone, printed, not asserted.
 
-An independent simulator that follows ``shared/spec/formats.md`` writes no ``[noise]`` table (an
+An independent simulator that follows ``docs/formats.md`` writes no ``[noise]`` table (an
 arraycal extension) into pass.toml: the solver then knows neither the sensor noise nor the
 navigation noise and estimates both from the residuals, with the equipment priors at their
 defaults (the paper's low grade). Each configuration of ``scenarios/paper.toml`` is simulated as

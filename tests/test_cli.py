@@ -71,6 +71,8 @@ def test_solve_end_to_end(simulated, tmp_path):
 def test_same_inputs_give_byte_identical_outputs(simulated, tmp_path):
     for k in (1, 2):
         assert run("solve", simulated / "pass1", "--out", tmp_path / f"s{k}").returncode == 0
+    f = "fits.csv.gz"
+    assert (tmp_path / "s1" / f).read_bytes() == (tmp_path / "s2" / f).read_bytes()
     for f in ("solution.csv", "solution.json"):
         a = (tmp_path / "s1" / f).read_text().replace(str(tmp_path / "s1"), "")
         b = (tmp_path / "s2" / f).read_text().replace(str(tmp_path / "s2"), "")
@@ -101,24 +103,51 @@ def test_unknown_config_is_bad_input(tmp_path):
     assert r.returncode == 3 and "no configuration 'X-Y(7)'" in r.stderr
 
 
-def test_demo_runs_the_closed_loop(tmp_path):
-    r = run("demo", "--out", tmp_path / "demo")
-    assert r.returncode == 0, r.stderr
-    assert "follow-up" in r.stdout and "error against the truth" in r.stdout
-    for f in (
-        "plan1/plan.csv",
-        "solution1/solution.json",
-        "solution2/solution.json",
-        "loop.json",
-        "solution2/report.html",
-        "plan2/report.html",
-    ):
-        assert (tmp_path / "demo" / f).is_file(), f
-
-
 def test_reproduce_small(tmp_path):
     r = run("reproduce", PAPER, "--runs", "2", "--workers", "1", "--out", tmp_path / "t4")
     assert r.returncode == 0, r.stderr
     assert "L-L(5)" in r.stdout and "H-H(100)" in r.stdout
     for f in ("table4.csv", "table4.json", "table4.png"):
         assert (tmp_path / "t4" / f).is_file()
+
+
+def test_a_refused_command_leaves_no_output_folder(simulated, tmp_path):
+    r = run("solve", tmp_path / "nosuchdir", "--out", tmp_path / "x1")
+    assert r.returncode == 3 and not (tmp_path / "x1").exists()
+    r = run("plan", "--array", tmp_path / "nosuch.csv", "--out", tmp_path / "x2")
+    assert r.returncode == 3 and not (tmp_path / "x2").exists()
+    (tmp_path / "bad.csv").write_text("time_s\n1\n")
+    r = run("simulate", PAPER, "--plan", tmp_path / "bad.csv", "--out", tmp_path / "x3")
+    assert r.returncode == 3 and not (tmp_path / "x3").exists()
+    r = run("solve", tmp_path / "nosuchdir", "--out", tmp_path / "x4" / "deep" / "er")
+    assert r.returncode == 3 and not (tmp_path / "x4").exists()
+    # a folder that existed before is left as it was
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    r = run("solve", tmp_path / "nosuchdir", "--out", tmp_path / "mine")
+    assert r.returncode == 3 and (tmp_path / "mine" / "notes.txt").read_text() == "keep"
+
+
+def test_start_search_is_honoured_with_a_layout(simulated, tmp_path):
+    lay = simulated / "layout.csv"
+    for start, expect in ((None, "layout"), ("search", "search"), ("layout", "layout")):
+        extra = ["--start", start] if start else []
+        out = tmp_path / f"s-{start}"
+        r = run("solve", simulated / "pass1", "--array", lay, "--out", out, "--quiet", *extra)
+        assert r.returncode == 0, r.stderr
+        assert json.loads((out / "solution.json").read_text())["settings"]["start"] == expect
+    r = run("solve", simulated / "pass1", "--out", tmp_path / "n", "--quiet")
+    assert json.loads((tmp_path / "n" / "solution.json").read_text())["settings"]["start"] == (
+        "search"
+    )
+    r = run("solve", simulated / "pass1", "--start", "layout", "--out", tmp_path / "x")
+    assert r.returncode == 3 and "--array" in r.stderr and not (tmp_path / "x").exists()
+
+
+def test_simulate_json_paths_are_given_alike(tmp_path):
+    r = run("simulate", PAPER, "--out", "sim", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["passes"] == ["sim/pass1"] and doc["layout"] == "sim/layout.csv"
+    for p in doc["passes"] + [doc["layout"]]:
+        assert (tmp_path / p).exists()

@@ -155,3 +155,29 @@ def test_the_monitors_noise_is_part_of_each_readings_noise():
     assert o.noise_nT == pytest.approx(np.hypot(0.1, 0.1 / np.sqrt(3)))
     assert replace(o, has_monitor=False).noise_nT == 0.1
     assert replace(o, noise=replace(o.noise, sensor_nT=None)).noise_nT is None
+
+
+def test_the_acceptable_level_is_a_converged_solution(monkeypatch):
+    """IPOPT's usual stop here is Solved_To_Acceptable_Level (the objective stops changing in
+    floating point before the gradient reaches tol); driven on to tol (Solve_Succeeded), the
+    poses move by a negligible fraction of their sigma, as the README says."""
+    import casadi
+
+    from arraycal import joint
+    from arraycal.api import solve_passes
+
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=1)
+    loose = solve_passes(passes)
+    assert loose.return_status == "Solved_To_Acceptable_Level"
+    nlpsol = casadi.nlpsol
+
+    def strict(name, solver, problem, opts):
+        return nlpsol(name, solver, problem, {**opts, "ipopt.acceptable_iter": 0})
+
+    monkeypatch.setattr(joint.ca, "nlpsol", strict)
+    tight = solve_passes(passes)
+    assert tight.return_status == "Solve_Succeeded"
+    assert tight.iterations > 2 * loose.iterations
+    (a,), (b,) = loose.sensors, tight.sensors
+    assert np.abs((a.pose - b.pose) / a.sigma).max() < 1e-6
+    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-5)

@@ -266,3 +266,16 @@ def test_plan_file_reader_takes_or_refuses_any_table(tmp_path, tables):
         assert "random.toml" in str(err)
     else:
         assert cfg.survey.speed_mps > 0 and cfg.settings.target_position_m > 0
+
+
+def test_plan_map_colour_bar_labels_the_target_and_readable_steps(first, layout, config):
+    import matplotlib.pyplot as plt
+
+    from arraycal.plots import plan_map
+
+    fig = plan_map(first, layout, config.area)
+    bar = fig.axes[-1]
+    labels = [t.get_text() for t in bar.get_yticklabels() if t.get_text()]
+    plt.close(fig)
+    assert "0.05 target" in labels and len(labels) >= 3, labels
+    assert all(float(s.split()[0]) > 0 for s in labels)

@@ -56,10 +56,10 @@ def prepare_output_dir(out, inputs=()):
 def removed_on_failure(param="out"):
     """Decorate a function that writes into the directory named by its argument ``param``: if
     the call fails (any exception: bad input, a bug, an interrupt) and that directory did not
-    exist before the call, the directory is removed again, so that a refused command leaves no
-    empty or half-written --out behind. A directory that existed before is left alone (its
-    files are replaced atomically; an output's last file, such as solution.json, says it
-    finished)."""
+    exist before the call, it is removed again, with the parents the call created for it, so
+    that a refused command leaves no empty or half-written --out behind. A directory that
+    existed before is left alone (its files are replaced atomically; an output's last file,
+    such as solution.json, says it finished)."""
 
     def decorate(func):
         signature = inspect.signature(func)
@@ -67,12 +67,14 @@ def removed_on_failure(param="out"):
         @functools.wraps(func)
         def wrapper(*args, **kwargs):
             out = Path(signature.bind(*args, **kwargs).arguments[param]).absolute()
-            existed = out.exists() or out.is_symlink()
+            new = None  # the outermost directory of ``out`` that does not exist yet
+            while not (out.exists() or out.is_symlink()) and out != out.parent:
+                new, out = out, out.parent
             try:
                 return func(*args, **kwargs)
             except BaseException:
-                if not existed and out.is_dir() and not out.is_symlink():
-                    shutil.rmtree(out, ignore_errors=True)
+                if new is not None and new.is_dir() and not new.is_symlink():
+                    shutil.rmtree(new, ignore_errors=True)
                 raise
 
         return wrapper

@@ -1,4 +1,4 @@
-"""Pass directories and layout files of the file contract (``shared/spec/formats.md``, v1)."""
+"""Pass directories and layout files of the file contract (``docs/formats.md``, v1)."""
 
 from pathlib import Path
 
