@@ -5,8 +5,9 @@ Run from the repository (about 5 minutes on 2 cores)::
     python docs/make.py            # everything
     python docs/make.py --quick    # the demo only (figures and its numbers; ~20 s)
 
-It runs ``arraycal demo`` (the README's step-by-step closed loop, seed 3) and ``arraycal
-reproduce`` (Table 4: 50 runs with --seed 0; 200 runs with --seed 0 and --seed 1), copies the
+It runs ``arraycal demo`` (the README's step-by-step closed loop, seed 3), the two solves of the
+README's table of what each survey geometry separates, and ``arraycal reproduce`` (Table 4: 50
+runs with --seed 0; 200 runs with --seed 0 and --seed 1), copies the
 figures the README shows into docs/ (plan1_map.png, plan2_map.png, loop_map.png, fit_A001.png,
 table4.png; table4.csv and table4.json beside them), and writes docs/numbers.json: every phrase
 with a number that the README quotes, which it also prints. ``tests/test_readme.py`` checks that
@@ -149,6 +150,65 @@ def nees_range(table4_json):
     return f"{min(nees):.2f}-{max(nees):.2f}"
 
 
+def _calibration_sigma(doc):
+    """Median over sensors and axes of the scale (relative) and non-orthogonality (deg) sigmas."""
+    cal = [s["calibration"] for s in doc["sensors"]]
+    return (
+        float(np.median([c["sigma_scale_rel"] for c in cal])),
+        float(np.median([c["sigma_nonorth_deg"] for c in cal])),
+    )
+
+
+def geometry_quotes(paper_solution, array_solution):
+    """The cells of the README's table of what each survey geometry separates, from the
+    solution.json of the paper's scenario (H-H(5), seed 1) and of array24 (seed 1); either may
+    be None."""
+    out = {}
+    for tag, path in (("paper", paper_solution), ("array", array_solution)):
+        if path is None:
+            continue
+        doc = _json(path)
+        shared = doc["shared"]
+        (pas,) = [v for k, v in shared.items() if k.startswith("pass ")]
+        moment = 100 * shared["moment_scale_error"]["sigma"]
+        tilt = max(pas["pitch_bias_deg"]["sigma"], pas["roll_bias_deg"]["sigma"])
+        tilt_prior = pas["pitch_bias_deg"]["prior_sigma"]
+        tilt_det = pas["pitch_bias_deg"]["determined"] and pas["roll_bias_deg"]["determined"]
+        head, head_prior = pas["heading_bias_deg"]["sigma"], pas["heading_bias_deg"]["prior_sigma"]
+        clock = 1000 * pas["time_offset_s"]["sigma"]
+        scale, nonorth = _calibration_sigma(doc)
+        if tag == "paper":
+            out["paper moment"] = f"sigma {moment:.2f} %, set by the sensor's scale priors"
+            out["paper tilt"] = f"({tilt:.3f} of {tilt_prior:g} deg, high grade): reported " + (
+                "determined" if tilt_det else "not determined"
+            )
+            out["paper heading"] = f"({head:.2f} of {head_prior:g} deg)"
+            out["paper clock"] = f"(sigma {clock:.0f} ms)"
+            out["paper calibration"] = f"(sigma {100 * scale:.2f} %, {nonorth:.2f} deg)"
+        else:
+            n = len(doc["sensors"])
+            out["array moment"] = f"sigma {moment:.2f} %, set mostly by the {n} sensors'"
+            out["array tilt"] = f"sigma {tilt:.3f} deg (prior {tilt_prior:g})"
+            out["array heading"] = f"sigma {head:.3f} deg (prior {head_prior:g})"
+            out["array clock"] = f"sigma {clock:.1f} ms"
+            out["array calibration"] = f"median sigma {100 * scale:.2f} %, {nonorth:.2f} deg"
+    return out
+
+
+def geometry_solutions(work):
+    """Simulate and solve the README's two geometry cases into ``work``; their solution.json."""
+    from arraycal.api import simulate_to_dir, solve_dirs
+    from arraycal.examples import scenario_path
+
+    paths = []
+    for name, config in (("paper.toml", "H-H(5)"), ("array24.toml", None)):
+        d = Path(work) / f"geometry-{name}"
+        passes = simulate_to_dir(scenario_path(name), d / "sim", config, 1)
+        solve_dirs(passes, d / "sol")
+        paths.append(d / "sol" / "solution.json")
+    return paths
+
+
 def fit_figure(solution_dir, sensor_id, path):
     """Draw the fit of one sensor from a solve's fits.csv.gz, as the report does."""
     from arraycal.estimate import Fit
@@ -221,6 +281,7 @@ def main(argv=None):
     numbers = _json(numbers_path) if numbers_path.is_file() else {}
     with tempfile.TemporaryDirectory() as work:
         numbers["demo"] = make_demo(work)
+        numbers["geometry"] = geometry_quotes(*geometry_solutions(work))
         if not args.quick:
             numbers["table4"] = make_table4(work)
     numbers_path.write_text(json.dumps(numbers, indent=1) + "\n", encoding="utf-8")

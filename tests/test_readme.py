@@ -4,6 +4,7 @@ produces; README.md and docs/*.md link nowhere outside the repository."""
 
 import importlib.util
 import json
+import os
 import re
 import shlex
 import tomllib
@@ -57,13 +58,15 @@ def steps(tmp_path_factory):
     """The README's steps, run as written in an empty folder (in-process: the same entry point
     as ``python3 -m arraycal``)."""
     folder = tmp_path_factory.mktemp("readme")
-    runner = CliRunner()
-    with runner.isolated_filesystem(temp_dir=folder) as cwd:
-        assert list(Path(cwd).iterdir()) == []
+    assert list(folder.iterdir()) == []
+    here = os.getcwd()
+    os.chdir(folder)
+    try:
         for args in readme_steps():
-            result = runner.invoke(main, args)
-            assert result.exit_code == 0, (args, result.exit_code, result.output, result.stderr)
-    return Path(cwd)
+            _invoke(args)
+    finally:
+        os.chdir(here)
+    return folder
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +103,11 @@ def test_demo_runs_the_closed_loop(demo):
         assert (out / f).is_file(), f
 
 
+def _data(path):
+    """A file's lines without its comment lines (which name the paths a step was given)."""
+    return [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+
+
 def test_the_steps_give_the_demo(steps, demo):
     out, _ = demo
     for f in (
@@ -112,7 +120,7 @@ def test_the_steps_give_the_demo(steps, demo):
         "solution1/solution.csv",
         "solution2/solution.csv",
     ):
-        assert (steps / f).read_bytes() == (out / f).read_bytes(), f
+        assert _data(steps / f) == _data(out / f), f
     # simulate --noise-seed writes the layout the example wrote
     a, b = read_layout(steps / "layout.csv"), read_layout(steps / "day1" / "layout.csv")
     assert a.ids == b.ids and np.array_equal(a.pose[:, :3], b.pose[:, :3])
@@ -163,10 +171,20 @@ def test_every_figure_the_readme_shows_is_made_by_make_py():
 def test_every_recorded_number_is_in_the_readme():
     text = " ".join(README.read_text(encoding="utf-8").split())
     numbers = json.loads((DOCS / "numbers.json").read_text())
-    assert set(numbers) == {"demo", "table4"}
+    assert set(numbers) == {"demo", "geometry", "table4"}
     for group in numbers.values():
         for key, phrase in group.items():
             assert phrase in text, (key, phrase)
+
+
+def test_geometry_quotes_of_the_paper_case_are_what_arraycal_computes_now(tmp_path):
+    from arraycal.api import simulate_to_dir, solve_dirs
+
+    passes = simulate_to_dir(scenario_path("paper.toml"), tmp_path / "sim", "H-H(5)", 1)
+    solve_dirs(passes, tmp_path / "sol")
+    quotes = make.geometry_quotes(tmp_path / "sol" / "solution.json", None)
+    recorded = json.loads((DOCS / "numbers.json").read_text())["geometry"]
+    assert quotes == {k: v for k, v in recorded.items() if k.startswith("paper")}
 
 
 def test_table4_quotes_follow_from_table4_json():
