@@ -49,9 +49,10 @@ def solve(observations, settings=None, layout=None, progress=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
-    ``settings.start == 'layout'``, a prior with its sigmas (method ``full``), and lists sensors
-    that have no data (reported unobservable). ``progress(done, total)`` hears of each
-    iteratively reweighted round. Returns a ``Solution``; check ``Solution.converged`` and each
+    ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
+    prior with its sigmas (method ``full``), and lists sensors that have no data (reported
+    unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
+    Returns a ``Solution``; check ``Solution.converged`` and each
     sensor's ``status``.
     """
     with blas_single_threaded():
@@ -60,6 +61,8 @@ def solve(observations, settings=None, layout=None, progress=None):
 
 def _solve(observations, settings, layout, progress):
     settings = settings or SolveSettings()
+    if settings.start is None:
+        settings = replace(settings, start="search" if layout is None else "layout")
     if settings.method not in METHODS:
         raise InputError(f"unknown method {settings.method!r} (available: {', '.join(METHODS)})")
     opt = settings.effective()

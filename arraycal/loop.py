@@ -13,7 +13,7 @@ import numpy as np
 
 from .api import plan_to_dir, simulate_to_dir, solve_dirs
 from .frames import angle_diff_deg
-from .io.atomic import prepare_output_dir
+from .io.atomic import prepare_output_dir, removed_on_failure
 from .io.loopfile import write_loop
 from .io.passdir import read_layout, write_layout
 from .io.planfile import read_plan_config
@@ -70,6 +70,7 @@ class LoopResult:
         return {s: sum(r.status == s for r in self.final) for s in {r.status for r in self.final}}
 
 
+@removed_on_failure()
 def closed_loop(
     scenario_path, plan_config, out, *, config=None, seed=0, progress=None, report=False
 ):

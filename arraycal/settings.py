@@ -43,7 +43,9 @@ class SolveSettings:
     """Settings of ``estimate.solve``. Targets are on 1-sigma (``Target``)."""
 
     method: str = "full"
-    start: str = "search"  # 'search' (grid + Wahba), 'layout', or 'paper' (fixed start below)
+    # 'search' (grid + Wahba over the whole survey), 'layout' (the search near each layout
+    # position), 'paper' (fixed start below); None: 'layout' where a layout is given, else 'search'
+    start: str | None = None
     paper_start: tuple = (0.0, 0.0, -31.0, 0.0, 0.0, 0.0)  # m, deg
     self_calibration: bool = True
     moment_scale: bool = True
