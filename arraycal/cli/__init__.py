@@ -18,6 +18,7 @@ def _return_large_frees():
 
 _return_large_frees()
 
+from . import jobs  # noqa: E402, F401  (registers its commands on main)
 from .main import main  # noqa: E402
 
 __all__ = ["main"]
