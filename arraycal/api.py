@@ -84,6 +84,16 @@ def simulate_to_dir(
             for sid, p, e in zip(truth.ids, truth.pose, truth.sensor_errors.values())
         },
     }
+    moved = {
+        p.name: {
+            sid: pose_m_deg(pose)
+            for sid, pose, old in zip(truth.ids, scenario.sensor_pose_in(p.name), truth.pose)
+            if np.any(pose != old)
+        }
+        for p in passes
+    }
+    if any(moved.values()):  # a sensor knocked between passes: its pose in each pass it moved
+        doc["moved_pose_m_deg"] = {name: m for name, m in moved.items() if m}
     write_text(out / "truth.json", json.dumps(json_safe(doc), indent=1) + "\n")
     return dirs
 

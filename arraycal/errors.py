@@ -11,6 +11,7 @@ Exit codes (documented in the README and ``arraycal --help``):
 5     at least one sensor is unobservable from the data given
 6     at least one sensor's fit fails the goodness-of-fit gates (``misfit``): its data or the
       metadata (coil, navigation, monitor) are wrong, and more lines will not help
+7     at least one sensor moved between passes (``moved``): its pose is reported per pass
 ====  ============================================================
 """
 
@@ -21,6 +22,7 @@ EXIT_BAD_INPUT = 3
 EXIT_NOT_CONVERGED = 4
 EXIT_UNOBSERVABLE = 5
 EXIT_MISFIT = 6
+EXIT_MOVED = 7
 
 
 class ArraycalError(Exception):

@@ -27,6 +27,7 @@ from .frames import pose_m_deg
 from .gates import at_bound, check_fits, diagnose
 from .joint import JointNLP
 from .kernels import blas_single_threaded
+from .moved import movement_tests
 from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
@@ -129,8 +130,15 @@ def _solve(observations, settings, layout, progress):
         plain, *_ = reweight(problem, samples, x, sensor_sigma, opt=opt, robust=False)
         checks = check_fits(problem, samples, x, plain)
         bounded = at_bound(problem, x, lbx, ubx)
-    h, _, sq = samples.normals(*samples.linearised(x, weights))
+    h, grad, sq = samples.normals(*samples.linearised(x, weights))
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
+    moves = [None] * len(ids)
+    if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
+        dof = np.maximum(post.n_residuals - 12, 1)
+        moves = movement_tests(problem, h, grad, np.maximum(post.chi2 / dof, 1.0))
+        moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
+        if moved and not opt.assume_fixed:
+            return _solve_moved(observations, settings, layout, progress, moved)
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [
@@ -150,6 +158,7 @@ def _solve(observations, settings, layout, progress):
     ]
     if checks is not None:
         results = _gated(results, problem, checks, bounded)
+    results = [replace(r, movement=m) for r, m in zip(results, moves)] + results[len(moves) :]
     results += _no_data(layout, ids)
     moment, passes = _shared_report(
         problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
@@ -302,6 +311,65 @@ def _distinct_minima(obs, pose, others, opt):
         if np.linalg.norm(p[:3] - here[:3]) > 1.0 and d < opt.ambiguity_chi2:
             out.append((p, float(d)))
     return out
+
+
+def _solve_moved(observations, settings, layout, progress, moved):
+    """Solve again with one pose per pass for each sensor in ``moved`` ({id: Movement}); report
+    its latest pass's pose as ``moved``, every pass's in ``pass_poses``."""
+    split = [
+        replace(o, sensor_id=f"{o.sensor_id}@{o.pass_name}") if o.sensor_id in moved else o
+        for o in observations
+    ]
+    if layout is not None:
+        ids, index = [], []
+        for k, sid in enumerate(layout.ids):
+            names = [None]
+            if sid in moved:
+                names = list(dict.fromkeys(o.pass_name for o in observations if o.sensor_id == sid))
+            for name in names:
+                ids.append(sid if name is None else f"{sid}@{name}")
+                index.append(k)
+        layout = replace(
+            layout, ids=ids, pose=layout.pose[index], sigma_hz_m=layout.sigma_hz_m[index]
+        )
+    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress)
+    out, parts = [], {}
+    for s in sol.sensors:
+        sid, _, name = s.sensor_id.partition("@")
+        if sid in moved and name:
+            parts.setdefault(sid, []).append((name, s))
+        else:
+            out.append(s)
+    for sid, m in moved.items():
+        pieces = parts.get(sid, [])
+        if not pieces:
+            continue
+        name, last = pieces[-1]
+        first = pieces[0][0]
+        d = m.change[name]
+        note = (
+            f"moved between passes: in {name} it is {np.linalg.norm(d[:3]):.3g} m and "
+            f"{np.degrees(np.abs(d[3:])).max():.3g} deg from where it was in {first} (chi-square "
+            f"{m.statistic:.4g} on {m.dof} dof, p = {m.p_value:.1e}); this is its pose in {name} "
+            "alone, every pass's pose is in solution.json (--assume-fixed fits one pose to all)"
+        )
+        status = "moved" if last.status in ("ok", "weak") else last.status
+        if status != "moved":
+            note = f"{last.note}; {note}"
+        out.append(
+            replace(
+                last,
+                sensor_id=sid,
+                status=status,
+                note=note,
+                passes=[n for n, _ in pieces],
+                pass_poses=[(n, s.pose, s.cov, s.status) for n, s in pieces],
+                movement=m,
+            )
+        )
+    order = {sid: i for i, sid in enumerate(dict.fromkeys(o.sensor_id for o in observations))}
+    out.sort(key=lambda s: order.get(s.sensor_id, len(order)))
+    return replace(sol, sensors=out, settings=settings)
 
 
 def _gated(results, problem, checks, bounded):

@@ -284,9 +284,9 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     sigma_hz = layout.sigma_hz_m.copy()
     for k, sid in enumerate(ids):
         pose, cov, status = solved.get(sid, (None, None, "missing"))
-        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak"):
+        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
             poses[k] = pose
-        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak"):
+        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
             prior_info[k] = np.linalg.inv(cov)
             sigma_hz[k] = np.nan  # the solve already holds the layout's prior
     plan_layout = Layout(ids, poses, sigma_hz)

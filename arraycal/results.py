@@ -98,6 +98,8 @@ class SensorResult:
     alternatives: list = field(default_factory=list)  # [(pose (6,), delta chi-square)]
     fits: list = field(default_factory=list)  # Fit per pass
     fit: object = None  # gates.FitCheck: the goodness-of-fit gates' verdict (method full)
+    movement: object = None  # moved.Movement: the test of a pose change between passes
+    pass_poses: list = field(default_factory=list)  # moved: [(pass, pose, cov, status)]
 
     @property
     def sigma(self):

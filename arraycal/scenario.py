@@ -109,6 +109,18 @@ class Scenario:
     solver: dict = field(default_factory=dict)
     path: Path | None = None
     text: str = ""
+    # sensor knocked between passes: {(sensor id, pass name): pose change (6,) m/rad}, applied
+    # in that pass (``[[moves]] sensor, pass, dx_m, dy_m, dz_m, dheading_deg, dpitch_deg,
+    # droll_deg``)
+    moves: dict = field(default_factory=dict)
+
+    def sensor_pose_in(self, pass_name):
+        """True sensor poses (K, 6) m/rad during pass ``pass_name``: with its moves."""
+        pose = self.sensor_pose.copy()
+        for (sid, name), change in self.moves.items():
+            if name == pass_name:
+                pose[self.sensor_ids.index(sid)] += change
+        return pose
 
     def config(self, name=None):
         """The named configuration (``"H-H(5)"`` or ``"H-H5"``); the default if ``name`` is None."""
@@ -232,9 +244,23 @@ def scenario_from_dict(data, path=None, text=""):
         solver=dict(r.get("solver", {})),
         path=path,
         text=text,
+        moves=_moves(r, ids),
     )
     scen.config(default)
     return scen
+
+
+def _moves(r, ids):
+    out = {}
+    for k in range(len(r.get("moves", []) or [])):
+        sid = str(r.get(f"moves.{k}.sensor", None))
+        if sid not in ids:
+            raise InputError(f"[[moves]] #{k + 1}: no sensor {sid!r} in [[sensors]]", r.path)
+        name = str(r.get(f"moves.{k}.pass", None))
+        d = [r.num(f"moves.{k}.{c}", 0.0) for c in ("dx_m", "dy_m", "dz_m")]
+        a = [r.num(f"moves.{k}.{c}", 0.0) for c in ("dheading_deg", "dpitch_deg", "droll_deg")]
+        out[(sid, name)] = np.array(d + list(np.radians(a)))
+    return out
 
 
 def _pass(r, k):

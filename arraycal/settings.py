@@ -67,6 +67,7 @@ class SolveSettings:
     min_information: float = 1e-10  # smallest eigenvalue of a normalised information block
     unobservable_position_m: float = 10.0
     unobservable_attitude_deg: float = 30.0
+    assume_fixed: bool = False  # one pose for every pass, even where a sensor moved between them
 
     @property
     def target(self):

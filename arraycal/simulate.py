@@ -216,7 +216,7 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
     ampere_turns = np.where(coil_on, s.coil.turns * s.current_A * moment_scale, 0.0)
     geo = as_components(s.stable_enu_nT + fluctuation(t_sub))
     sensors = {}
-    for sid, p in zip(s.sensor_ids, s.sensor_pose):
+    for sid, p in zip(s.sensor_ids, s.sensor_pose_in(plan.name)):
         e = errors[sid]
         reading = np.column_stack(
             measurement(

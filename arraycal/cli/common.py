@@ -11,6 +11,7 @@ import click
 from ..errors import (
     EXIT_INTERNAL,
     EXIT_MISFIT,
+    EXIT_MOVED,
     EXIT_NOT_CONVERGED,
     EXIT_OK,
     EXIT_UNOBSERVABLE,
@@ -22,7 +23,8 @@ EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad in
 names the file, line or column); 4 some sensor failed (the solver did not converge, or its
 channel is dead); 5 some sensor is unobservable from the data (its row says so); 6 some
 sensor's fit fails the goodness-of-fit gates (misfit: wrong data or metadata, its note says
-what the residuals look like)."""
+what the residuals look like); 7 some sensor moved between passes (its pose per pass is in
+solution.json)."""
 
 
 def _guard(func):
@@ -92,12 +94,14 @@ def _progress(label):
 
 def exit_code(statuses):
     """The exit code of a run whose sensors ended with ``statuses``: 4 if any failed, else 6 if
-    any is misfit, else 5 if any is unobservable, else 0."""
+    any is misfit, else 7 if any moved, else 5 if any is unobservable, else 0."""
     status = set(statuses)
     if "failed" in status:
         return EXIT_NOT_CONVERGED
     if "misfit" in status:
         return EXIT_MISFIT
+    if "moved" in status:
+        return EXIT_MOVED
     if "unobservable" in status:
         return EXIT_UNOBSERVABLE
     return EXIT_OK

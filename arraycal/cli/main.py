@@ -94,6 +94,11 @@ def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @click.option("--no-time-offset", is_flag=True, help="Do not estimate the clock offset.")
 @click.option("--no-robust", is_flag=True, help="Plain least squares instead of Huber.")
 @click.option(
+    "--assume-fixed",
+    is_flag=True,
+    help="One pose per sensor for every pass: no test for sensors that moved between passes.",
+)
+@click.option(
     "--start",
     type=click.Choice(["search", "layout", "paper"]),
     default=None,
@@ -135,6 +140,7 @@ def solve(
     no_nav_bias,
     no_time_offset,
     no_robust,
+    assume_fixed,
     start,
     verbose,
     report,
@@ -161,6 +167,7 @@ def solve(
             nav_bias=not no_nav_bias,
             time_offset=not no_time_offset,
             robust=not no_robust,
+            assume_fixed=assume_fixed,
         ),
         report=report,
         monitor=monitor,

@@ -180,6 +180,26 @@ def _sensor_doc(s):
             ],
         }
     )
+    if s.movement is not None:
+        doc["movement_test"] = {
+            "statistic": s.movement.statistic,
+            "dof": s.movement.dof,
+            "p_value": s.movement.p_value,
+            "moved": s.movement.moved,
+        }
+    if s.pass_poses:
+        doc["poses_by_pass"] = [
+            {
+                "pass": name,
+                **dict(zip(POSE, pose_m_deg(pose), strict=True)),
+                **{
+                    c: math.sqrt(v) if np.isfinite(v) else None
+                    for c, v in zip(SIGMA, np.diag(cov_m_deg(cov)), strict=True)
+                },
+                "status": status,
+            }
+            for name, pose, cov, status in s.pass_poses
+        ]
     if s.status == "misfit" and s.fit is not None:
         doc["fit"] = {
             "chi2_per_dof": s.fit.chi2_per_dof,
