@@ -138,7 +138,7 @@ def _solve(observations, settings, layout, progress):
         moves = movement_tests(problem, h, grad, np.maximum(post.chi2 / dof, 1.0))
         moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
         if moved and not opt.assume_fixed:
-            return _solve_moved(observations, settings, layout, progress, moved)
+            return _solve_moved(observations, settings, layout, progress, moved=moved)
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [
@@ -313,7 +313,7 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _solve_moved(observations, settings, layout, progress, moved):
+def _solve_moved(observations, settings, layout, progress, *, moved):
     """Solve again with one pose per pass for each sensor in ``moved`` ({id: Movement}); report
     its latest pass's pose as ``moved``, every pass's in ``pass_poses``."""
     split = [
