@@ -94,15 +94,19 @@ def closed_loop(
     )
     plan1 = plan_to_dir(layout_path, out / "plan1", config_path=plan_config, report=report)
     tick()
-    day1 = simulate_to_dir(
-        scenario_path,
-        out / "day1",
-        config=config,
-        seed=seed,
-        plan_path=out / "plan1" / "plan.csv",
-        pass_name="pass1",
-        noise_seed=1,
-    )
+
+    def sail(day):  # the simulated boat sails plan<day> on day<day>, the same array
+        return simulate_to_dir(
+            scenario_path,
+            out / f"day{day}",
+            config=config,
+            seed=seed,
+            plan_path=out / f"plan{day}" / "plan.csv",
+            pass_name=f"pass{day}",
+            noise_seed=day,
+        )
+
+    day1 = sail(1)
     tick()
     plan_file = read_plan_config(plan_config)
     target = plan_file.settings.target
@@ -121,15 +125,7 @@ def closed_loop(
     tick()
     passes = list(day1)
     if plan2.lines:
-        passes += simulate_to_dir(
-            scenario_path,
-            out / "day2",
-            config=config,
-            seed=seed,
-            plan_path=out / "plan2" / "plan.csv",
-            pass_name="pass2",
-            noise_seed=2,
-        )
+        passes += sail(2)
     tick()
     sol2 = solve_dirs(
         passes,

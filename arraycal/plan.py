@@ -39,6 +39,19 @@ TOP_UP_ROUNDS = 3  # top-ups of one design, while it leaves sensors short
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
 
 
+@dataclass(frozen=True)
+class _Scoring:
+    """What every initial design is scored against: the layout, the poses planned for, each
+    sensor's prior information, the survey, the area and the settings."""
+
+    layout: Layout
+    poses: np.ndarray
+    priors: list
+    survey: object
+    area: SurveyArea
+    settings: PlanSettings
+
+
 @dataclass
 class Design:
     """A scored initial design: its lines in sailing order, the transits between them, their
@@ -82,6 +95,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         )
         for f in values
     ]
+    scoring = _Scoring(layout, poses, priors, survey, area, settings)
     scored = []
     for i, (fams, kind, f) in enumerate(designs):
         raw = [
@@ -93,18 +107,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         if progress:
             progress(i + 1, len(designs) + TOP_UPS)
         if lines:
-            scored.append(
-                _score(
-                    lines,
-                    [],
-                    layout=layout,
-                    poses=poses,
-                    priors=priors,
-                    survey=survey,
-                    area=area,
-                    settings=settings,
-                )
-            )
+            scored.append(_score(lines, [], scoring))
     if not scored:
         raise InputError("no survey line fits inside the survey area outside its keep-out zones")
     # the cheapest designs that leave a few sensors short, topped up with lines over those
@@ -118,9 +121,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         # again from the lines as sailed (their directions change the information a little)
         # while sensors are left short
         for _ in range(TOP_UP_ROUNDS):
-            d = _topped_up(
-                d, layout, poses=poses, priors=priors, survey=survey, area=area, settings=settings
-            )
+            d = _topped_up(d, scoring)
             if d is None:
                 break
             scored.append(d)
@@ -152,41 +153,33 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
     return plan
 
 
-def _topped_up(d, layout, *, poses, priors, survey, area, settings):
+def _topped_up(d, scoring):
     """``Design`` d with greedy lines over the sensors it leaves short, scored; None if no line
     helps or none fits the budget."""
-    state = sensor_information(d.information, priors)
+    settings = scoring.settings
+    state = sensor_information(d.information, scoring.priors)
     need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
     left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d.sailing_time_s)
     extra = top_up(
         need,
         set(),
         state,
-        layout.ids,
-        poses=poses,
-        survey=survey,
-        area=area,
+        scoring.layout.ids,
+        poses=scoring.poses,
+        survey=scoring.survey,
+        area=scoring.area,
         settings=left,
         pass_name="initial",
     )
     # the greedy counts no transits: drop its last lines until the design fits the budget
     for k in range(len(extra), max(len(extra) - 4, 0), -1):
-        new = _score(
-            d.lines,
-            extra[:k],
-            layout=layout,
-            poses=poses,
-            priors=priors,
-            survey=survey,
-            area=area,
-            settings=settings,
-        )
+        new = _score(d.lines, extra[:k], scoring)
         if not new.over_budget:
             return new
     return None
 
 
-def _score(lines, extra, *, layout, poses, priors, survey, area, settings):
+def _score(lines, extra, scoring):
     """The ``Design`` of ``lines`` and the top-up lines ``extra``, in sailing order.
 
     The information is that of the lines as sailed: the direction of each (set by the sailing
@@ -194,12 +187,14 @@ def _score(lines, extra, *, layout, poses, priors, survey, area, settings):
     every = [PlanLine("", ln.start, ln.end, ln.purpose) for ln in lines]
     every += [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
     every = sailing_order(every)
+    s = scoring
     infos = line_information(
-        [ln.xy for ln in every], layout.ids, poses, survey, pass_name="initial"
+        [ln.xy for ln in every], s.layout.ids, s.poses, s.survey, pass_name="initial"
     )
-    missing = int(np.sum(~_quick_meets(infos, priors, settings)))
-    transits = _transits(every, area)
-    t = sailing_time_s(every, path_length_m(transits), survey, settings)
+    settings = s.settings
+    missing = int(np.sum(~_quick_meets(infos, s.priors, settings)))
+    transits = _transits(every, s.area)
+    t = sailing_time_s(every, path_length_m(transits), s.survey, settings)
     return Design(
         bool(settings.budget_s and t > settings.budget_s), missing, t, every, transits, infos
     )
