@@ -128,7 +128,10 @@ def solve_dirs(
         raise InputError("no pass directory given")
     if settings.start == "layout" and layout_path is None:
         raise InputError("start 'layout' needs a layout: give --array layout.csv")
-    out = prepare_output_dir(out, list(pass_dirs) + [p for p in (layout_path, monitor) if p])
+    out = prepare_output_dir(
+        out, list(pass_dirs) + [p for p in (layout_path, monitor) if p], stale=SOLVE_OUTPUTS
+    )
+    _distinct(pass_dirs)
     passes = [read_pass(d, monitor) for d in pass_dirs]
     names = [p.name for p in passes]
     if len(set(names)) != len(names):
@@ -169,6 +172,32 @@ def solve_dirs(
     if report:
         write_report(out)
     return solution
+
+
+# an earlier solve's outputs, cleared before a solve into the same directory (solution.json,
+# which says a run finished, first)
+SOLVE_OUTPUTS = ("solution.json", "solution.csv", "fits.csv.gz", "survey_map.png", "report.html")
+SOLVE_OUTPUTS += ("fits/*.png",)
+PLAN_OUTPUTS = ("plan.json", "plan.csv", "predicted.csv", "plan.geojson", "plan.gpx")
+PLAN_OUTPUTS += ("route.csv", "plan_map.png", "report.html")
+
+
+def _distinct(pass_dirs):
+    """InputError if a pass directory is given twice (by path or as a copy: its data counted
+    twice would shrink every sigma by 1/sqrt(2))."""
+    seen = {}
+    for d in pass_dirs:
+        d = Path(d)
+        key = [d.resolve()]
+        if (d / "sensors.csv").is_file() and (d / "nav.csv").is_file():
+            key.append(tuple(file_digest(d / f) for f in ("sensors.csv", "nav.csv")))
+        for k in key:
+            if k in seen:
+                how = "the same directory" if k == key[0] else "a copy of its data"
+                raise InputError(
+                    f"pass given twice ({how} as {seen[k]}): its data would count twice", d
+                )
+            seen[k] = d
 
 
 def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None):
@@ -253,7 +282,7 @@ def plan_to_dir(
     inputs = [layout_path] + [p for p in (config_path, solution_path) if p]
     config = read_plan_config(config_path, grade, **overrides)
     layout = read_layout(layout_path, config.site)
-    out = prepare_output_dir(out, inputs)
+    out = prepare_output_dir(out, inputs, stale=PLAN_OUTPUTS)
     if solution_path is None:
         plan = initial_plan(
             layout, config.survey, config.area, settings=config.settings, progress=progress

@@ -93,7 +93,7 @@ def _solve(observations, settings, layout, progress):
     nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
         weights, _, _, nav_factor = reweight(
-            problem, samples, x0, sensor_sigma, opt=opt, robust=False
+            problem, samples, x0, sensor_sigma, opt=opt, robust=False, reject=opt.robust
         )
     status, iterations, irls = "unknown", 0, 0
     x = x0

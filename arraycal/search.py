@@ -76,7 +76,9 @@ def search_minima(
     w = np.concatenate([o.b_nT for o in observations])
     dmon = np.concatenate([o.dmon_nT for o in observations])
     coil = observations[0].coil
-    order = np.argsort(np.linalg.norm(w, axis=1))[::-1]
+    mag = np.linalg.norm(w, axis=1)
+    spikes = np.concatenate([_spikes(np.linalg.norm(o.b_nT, axis=1)) for o in observations])
+    order = np.argsort(np.where(spikes, -1.0, mag))[::-1][: int((~spikes).sum())]
     strong, rest = order[: max_samples * 3 // 4], order[max_samples * 3 // 4 :]
     pick = np.concatenate([strong, rest[:: max(1, len(rest) // (max_samples // 4 + 1))]])
     data = (coil_pose[pick], at[pick], w[pick])
@@ -140,6 +142,17 @@ def _refine(pos, cost, step, *, z0, data, extra, levels=4, moves=4):
                 break
             pos, cost = local[k], lc[k]
     return pos, cost
+
+
+def _spikes(mag, ratio=4.0, floor=10.0):
+    """(n,) true for the readings (magnitudes ``mag``, nT, in time order) more than ``ratio``
+    times both neighbours' and ``floor`` times the median: a wild sample (a lost digit) that the
+    strongest-first pick would take. The coil's field changes by far less from one sample to
+    the next: at 3 m below a coil moving 0.4 m between samples, by a factor 1.5."""
+    if mag.size < 3:
+        return np.zeros(mag.size, bool)
+    near = np.maximum(np.r_[mag[1], mag[:-1]], np.r_[mag[1:], mag[-2]])
+    return (mag > ratio * near) & (mag > floor * np.median(mag))
 
 
 def _costs(cand, coil_pose, at, w, *, dmon, coil, rotations=True, chunk=2000):

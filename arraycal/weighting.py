@@ -1,7 +1,7 @@
 """Per-sample weights of the full method: sensor (and monitor) noise plus the navigation noise
 propagated through the model (a sample under the coil, where the gradient is steep, counts for
 less), the sensor noise, and with it the navigation noise, estimated from the residuals where
-pass.toml does not give them, and Huber weights."""
+pass.toml does not give them, and Huber weights (no weight for an isolated wild sample)."""
 
 import numpy as np
 
@@ -9,6 +9,13 @@ from .nlp import navigation_covariance, whitening
 from .noise import ASSUMED_SENSOR_NT
 
 WINDOW = 2  # consecutive samples summed for the variance components
+# a reading whose whitened residual norm exceeds WILD and WILD_MEDIANS times its sensor's
+# median is a gross error (a lost digit, a spike: a chi(3) variable passes 10 with probability
+# ~1e-21) and gets no weight, if its sensor has at most WILD_SHARE of its samples (at least one)
+# that far off; more is a misfit of the model, left to Huber's weights and the goodness of fit
+WILD = 10.0
+WILD_MEDIANS = 10.0
+WILD_SHARE = 0.01
 
 
 def identity(samples, sigma):
@@ -25,7 +32,7 @@ def initial_noise(problem, k, opt):
     return max(given, 0.01) if given is not None else ASSUMED_SENSOR_NT
 
 
-def reweight(problem, samples, x, sensor_sigma, *, opt, robust):
+def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     """Per-sample whitening: sensor noise plus navigation noise through the model; Huber weights.
 
     Noise that pass.toml does not give is estimated from the residuals at x: each sensor's noise
@@ -76,8 +83,25 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust):
     omega = (
         np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
     )
+    if robust if reject is None else reject:
+        omega[isolated_wild(e, sensor, len(sigma))] = 0.0
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
     return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
+
+
+def isolated_wild(e, sensor, n_sensors):
+    """(N,) true for the samples whose whitened residual norm ``e`` exceeds WILD and
+    WILD_MEDIANS times their sensor's median, where their
+    sensor (``sensor`` (N,)) has at most WILD_SHARE of its samples (at least one) like them: one
+    wild sample, left with Huber's weight, would add about ``huber_threshold * e`` to its
+    sensor's chi-square and inflate every sigma by its square root."""
+    median = np.array(
+        [np.median(e[sensor == k]) if (sensor == k).any() else 0.0 for k in range(n_sensors)]
+    )
+    wild = (e > WILD) & (e > WILD_MEDIANS * median[sensor])
+    count = np.bincount(sensor, wild, n_sensors)
+    allowed = np.maximum(1.0, WILD_SHARE * np.bincount(sensor, None, n_sensors))
+    return wild & (count <= allowed)[sensor]
 
 
 def reading_whitening(nav_cov, sensor_sigma):

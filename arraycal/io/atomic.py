@@ -3,6 +3,7 @@
 import functools
 import inspect
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -36,20 +37,37 @@ def write_text(path, text):
     write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8", newline=""))
 
 
-def prepare_output_dir(out, inputs=()):
+def prepare_output_dir(out, inputs=(), *, stale=()):
     """Create the output directory ``out``; refuse it if it is, or lies inside, an input directory
-    (a pass directory), or is an input file. Returns the resolved output path.
+    (a pass directory), or is an input file, or lies under a file. ``stale`` are glob patterns
+    (in ``out``) of an earlier run's outputs, removed first (the one whose presence says the run
+    finished, such as solution.json, first) so that what ``out`` holds afterwards is this run's
+    alone, even if it fails or is killed; temporaries a killed run left (``write_atomic``'s) are
+    removed as well. Returns the resolved output path.
     """
-    out = Path(out).resolve()
+    out = _resolved(out)
     for item in inputs:
-        item = Path(item).resolve()
+        item = _resolved(item)
         if out == item or (item.is_dir() and item in out.parents):
             raise InputError(
                 f"output directory would be inside input {item}; choose another --out", out
             )
     if out.exists() and not out.is_dir():
         raise InputError("--out exists and is not a directory", out)
-    out.mkdir(parents=True, exist_ok=True)
+    above = next((p for p in out.parents if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise InputError(f"--out lies under {above}, which is a file, not a directory", out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"cannot create the output directory: {err.strerror}", out) from None
+    for pattern in stale:
+        for old in sorted(out.glob(pattern)):
+            if old.is_file() or old.is_symlink():
+                old.unlink()
+    for tmp in [*out.glob(".*.tmp"), *out.glob("*/.*.tmp")]:
+        if _TEMPORARY.fullmatch(tmp.name) and tmp.is_file():
+            tmp.unlink(missing_ok=True)
     return out
 
 
@@ -80,3 +98,15 @@ def removed_on_failure(param="out"):
         return wrapper
 
     return decorate
+
+
+# the names write_atomic's mkstemp gives: ".<name>.<8 random characters>.tmp"
+_TEMPORARY = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp")
+
+
+def _resolved(path):
+    """``path`` made absolute with its symbolic links followed; a loop is an InputError."""
+    try:
+        return Path(path).resolve()
+    except (RuntimeError, OSError) as err:  # RuntimeError: a symlink loop (Python < 3.13)
+        raise InputError(f"cannot follow the path: {err}", path) from None

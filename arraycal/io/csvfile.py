@@ -10,6 +10,7 @@ import csv
 import io
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from .atomic import write_text
 
 # below this size the row-by-row reader is as fast as starting the C parser (bytes)
 FAST_MIN_BYTES = 1 << 18
+BOM = b"\xef\xbb\xbf"  # UTF-8's byte order mark, which spreadsheets write
 
 
 class Table:
@@ -29,6 +31,7 @@ class Table:
         self.path = Path(path)
         self.columns = columns
         self.lines = lines
+        self.size = None  # bytes of the file read (None: all), see ``read_table``'s ``logged``
 
     def __len__(self):
         return len(self.lines)
@@ -94,23 +97,53 @@ class Table:
         return self.columns[name]
 
 
-def read_table(path, required=(), text=()):
+def read_table(path, required=(), text=(), *, logged=False):
     """Read a contract CSV file: ``#`` comment lines before the header, one header row, data rows.
+    A UTF-8 byte order mark (spreadsheets write one) is skipped. With ``logged`` (a logger's
+    record: nav.csv, sensors.csv, monitor.csv) a last line without its line end, cut off by a
+    copy made while the logger was still writing, is left out with a warning naming it.
 
-    Raises InputError naming the file (and line) if it is missing, empty, ragged or lacks one of
-    the ``required`` columns. ``text`` names columns that hold text (read as such by the C
-    parser; a hint for speed, the result is the same without it).
+    Raises InputError naming the file (and line) if it is missing, empty, ragged, has a quote
+    that is never closed, or lacks one of the ``required`` columns. ``text`` names columns that
+    hold text (read as such by the C parser; a hint for speed, the result is the same without
+    it).
     """
     path = Path(path)
+    size = complete_size(path) if logged else None
     table = None
     if _size(path) >= FAST_MIN_BYTES:
         from .fastcsv import fast_table
 
-        table = fast_table(path, read_bytes(path), text)
+        data = read_bytes(path)[:size]
+        table = fast_table(path, data[len(BOM) :] if data.startswith(BOM) else data, text)
     if table is None:
-        table = exact_table(path)
+        table = exact_table(path, size)
+    table.size = size
     table.require(required)
     return table
+
+
+def complete_size(path):
+    """The bytes of file ``path`` up to its last line end where its last line has none (and
+    is not blank), with a warning naming that line; else None (all of it)."""
+    try:
+        with open(path, "rb") as f:
+            n = f.seek(0, 2)
+            f.seek(max(0, n - 4096))
+            tail = f.read()
+    except OSError:
+        return None  # the reader says what is wrong
+    cut = max(tail.rfind(b"\n"), tail.rfind(b"\r")) + 1
+    if cut == 0 or not tail[cut:].strip():
+        return None  # one line, or a line end at the end
+    keep = n - len(tail) + cut
+    line = read_bytes(path).count(b"\n", 0, keep) + 1
+    warnings.warn(
+        f"{path}, line {line}: the last line has no line end (the file was copied while "
+        "being written?): left out",
+        stacklevel=4,
+    )
+    return keep
 
 
 def release_unused():
@@ -136,21 +169,18 @@ def read_bytes(path):
         raise InputError(f"cannot read: {err.strerror}", path) from None
 
 
-def exact_table(path):
-    """The row-by-row reader (Python's csv module): the reference for every file."""
+def exact_table(path, size=None):
+    """The row-by-row reader (Python's csv module): the reference for every file (its first
+    ``size`` bytes where given)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("file not found", path) from None
+        text = read_bytes(path)[:size].decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise InputError(f"not UTF-8 text ({err.reason} at byte {err.start})", path) from None
-    except OSError as err:
-        raise InputError(f"cannot read: {err.strerror}", path) from None
     rows = csv.reader(io.StringIO(text))
     header, header_line = None, 0
     names, cells, lines = [], [], []
-    for row in rows:
+    for row in _rows(rows, path):
         lineno = rows.line_num
         if header is None:
             if is_preamble(row):
@@ -170,6 +200,28 @@ def exact_table(path):
         raise InputError(f"no data rows after the header on line {header_line}", path)
     columns = {n: [r[i] for r in cells] for i, n in enumerate(names)}
     return Table(path, columns, np.array(lines))
+
+
+def _rows(rows, path):
+    """The csv reader's rows; a quote left open (a field running over line ends, or past the csv
+    module's field size limit) or a junk line is an InputError naming the line it starts on."""
+    start = 1
+    while True:
+        try:
+            row = next(rows)
+        except StopIteration:
+            return
+        except csv.Error as err:
+            raise InputError(
+                f'not CSV from this line on ({err}): a junk line, or a quote (") that is '
+                "never closed?",
+                path,
+                start,
+            ) from None
+        if any("\n" in c or "\r" in c for c in row):
+            raise InputError('a quote (") opened on this line is not closed on it', path, start)
+        yield row
+        start = rows.line_num + 1
 
 
 def is_preamble(row):

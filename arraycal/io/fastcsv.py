@@ -32,7 +32,7 @@ class FastTable(Table):
     def exact(self):
         """The same file read by the row-by-row reader (once)."""
         if self._exact is None:
-            self._exact = exact_table(self.path)
+            self._exact = exact_table(self.path, self.size)
         return self._exact
 
     def number(self, name, finite=True):

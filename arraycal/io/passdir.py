@@ -13,10 +13,11 @@ from . import sources
 from .atomic import write_text
 from .csvfile import read_table, write_csv
 from .projected import enu_positions, true_headings_deg
-from .streams import MONITOR_COLUMNS, POSE_COLUMNS, read_sensors
+from .streams import MONITOR_COLUMNS, NAV_LIMITS, POSE_COLUMNS, read_sensors, within
 from .tomlfile import read_toml
 
 PASS_FORMAT = "arraycal-pass/1"
+TABLES = ("coil", "timing", "noise", "site", "nav", "monitor", "time")  # pass.toml's [tables]
 MAX_COIL_SIDE_M = 100.0  # a boat's coil; larger is a unit error
 MAX_TURNS = 100_000
 
@@ -25,8 +26,13 @@ def read_pass(directory, monitor=None):
     """Read and check a pass directory. Raises InputError naming the file and line on bad input.
     ``monitor`` (a path) replaces the monitor that pass.toml names (IAGA-2002 or CSV)."""
     d = Path(directory)
+    try:
+        d.stat()
+    except OSError as err:  # missing, a dangling link, a symlink loop
+        what = "pass directory not found" if isinstance(err, FileNotFoundError) else err.strerror
+        raise InputError(what, d) from None
     if not d.is_dir():
-        raise InputError("pass directory not found", d)
+        raise InputError("not a directory (a pass is a directory)", d)
     meta = _read_pass_toml(d / "pass.toml")
     toml = d / "pass.toml"
     coil = read_coil(meta.get("coil", {}), toml)
@@ -62,6 +68,11 @@ def _read_pass_toml(path):
     fmt = meta.get("format")
     if fmt != PASS_FORMAT:
         raise InputError(f'format = {fmt!r}; this arraycal reads format = "{PASS_FORMAT}"', path)
+    for key in TABLES:
+        if key in meta and not isinstance(meta[key], dict):
+            raise InputError(
+                f"{key} must be a table ([{key}] and its keys below it), got {meta[key]!r}", path
+            )
     return meta
 
 
@@ -155,6 +166,9 @@ def read_layout(path, site=None):
     north), see ``arraycal.io.projected``."""
     t = read_table(path)
     t.require(("sensor_id",))
+    for c, (limit, unit) in {**NAV_LIMITS, "depth_m": (1e7, "m")}.items():
+        if c != "time_s" and t.has(c):
+            within(t.number(c), limit, t, c, unit)
     ids = [str(s) for s in t.text("sensor_id")]
     seen = {}
     for k, sid in enumerate(ids):

@@ -48,6 +48,7 @@ seconds while they are applied would count them twice and is refused. NMEA times
 The lever arm is applied with the attitude at each epoch; the mounting turns the attitude.
 """
 
+import os
 import warnings
 from pathlib import Path
 
@@ -62,7 +63,7 @@ from .csvfile import read_table
 from .iaga import parse_utc, read_iaga2002
 from .nmea import QUALITY_NAMES, read_nmea
 from .rtklib import QUALITY, read_attitude, read_pos
-from .streams import read_monitor, read_nav
+from .streams import read_monitor, read_nav, spikes
 
 STREAMS = ("nav", "attitude", "current", "monitor", "sensors")
 
@@ -301,9 +302,11 @@ def _vector(table, key, toml):
 
 
 def monitor(d, meta, override=None):
-    """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None. A file given
-    on the command line (``override``) replaces it; its format is IAGA-2002 if its first line
-    says so, else the contract's CSV."""
+    """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None (with a
+    warning: the fluctuation is then not removed) where there is no ``[monitor]`` and no
+    monitor.csv. A file given on the command line (``override``) replaces it; its format is
+    IAGA-2002 if its first line says so, else the contract's CSV. A ``[monitor]`` whose file is
+    missing, or a monitor.csv that is a dangling symbolic link, is an InputError."""
     toml = d / "pass.toml"
     table = meta.get("monitor", {})
     fmt = table.get("format", "csv")
@@ -311,7 +314,14 @@ def monitor(d, meta, override=None):
     if override is not None:
         path = Path(override)
         fmt = "iaga2002" if _looks_iaga(path) else "csv"
-    elif "file" not in table and not path.exists():
+    if path.is_symlink() and not path.exists():
+        raise InputError(f"a symbolic link to {os.readlink(path)}, which does not exist", path)
+    if override is None and "monitor" not in meta and not path.exists():
+        warnings.warn(
+            f"{d}: no monitor.csv: the geomagnetic fluctuation is not removed from the "
+            "readings (give monitor.csv, [monitor] in pass.toml or --monitor)",
+            stacklevel=3,
+        )
         return None
     if fmt == "csv":
         series = read_monitor(path)
@@ -323,6 +333,14 @@ def monitor(d, meta, override=None):
                 baseline_min=table.get("declination_baseline_min"),
             )
         )
+        bad, dev = spikes(series.b_nT)
+        if bad.any():
+            warnings.warn(
+                f"{path}: {bad.sum()} monitor reading(s) off by up to {dev[bad].max():.4g} nT "
+                f"from their neighbours (spikes), first at {series.time_s[bad][0]:.1f} s: left out",
+                stacklevel=3,
+            )
+            series = Series(series.time_s[~bad], series.b_nT[~bad])
     else:
         raise InputError(f"[monitor] format = {fmt!r}: arraycal reads 'csv' or 'iaga2002'", toml)
     return Series(series.time_s + time_offsets(meta, toml)["monitor"], series.b_nT)

@@ -1,5 +1,7 @@
 """The contract's stream files: nav.csv, sensors.csv and monitor.csv, read and checked."""
 
+import warnings
+
 import numpy as np
 
 from ..data import Nav, Series
@@ -13,6 +15,39 @@ MONITOR_COLUMNS = ("time_s", "be_nT", "bn_nT", "bu_nT")
 POSE_COLUMNS = ("x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg")
 # a geomagnetic field reading lies well inside this band (nT); outside it a unit is wrong
 _PLAUSIBLE_FIELD_NT = (1_000.0, 200_000.0)
+# beyond these magnitudes a single value is not a measurement (a corrupt digit, 1e308): refused
+# naming its line and column (time on any clock: 300 years of seconds)
+MAX_TIME_S = 1e10
+MAX_FIELD_NT = 1e6
+NAV_LIMITS = {
+    "time_s": (MAX_TIME_S, "s"),
+    **{c: (1e7, "m") for c in ("x_m", "y_m", "z_m", "height_m")},
+    **{c: (2e7, "m") for c in ("easting_m", "northing_m")},
+    "lat_deg": (90.0, "deg"),
+    "lon_deg": (360.0, "deg"),
+    **{c: (1e6, "deg") for c in ("heading_deg", "grid_heading_deg")},
+    **{c: (360.0, "deg") for c in ("pitch_deg", "roll_deg")},
+    "current_A": (1e4, "A"),
+}
+# a monitor reading this far from the median of its four neighbours, and SPIKE_MADS times their
+# usual spread, is a spike (a lost digit): left out, the monitor interpolated across it
+SPIKE_NT = 100.0
+SPIKE_MADS = 20.0
+
+
+def within(values, limit, table, column, unit):
+    """InputError at the first of ``values`` (a column of ``table``) beyond +-``limit``."""
+    bad = np.flatnonzero(~(np.abs(values) <= limit))
+    if bad.size:
+        k = bad[0]
+        raise InputError(
+            f"{float(values[k])!r} {unit} is out of range (at most {limit:g} {unit} in magnitude): "
+            "a corrupt value",
+            table.path,
+            int(table.lines[k]),
+            column,
+        )
+    return values
 
 
 def _increasing(t, table, what):
@@ -44,9 +79,17 @@ def read_nav(path, site=None):
     """nav.csv: site ENU ``x_m, y_m, z_m``, or with a ``site`` (geodesy.Site) WGS84
     ``lat_deg, lon_deg, height_m`` or, with its ``crs``, ``easting_m, northing_m, height_m``
     instead; ``heading_deg`` (true) or ``grid_heading_deg`` (see ``arraycal.io.projected``)."""
-    t = read_table(path)
+    t = read_table(path, logged=True)
     t.require(("time_s", *NAV_COLUMNS[5:]))
+    for c, (limit, unit) in NAV_LIMITS.items():
+        if t.has(c):
+            within(t.number(c), limit, t, c, unit)
     time = t.number("time_s")
+    if len(time) < 2:
+        raise InputError(
+            f"{len(time)} navigation epoch: at least two are needed to interpolate the coil's pose",
+            path,
+        )
     _increasing(time, t, "")
     xyz = enu_positions(t, site, "height_m")
     heading = true_headings_deg(t, site, xyz)
@@ -78,9 +121,10 @@ def read_sensors(path, dead=None):
     """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
     (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
     implausibly, the file's unit is wrong and it is refused."""
-    t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",))
+    t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",), logged=True)
     keys, codes = t.codes("sensor_id")
-    time, b = t.number("time_s"), t.numbers(("bx_nT", "by_nT", "bz_nT"))
+    time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
+    within(time, MAX_TIME_S, t, "time_s", "s")
     # each sensor's rows in file order, the sensors in order of first appearance: one sort
     order = np.argsort(codes, kind="stable")
     ends = np.cumsum(np.bincount(codes, minlength=len(keys)))
@@ -108,10 +152,47 @@ def read_sensors(path, dead=None):
     return sensors
 
 
+def _fields(t, columns):
+    b = t.numbers(columns)
+    for i, c in enumerate(columns):
+        within(b[:, i], MAX_FIELD_NT, t, c, "nT")
+    return b
+
+
 def read_monitor(path):
-    t = read_table(path, MONITOR_COLUMNS)
-    time = t.number("time_s")
+    """monitor.csv: ENU field readings (nT); isolated spikes left out with a warning
+    (``spikes``)."""
+    t = read_table(path, MONITOR_COLUMNS, logged=True)
+    time = within(t.number("time_s"), MAX_TIME_S, t, "time_s", "s")
     _increasing(time, t, "")
-    b = t.numbers(("be_nT", "bn_nT", "bu_nT"))
+    b = _fields(t, MONITOR_COLUMNS[1:])
     _plausible_field(b, t)
+    bad, dev = spikes(b)
+    if bad.any():
+        k = np.flatnonzero(bad)
+        dev = dev[k].max()
+        warnings.warn(
+            f"{path}, line{'s' if k.size > 1 else ''} "
+            f"{', '.join(str(int(t.lines[j])) for j in k[:5])}{' ...' if k.size > 5 else ''}: "
+            f"{k.size} monitor reading{'s' if k.size > 1 else ''} off by up to {dev:.4g} nT "
+            "from their neighbours (spikes, a lost digit?): left out",
+            stacklevel=3,
+        )
+        time, b = time[~bad], b[~bad]
     return Series(time, b)
+
+
+def spikes(b):
+    """(n,) true for readings ``b`` (n, 3) nT, in time order, more than SPIKE_NT and SPIKE_MADS
+    robust deviations (the median absolute deviation of every reading from its neighbours)
+    from the median of their four nearest neighbours on some axis (a Hampel filter): the
+    geomagnetic field does not jump from one sample to the next and back. Also returns each
+    reading's largest deviation (n,) nT."""
+    n = len(b)
+    if n < 5:
+        return np.zeros(n, bool), np.zeros(n)
+    pad = np.concatenate([b[:2][::-1], b, b[-2:][::-1]])
+    near = np.stack([pad[j : j + n] for j in (0, 1, 3, 4)])
+    dev = np.abs(b - np.median(near, axis=0))
+    mad = 1.4826 * np.median(dev, axis=0)
+    return np.any((dev > SPIKE_NT) & (dev > SPIKE_MADS * mad), axis=1), dev.max(axis=1)
