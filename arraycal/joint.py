@@ -13,6 +13,10 @@ the gradient and the Hessian) and one residual evaluation per trial point. The H
 each block's 20 unknowns together, and the diagonal.
 """
 
+import contextlib
+import signal
+import threading
+
 import casadi as ca
 import numpy as np
 
@@ -63,7 +67,10 @@ class JointNLP:
         """Minimise from x0 (physical units) with the whitening matrices ``weights`` (N, 9):
         (x, IPOPT's return_status, iterations)."""
         self.weights, self._cache = weights, {}
-        out = self.solver(x0=x0 / self.scale, lbx=lbx / self.scale, ubx=ubx / self.scale)
+        with _interrupts() as hit:
+            out = self.solver(x0=x0 / self.scale, lbx=lbx / self.scale, ubx=ubx / self.scale)
+        if hit:  # casadi takes a KeyboardInterrupt in a callback for a failed evaluation
+            raise KeyboardInterrupt
         stats = self.solver.stats()
         x = np.asarray(out["x"]).ravel() * self.scale
         return x, stats.get("return_status", "unknown"), int(stats.get("iter_count", 0))
@@ -103,6 +110,30 @@ class JointNLP:
         g[self.has_prior] = e / self.sig
         h[self.has_prior] = 1.0 / self.sig**2
         return 0.5 * float(e @ e), g, h
+
+
+@contextlib.contextmanager
+def _interrupts():
+    """A list that records a SIGINT (Ctrl-C) received within the block, where Python's own
+    handler is in place (the main thread): the KeyboardInterrupt it raises inside a callback
+    stops IPOPT, but casadi reports it as a failed evaluation, and the caller raises it again."""
+    hit = []
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield hit
+        return
+
+    def handler(signum, frame):
+        hit.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield hit
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 class _Callback(ca.Callback):
