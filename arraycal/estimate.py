@@ -127,7 +127,9 @@ def _solve(observations, settings, layout, progress):
 
     checks, bounded = None, []
     if opt.method == "full" and status in GOOD_STATUS:
-        plain, *_ = reweight(problem, samples, x, sensor_sigma, opt=opt, robust=False)
+        plain, *_ = reweight(
+            problem, samples, x, sensor_sigma, opt=opt, robust=False, reject=opt.robust
+        )
         checks = check_fits(problem, samples, x, plain)
         bounded = at_bound(problem, x, lbx, ubx)
     h, grad, sq = samples.normals(*samples.linearised(x, weights))

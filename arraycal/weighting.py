@@ -10,9 +10,10 @@ from .noise import ASSUMED_SENSOR_NT
 
 WINDOW = 2  # consecutive samples summed for the variance components
 # a reading whose whitened residual norm exceeds WILD and WILD_MEDIANS times its sensor's
-# median is a gross error (a lost digit, a spike: a chi(3) variable passes 10 with probability
-# ~1e-21) and gets no weight, if its sensor has at most WILD_SHARE of its samples (at least one)
-# that far off; more is a misfit of the model, left to Huber's weights and the goodness of fit
+# median, while its neighbours' do not, is a gross error (a lost digit, a spike: a chi(3)
+# variable passes 10 with probability ~1e-21) and gets no weight, if its sensor has at most
+# WILD_SHARE of its samples (at least one) like it; runs of them, or more, are a misfit of the
+# model, left to Huber's weights and to the goodness of fit (``arraycal.gates``)
 WILD = 10.0
 WILD_MEDIANS = 10.0
 WILD_SHARE = 0.01
@@ -84,21 +85,24 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
         np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
     )
     if robust if reject is None else reject:
-        omega[isolated_wild(e, sensor, len(sigma))] = 0.0
+        omega[isolated_wild(e, sensor, samples.block, len(sigma))] = 0.0
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
     return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
 
 
-def isolated_wild(e, sensor, n_sensors):
+def isolated_wild(e, sensor, block, n_sensors):
     """(N,) true for the samples whose whitened residual norm ``e`` exceeds WILD and
-    WILD_MEDIANS times their sensor's median, where their
-    sensor (``sensor`` (N,)) has at most WILD_SHARE of its samples (at least one) like them: one
+    WILD_MEDIANS times their sensor's median while the samples before and after them in their
+    block (``block`` (N,), samples in time order) do not, where their sensor (``sensor`` (N,))
+    has at most WILD_SHARE of its samples (at least one) like them: one
     wild sample, left with Huber's weight, would add about ``huber_threshold * e`` to its
     sensor's chi-square and inflate every sigma by its square root."""
     median = np.array(
         [np.median(e[sensor == k]) if (sensor == k).any() else 0.0 for k in range(n_sensors)]
     )
     wild = (e > WILD) & (e > WILD_MEDIANS * median[sensor])
+    same = np.diff(block) == 0
+    wild &= ~np.r_[False, wild[:-1] & same] & ~np.r_[wild[1:] & same, False]
     count = np.bincount(sensor, wild, n_sensors)
     allowed = np.maximum(1.0, WILD_SHARE * np.bincount(sensor, None, n_sensors))
     return wild & (count <= allowed)[sensor]

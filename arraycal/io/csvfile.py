@@ -180,7 +180,7 @@ def exact_table(path, size=None):
     rows = csv.reader(io.StringIO(text))
     header, header_line = None, 0
     names, cells, lines = [], [], []
-    for row in _rows(rows, path):
+    for start, row in _rows(rows, path):
         lineno = rows.line_num
         if header is None:
             if is_preamble(row):
@@ -191,6 +191,8 @@ def exact_table(path, size=None):
         if not row or not "".join(row).strip():
             continue
         if len(row) != len(names):
+            if any("\n" in c or "\r" in c for c in row):
+                raise InputError('a quote (") opened on this line is never closed', path, start)
             raise InputError(f"{len(row)} fields, header has {len(names)}", path, lineno)
         cells.append([c.strip() for c in row])
         lines.append(lineno)
@@ -203,8 +205,8 @@ def exact_table(path, size=None):
 
 
 def _rows(rows, path):
-    """The csv reader's rows; a quote left open (a field running over line ends, or past the csv
-    module's field size limit) or a junk line is an InputError naming the line it starts on."""
+    """(first line, row) of each of the csv reader's rows; a field past the csv module's size
+    limit (a junk line, or a quote left open) is an InputError naming the line it starts on."""
     start = 1
     while True:
         try:
@@ -218,9 +220,7 @@ def _rows(rows, path):
                 path,
                 start,
             ) from None
-        if any("\n" in c or "\r" in c for c in row):
-            raise InputError('a quote (") opened on this line is not closed on it', path, start)
-        yield row
+        yield start, row
         start = rows.line_num + 1
 
 
