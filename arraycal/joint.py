@@ -32,6 +32,7 @@ class JointNLP:
         self.has_prior = np.flatnonzero(np.isfinite(sig) & (sig > 0))
         self.mu, self.sig = mu[self.has_prior], sig[self.has_prior]
         self.weights = None
+        self.interrupted = []  # a SIGINT during the solve (see ``_interrupts``)
         self._cache = {}
         # sparsity of the upper triangle: z indices increase within a block, so a block's
         # (a <= c) entries are upper ones
@@ -57,6 +58,9 @@ class JointNLP:
             "ipopt.acceptable_obj_change_tol": 1e-11,
             "ipopt.acceptable_iter": 1,
             "ipopt.mu_init": 1e-4,
+            # the NaN the callbacks answer after a Ctrl-C (``_interrupts``) is not news for
+            # stderr: the return status says when an evaluation failed
+            "show_eval_warnings": False,
             "grad_f": self._callbacks[1],
             "hess_lag": self._callbacks[2],
         }
@@ -67,9 +71,9 @@ class JointNLP:
         """Minimise from x0 (physical units) with the whitening matrices ``weights`` (N, 9):
         (x, IPOPT's return_status, iterations)."""
         self.weights, self._cache = weights, {}
-        with _interrupts() as hit:
+        with _interrupts() as self.interrupted:
             out = self.solver(x0=x0 / self.scale, lbx=lbx / self.scale, ubx=ubx / self.scale)
-        if hit:  # casadi takes a KeyboardInterrupt in a callback for a failed evaluation
+        if self.interrupted:
             raise KeyboardInterrupt
         stats = self.solver.stats()
         x = np.asarray(out["x"]).ravel() * self.scale
@@ -115,8 +119,10 @@ class JointNLP:
 @contextlib.contextmanager
 def _interrupts():
     """A list that records a SIGINT (Ctrl-C) received within the block, where Python's own
-    handler is in place (the main thread): the KeyboardInterrupt it raises inside a callback
-    stops IPOPT, but casadi reports it as a failed evaluation, and the caller raises it again."""
+    handler is in place (the main thread), instead of a KeyboardInterrupt: raised inside a
+    callback, casadi would take it for a failed evaluation (and say so on stderr) and go on.
+    The callbacks answer NaN once it is set, which ends IPOPT at once, and the caller raises
+    KeyboardInterrupt."""
     hit = []
     if (
         threading.current_thread() is not threading.main_thread()
@@ -127,7 +133,6 @@ def _interrupts():
 
     def handler(signum, frame):
         hit.append(signum)
-        raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, handler)
     try:
@@ -189,6 +194,8 @@ class _Callback(ca.Callback):
         return self._reverse
 
     def eval(self, arg):
+        if self.nlp.interrupted:
+            return self._nan()
         xs = np.asarray(arg[0], float).ravel()
         if self.kind == "f":
             return [self.nlp.value(xs)]
@@ -198,3 +205,13 @@ class _Callback(ca.Callback):
         if self.kind == "hess":
             return [ca.DM(self.nlp.sparsity, vals * float(arg[2]))]
         return [grad * float(arg[3]), ca.DM(0, 1)]
+
+    def _nan(self):
+        nan = np.full(self.nx, np.nan)
+        if self.kind == "f":
+            return [np.nan]
+        if self.kind == "grad":
+            return [np.nan, nan]
+        if self.kind == "hess":
+            return [ca.DM(self.nlp.sparsity, np.full(self.nlp.sparsity.nnz(), np.nan))]
+        return [nan, ca.DM(0, 1)]
