@@ -168,7 +168,7 @@ def read_layout(path, site=None):
     t.require(("sensor_id",))
     for c, (limit, unit) in {**NAV_LIMITS, "depth_m": (1e7, "m")}.items():
         if c != "time_s" and t.has(c):
-            within(t.number(c), limit, t, c, unit)
+            within(t.number(c), t, c, limit=(limit, unit))
     ids = [str(s) for s in t.text("sensor_id")]
     seen = {}
     for k, sid in enumerate(ids):

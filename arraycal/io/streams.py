@@ -35,8 +35,10 @@ SPIKE_NT = 100.0
 SPIKE_MADS = 20.0
 
 
-def within(values, limit, table, column, unit):
-    """InputError at the first of ``values`` (a column of ``table``) beyond +-``limit``."""
+def within(values, table, column, *, limit):
+    """``values``, or InputError at the first of them (a column of ``table``) beyond
+    +-``limit[0]`` (in unit ``limit[1]``)."""
+    limit, unit = limit
     bad = np.flatnonzero(~(np.abs(values) <= limit))
     if bad.size:
         k = bad[0]
@@ -83,7 +85,7 @@ def read_nav(path, site=None):
     t.require(("time_s", *NAV_COLUMNS[5:]))
     for c, (limit, unit) in NAV_LIMITS.items():
         if t.has(c):
-            within(t.number(c), limit, t, c, unit)
+            within(t.number(c), t, c, limit=(limit, unit))
     time = t.number("time_s")
     if len(time) < 2:
         raise InputError(
@@ -124,7 +126,7 @@ def read_sensors(path, dead=None):
     t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",), logged=True)
     keys, codes = t.codes("sensor_id")
     time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
-    within(time, MAX_TIME_S, t, "time_s", "s")
+    within(time, t, "time_s", limit=(MAX_TIME_S, "s"))
     # each sensor's rows in file order, the sensors in order of first appearance: one sort
     order = np.argsort(codes, kind="stable")
     ends = np.cumsum(np.bincount(codes, minlength=len(keys)))
@@ -155,7 +157,7 @@ def read_sensors(path, dead=None):
 def _fields(t, columns):
     b = t.numbers(columns)
     for i, c in enumerate(columns):
-        within(b[:, i], MAX_FIELD_NT, t, c, "nT")
+        within(b[:, i], t, c, limit=(MAX_FIELD_NT, "nT"))
     return b
 
 
@@ -163,7 +165,7 @@ def read_monitor(path):
     """monitor.csv: ENU field readings (nT); isolated spikes left out with a warning
     (``spikes``)."""
     t = read_table(path, MONITOR_COLUMNS, logged=True)
-    time = within(t.number("time_s"), MAX_TIME_S, t, "time_s", "s")
+    time = within(t.number("time_s"), t, "time_s", limit=(MAX_TIME_S, "s"))
     _increasing(time, t, "")
     b = _fields(t, MONITOR_COLUMNS[1:])
     _plausible_field(b, t)
