@@ -228,3 +228,53 @@ def sensor_fit_figure(sensor):
         f"{sensor.samples} samples"
     )
     return fig
+
+
+def study_figure(result, most=15):
+    """A study (``arraycal.study.StudyResult``): predicted sigma against the Monte Carlo spread,
+    3-D position (m) and largest attitude angle (deg), one dot per sensor (filled where the plan
+    predicts the target met), the target dashed and the diagonal dotted; and the ``most``
+    sensors most likely to miss, their p_meet with its Wilson interval."""
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), layout="constrained")
+    s = result.sensors
+    pm = np.array([x.predicted_meets for x in s], bool)
+    for ax, pred, spread, target, unit in (
+        (axes[0], "predicted_sigma_position_m", "spread_position_m", "position_m", "m"),
+        (axes[1], "predicted_sigma_attitude_deg", "spread_attitude_deg", "attitude_deg", "deg"),
+    ):
+        x = np.array([getattr(v, pred) for v in s], float)
+        y = np.array([getattr(v, spread) for v in s], float)
+        ax.plot(x[pm], y[pm], "o", color="C0", label="predicted to meet")
+        ax.plot(x[~pm], y[~pm], "o", mfc="none", color="C3", label="predicted to miss")
+        top = np.nanmax(np.concatenate([x, y, [getattr(result.target, target)]])) * 1.1
+        ax.plot([0, top], [0, top], ":", color="0.4", label="spread = prediction")
+        ax.axvline(getattr(result.target, target), ls="--", color="0.6")
+        ax.axhline(getattr(result.target, target), ls="--", color="0.6", label="target")
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, top)
+        ax.set_xlabel(f"plan's predicted 1-sigma ({unit})")
+        ax.set_ylabel(f"Monte Carlo RMS error ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("3-D position")
+    axes[1].set_title("largest attitude angle")
+    axes[0].legend(fontsize=8)
+    worst = result.most_likely_to_miss(most)[::-1]
+    p = np.array([w.p_meet for w in worst])
+    lo = p - np.array([w.p_meet_interval[0] for w in worst])
+    hi = np.array([w.p_meet_interval[1] for w in worst]) - p
+    colours = ["C0" if w.predicted_meets else "C3" for w in worst]
+    rows = np.arange(len(worst))
+    axes[2].barh(rows, p, xerr=[lo, hi], color=colours, alpha=0.7)
+    axes[2].scatter(p, rows, c=colours, marker="D", s=18, zorder=3)
+    axes[2].set_yticks(rows, [w.sensor_id for w in worst])
+    axes[2].set_xlim(0, 1)
+    axes[2].set_xlabel("p_meet (95 % Wilson interval)")
+    axes[2].set_title("sensors most likely to miss (red: predicted to miss)")
+    axes[2].grid(alpha=0.3, axis="x")
+    lo_all, hi_all = result.p_all_meet_interval
+    fig.suptitle(
+        f"{result.runs} runs: every sensor meets the target in {100 * result.p_all_meet:.0f} % "
+        f"({100 * lo_all:.0f}-{100 * hi_all:.0f} %); the plan predicts "
+        f"{result.predicted_meeting} of {len(s)} to meet it"
+    )
+    return fig

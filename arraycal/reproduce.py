@@ -5,15 +5,13 @@ averaged over the runs of each configuration (the paper's 50).
 """
 
 import json
-import multiprocessing
-import os
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from .api import solve_passes
+from .engine import Engine
 from .frames import angle_diff_deg
 from .scenario import load_scenario
 from .settings import SolveSettings
@@ -59,12 +57,8 @@ def run_one(scenario, config, seed, methods):
     return out
 
 
-def _one_thread_each():
-    """Worker start: the runs are spread over the cores, so each worker's kernels keep to one."""
-    os.environ["OMP_NUM_THREADS"] = "1"
-
-
-def _task(args):
+def reproduce_task(args):
+    """One run of ``reproduce`` on a worker: (scenario path, configuration, seed, methods)."""
     path, config, seed, methods = args
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -83,12 +77,23 @@ def default_methods(scenario):
 
 
 def reproduce(
-    scenario_path, runs=50, seed=0, *, workers=2, methods=None, progress=None, configs=None
+    scenario_path,
+    runs=50,
+    seed=0,
+    *,
+    workers=2,
+    scheduler=None,
+    methods=None,
+    progress=None,
+    configs=None,
 ):
     """Run every configuration of the scenario ``runs`` times with each method (same data).
 
-    Run k of every configuration uses seed ``seed * 100_000 + k``. ``progress(done, total)`` is
-    called as runs finish. Returns a list of ConfigResult, configuration-major.
+    Run k of every configuration uses seed ``seed * 100_000 + k``. The runs go to an
+    ``arraycal.engine.Engine(workers=..., scheduler=...)`` (an embedded Dask cluster of
+    ``workers`` processes, a running cluster, or ``"sync"``: this process); the results do not
+    depend on which. ``progress(done, total)`` is called as runs finish. Returns a list of
+    ConfigResult, configuration-major.
     """
     scenario = load_scenario(scenario_path)
     methods = methods or default_methods(scenario)
@@ -98,20 +103,8 @@ def reproduce(
         for name in names
         for k in range(runs)
     ]
-    results = []
-    if workers > 1:
-        # spawned, not forked: OpenMP (the compiled kernels) is not safe to use after a fork
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, context, _one_thread_each) as pool:
-            for k, r in enumerate(pool.map(_task, tasks, chunksize=2)):
-                results.append(r)
-                if progress:
-                    progress(k + 1, len(tasks))
-    else:
-        for k, t in enumerate(tasks):
-            results.append(_task(t))
-            if progress:
-                progress(k + 1, len(tasks))
+    with Engine(workers=workers, scheduler=scheduler) as engine:
+        results = engine.map(reproduce_task, tasks, progress=progress)
     out = []
     for i, name in enumerate(names):
         cfg = scenario.configs[name]

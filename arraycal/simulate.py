@@ -65,6 +65,22 @@ def nominal_layout(scenario, config=None, seed=0):
     return _nominal_layout(rng, scenario)
 
 
+def array_around(layout, attitude_rad, rng):
+    """True sensor poses (K, 6) m/rad drawn around the nominal ``layout`` within its sigmas:
+    east and north each from N(nominal, sigma_h_m^2), the height from N(nominal, sigma_z_m^2);
+    the attitude the layout's where it has one, else ``attitude_rad`` (K, 3). A simulated
+    array the crew's layout describes truthfully, for ``simulate`` as the scenario's sensors."""
+    sig = np.asarray(layout.sigma_hz_m, float)
+    if not np.all(np.isfinite(sig)):
+        raise ValueError("the layout gives no sigma_h_m / sigma_z_m for every sensor")
+    k = len(layout.ids)
+    pose = np.array(layout.pose, float)
+    pose[:, :2] += sig[:, :1] * rng.standard_normal((k, 2))
+    pose[:, 2] += sig[:, 1] * rng.standard_normal(k)
+    pose[:, 3:] = np.where(np.isfinite(pose[:, 3:]), pose[:, 3:], attitude_rad)
+    return pose
+
+
 def _draw_array(rng, s, cfg):
     """What belongs to the array, drawn first from ``rng``: each sensor's axis errors and the
     coil's moment scale (the nominal layout is drawn next, by ``_nominal_layout``)."""

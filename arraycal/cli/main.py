@@ -382,6 +382,7 @@ def report(*, directory):
 @click.option("--runs", default=50, show_default=True, type=click.IntRange(1))
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
+@click.option("--scheduler", default=None, help="tcp://HOST:8786, or 'sync' (as arraycal study).")
 @click.option(
     "--out",
     type=click.Path(file_okay=False),
@@ -390,11 +391,14 @@ def report(*, directory):
 )
 @_output_options
 @_guard
-def reproduce(*, scenario, runs, seed, workers, out):
-    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs."""
+def reproduce(*, scenario, runs, seed, workers, scheduler, out):
+    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs (on Dask)."""
     from ..reproduce import format_table, reproduce, write_table
 
-    results = reproduce(scenario, runs, seed, workers=workers, progress=_progress("reproduce"))
+    progress = _progress("reproduce")
+    results = reproduce(
+        scenario, runs, seed, workers=workers, scheduler=scheduler, progress=progress
+    )
     _say(format_table(results))
     if out:
         write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
