@@ -21,6 +21,7 @@ import logging
 import os
 import uuid
 
+from .errors import InputError
 from .kernels import available_cores
 
 SYNC = "sync"
@@ -53,7 +54,7 @@ class Engine:
                 n_workers=self.workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                dashboard_address=":0",  # any free port: 8787 may be taken
                 silence_logs=logging.ERROR,
                 env={"OMP_NUM_THREADS": str(self.threads_per_worker)},
             )
@@ -62,8 +63,6 @@ class Engine:
             try:
                 self._client = Client(self.scheduler, timeout="10s")
             except OSError as err:
-                from .errors import InputError
-
                 raise InputError(f"no Dask scheduler at {self.scheduler} ({err})") from None
         return self
 
@@ -73,6 +72,16 @@ class Engine:
         if self._cluster is not None:
             self._cluster.close()
         self._client = self._cluster = None
+
+    @property
+    def client(self):
+        """The ``distributed.Client`` (None when synchronous or outside the ``with`` block)."""
+        return self._client
+
+    @property
+    def scheduler_address(self):
+        """The scheduler's address (the embedded cluster's too), for other clients."""
+        return None if self._client is None else self._client.scheduler.address
 
     def worker_pids(self):
         """The process ids of the workers (empty when synchronous)."""

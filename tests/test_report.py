@@ -119,7 +119,7 @@ def test_report_renders_in_headless_chromium(solved):
 
 
 def test_every_command_has_an_example_and_the_exit_codes():
-    for cmd in ("simulate", "solve", "plan", "report", "reproduce", "loop", "demo"):
+    for cmd in ("simulate", "solve", "plan", "report", "reproduce", "loop", "demo", "study"):
         r = run(cmd, "--help")
         assert r.returncode == 0 and "Exit codes" in r.stdout, cmd
         assert cmd == "demo" or "Example" in r.stdout, cmd
