@@ -39,6 +39,7 @@ class Engine:
         self.retries = retries
         self._client = None
         self._cluster = None
+        self._environ = None
 
     @property
     def synchronous(self):
@@ -47,17 +48,22 @@ class Engine:
     def __enter__(self):
         if self.synchronous:
             return self
+        import dask
         from distributed import Client, LocalCluster
 
         if self.scheduler is None:
-            self._cluster = LocalCluster(
-                n_workers=self.workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",  # any free port: 8787 may be taken
-                silence_logs=logging.ERROR,
-                env={"OMP_NUM_THREADS": str(self.threads_per_worker)},
-            )
+            self._environ = dict(os.environ)
+            with dask.config.set(_WORKER_CONFIG):
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",  # any free port: 8787 may be taken
+                    silence_logs=logging.ERROR,
+                    # the nannies' env wins over the variables of this process
+                    env={"OMP_NUM_THREADS": str(self.threads_per_worker)},
+                )
+            _restore(self._environ)
             self._client = Client(self._cluster)
         else:
             try:
@@ -71,6 +77,7 @@ class Engine:
             self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+            _restore(self._environ)
         self._client = self._cluster = None
 
     @property
@@ -127,6 +134,28 @@ class Engine:
             if progress:
                 progress(done, len(items))
         return out
+
+
+# Dask settings for the embedded cluster's workers (the nannies keep them for the workers they
+# restart): one BLAS thread; no MALLOC_TRIM_THRESHOLD_ (Dask's default sets it, which switches off
+# glibc's adaptive mmap threshold: every large numpy array is then mapped and unmapped anew, and
+# a study's run took 15-30 % more CPU); no statistical profiler sampling every thread's stack
+# every 10 ms. The kernels' OpenMP threads go in the nannies' env.
+_WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ": {"MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
+    "distributed.worker.profile.enabled": False,
+}
+
+
+def _restore(environ):
+    """Put this process's environment back as ``environ``: a nanny writes its workers' settings
+    (OMP_NUM_THREADS, ...) into it before it starts each worker, and they would otherwise reach
+    every later child process and override the next cluster's settings."""
+    for key in set(os.environ) | set(environ):
+        if key not in environ:
+            del os.environ[key]
+        elif os.environ.get(key) != environ[key]:
+            os.environ[key] = environ[key]
 
 
 def _value(x):

@@ -9,9 +9,10 @@ against the plan's target), and counts.
 
 A sensor **meets** the target in a run when it is solved (status ``ok`` or ``weak``), its
 reported 1-sigma is within the target (3-D position sigma, largest attitude sigma) and its true
-error lies within three of those sigmas (3-D position error, largest attitude error): an
-accuracy claimed and borne out by the truth. ``p_all_meet`` is the fraction of runs in which
-every sensor meets it, with its Wilson score interval.
+error is one its covariance allows (NEES below the chi-square(6) 99.99 % point, 27.86: a wrong
+minimum or a covariance far too small is caught; an honest estimate is refused once in 10,000
+runs): an accuracy claimed and borne out by the truth. ``p_all_meet`` is the fraction of runs
+in which every sensor meets it, with its Wilson score interval.
 
 Per sensor: ``p_meet``; the spread (the RMS over solved runs of the 3-D position error, and the
 largest of the three attitude angles' RMS errors, deg) against the plan's predicted sigma (the
@@ -46,6 +47,7 @@ from .settings import SolveSettings, Target
 from .simulate import array_around, simulate
 
 CONFIDENCE = 0.95
+NEES_LIMIT = 27.8563  # chi-square(6) 99.99 % point: scipy.stats.chi2.ppf(0.9999, 6)
 _Z = 1.959963984540054  # the standard normal's 97.5 % point
 SOLVED = ("ok", "weak")
 
@@ -189,9 +191,7 @@ def _compare(index, sol, pose, spec, caught):
         except np.linalg.LinAlgError:
             pass
     with np.errstate(invalid="ignore"):
-        ep = np.linalg.norm(error[:, :3], axis=1)
-        ea = np.degrees(np.abs(error[:, 3:])).max(axis=1)
-        honest = (ep <= 3 * sp) & (ea <= 3 * sa)
+        honest = nees <= NEES_LIMIT
     meets = np.isin(status, SOLVED) & spec.settings.target.meets(sp, sa) & honest
     reason = "" if sol.converged else f"the solver ended with {sol.return_status}"
     return RunResult(index, reason, sol.return_status, status, error, sp, sa, nees, meets, caught)
@@ -239,7 +239,8 @@ class StudyResult:
     warnings: list
     confidence: float = CONFIDENCE
     meets_definition: str = (
-        "solved, its reported 1-sigma within the target and its true error within 3 of them"
+        "solved, its reported 1-sigma within the target and its NEES (6-D) below the "
+        "chi-square(6) 99.99 % point (27.86)"
     )
 
     def most_likely_to_miss(self, n=10):

@@ -256,3 +256,27 @@ def test_study_bad_input(planned, tmp_path):
             planned / "plan", planned / "four.toml", tmp_path / "b", runs=1, layout_path=layout,
             scheduler="sync",
         )  # fmt: skip
+
+
+def test_the_nees_limit_is_the_chi_square_point():
+    from scipy.stats import chi2
+
+    assert study_mod.NEES_LIMIT == pytest.approx(chi2.ppf(0.9999, 6), abs=1e-4)
+
+
+def _worker_env():
+    return {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "MALLOC_TRIM_THRESHOLD_")}
+
+
+def test_the_workers_threads_and_this_process_left_as_it_was(cluster):
+    """Each worker's kernels on cores // workers threads, glibc's adaptive trimming left on;
+    the nanny's settings not left in this process's environment."""
+    from arraycal.kernels import available_cores
+
+    want = {"OMP_NUM_THREADS": str(max(1, available_cores() // 2)), "MALLOC_TRIM_THRESHOLD_": None}
+    assert list(cluster.client.run(_worker_env).values()) == [want, want]
+    before = dict(os.environ)
+    with Engine(workers=1, threads_per_worker=3) as one:
+        assert list(one.client.run(_worker_env).values())[0]["OMP_NUM_THREADS"] == "3"
+        assert dict(os.environ) == before
+    assert dict(os.environ) == before
