@@ -2,12 +2,15 @@
 p_all_meet beside what the plan's Fisher prediction says.
 
 1. ``arraycal demo --out DEMO`` (or an existing demo output given with ``--demo DEMO``).
-2. RUNS runs of ``arraycal.study.run_once`` on DEMO/plan1 in scenarios/array24.toml, four ways:
-   a serial loop in this process (the baseline), an embedded cluster of one worker (its
-   kernels on every core, as the engine sets them), the same with one kernel thread, and two
-   workers (one thread each). Wall times end to end (cluster start and every process's warm-up
-   included), the speed-up from one to two workers, and the one worker's overhead against the
-   serial loop. The four give the same study (checked).
+2. RUNS runs of ``arraycal.study.run_once`` on DEMO/plan1 in scenarios/array24.toml, five
+   ways: a serial loop (the baseline, in a fresh process, imports not timed) with the kernels
+   on every core and on one thread; an embedded cluster of one worker with its kernels on every
+   core (as the engine sets them for one worker) and on one thread; two workers (one thread
+   each). Wall times end to end (cluster start and the workers' imports and warm-up included);
+   the speed-up from one to two workers at one kernel thread each, and from the one worker on
+   every core; each worker's overhead against the serial loop at the same threads; the CPU
+   each way used and the cores' worth it got (on a shared machine the speed-up is only as good
+   as the second core the others leave). The five give the same study (checked).
 3. p_all_meet and, over the sensors the plan predicts to meet the target, p_predicted_meet,
    with Wilson intervals; per sensor the predicted sigma, p_meet, spread / predicted and NEES.
 4. With ``--full``: the same array planned with no sailing-time budget (a plan that predicts
@@ -19,12 +22,15 @@ way on two free cores). Prints ``uptime`` first and last: the machine may be sha
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
+
+import psutil
 
 from arraycal.engine import Engine
 from arraycal.io.studyfile import read_plan_dir, study_doc
@@ -48,14 +54,48 @@ def timed(label, fn):
     return out, wall
 
 
-def on_engine(spec, runs, **kw):
+STARTS, CPU = {}, {}
+
+
+def process_cpu():
+    """CPU seconds this process has used, every thread."""
+    t = psutil.Process().cpu_times()
+    return t.user + t.system
+
+
+def on_engine(spec, runs, label, **kw):
+    """The runs on an Engine; the time its cluster took to start goes into STARTS[label], the
+    CPU its workers used into CPU[label]."""
+    t0 = time.perf_counter()
     with Engine(**kw) as engine:
-        return run_study(spec, runs, engine=engine)
+        STARTS[label] = time.perf_counter() - t0
+        before = sum(engine.client.run(process_cpu).values())
+        out = run_study(spec, runs, engine=engine)
+        CPU[label] = sum(engine.client.run(process_cpu).values()) - before
+        return out
 
 
-def same(a, b, spec, plan):
-    doc = [study_doc(summarise(spec, r, plan.predicted), {}) for r in (a, b)]
-    return json.dumps(doc[0]) == json.dumps(doc[1])
+def serial_loop(demo, runs, threads, tmp):
+    """The serial loop in a fresh process whose kernels use ``threads`` OpenMP threads (timed
+    there, imports excluded); returns its study as JSON text."""
+    out = tmp / f"serial-{threads}.json"
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    cmd = [sys.executable, __file__, "--serial", str(runs), str(demo), str(out)]
+    subprocess.run(cmd, env=env, check=True)
+    doc = json.loads(out.read_text())
+    CPU[f"serial {threads}t"] = doc["cpu"]
+    return doc["study"]
+
+
+def _serial_child(runs, demo, out):
+    warnings.simplefilter("ignore")
+    plan = read_plan_dir(Path(demo) / "plan1")
+    spec = study_spec(plan, load_scenario(SCENARIO))
+    cpu = process_cpu()
+    results = [run_once(spec, k) for k in range(runs)]
+    cpu = process_cpu() - cpu
+    doc = json.dumps(study_doc(summarise(spec, results, plan.predicted), {}))
+    Path(out).write_text(json.dumps({"study": doc, "cpu": cpu}))
 
 
 def report(result, label):
@@ -102,22 +142,41 @@ def main():
     n = args.runs
     warnings.simplefilter("ignore")
     print(f"\n{n} runs of the demo's first-pass plan ({len(plan.lines)} lines, 24 sensors):")
+    cores = available_cores()
     serial, t_serial = timed(
-        "serial loop in this process", lambda: [run_once(spec, k) for k in range(n)]
+        f"serial loop, {cores} kernel threads", lambda: serial_loop(demo, n, cores, tmp)
     )
-    one, t_one = timed("embedded cluster, 1 worker", lambda: on_engine(spec, n, workers=1))
+    one, t_one = timed(
+        f"embedded cluster, 1 worker ({cores} kernel threads)",
+        lambda: on_engine(spec, n, 1, workers=1),
+    )
+    serial_1, t_serial_1 = timed(
+        "serial loop, 1 kernel thread", lambda: serial_loop(demo, n, 1, tmp)
+    )
     one_1, t_one_1 = timed(
         "embedded cluster, 1 worker, 1 kernel thread",
-        lambda: on_engine(spec, n, workers=1, threads_per_worker=1),
+        lambda: on_engine(spec, n, "1t", workers=1, threads_per_worker=1),
     )
-    two, t_two = timed("embedded cluster, 2 workers", lambda: on_engine(spec, n, workers=2))
-    print(f"speed-up 1 -> 2 workers: {t_one / t_two:.2f}x "
-          f"({t_one_1 / t_two:.2f}x against the one-thread worker); target >= 1.7x")  # fmt: skip
-    over, over_1 = 100 * (t_one / t_serial - 1), 100 * (t_one_1 / t_serial - 1)
-    print(f"1 worker against the serial loop: {over:+.1f} % (one-thread worker {over_1:+.1f} %); "
-          "target <= 10 %")  # fmt: skip
-    agree = all(same(serial, r, spec, plan) for r in (one, one_1, two))
-    print(f"the four give the same study: {agree}")
+    two, t_two = timed(
+        "embedded cluster, 2 workers (1 kernel thread each)",
+        lambda: on_engine(spec, n, 2, workers=2),
+    )
+    print(f"speed-up 1 -> 2 workers, one kernel thread each: {t_one_1 / t_two:.2f}x "
+          "(target >= 1.7x)")  # fmt: skip
+    print(f"speed-up 1 worker on every core -> 2 workers: {t_one / t_two:.2f}x")
+    over, over_1 = 100 * (t_one / t_serial - 1), 100 * (t_one_1 / t_serial_1 - 1)
+    print(f"1 worker against the serial loop at the same threads: {over:+.1f} % ({cores} "
+          f"threads), {over_1:+.1f} % (1 thread); target <= 10 %")  # fmt: skip
+    starts = ", ".join(f"{k}: {v:.1f} s" for k, v in STARTS.items())
+    print(f"(of which the cluster's start, before any run: {starts})")
+    walls = {"serial 2t": t_serial, 1: t_one, "serial 1t": t_serial_1, "1t": t_one_1, 2: t_two}
+    used = ", ".join(f"{k}: {CPU[k]:.0f} s CPU, {CPU[k] / walls[k]:.2f} cores" for k in walls)
+    print(f"CPU of the runs and the cores' worth the machine gave them: {used}")
+    docs = [
+        json.dumps(study_doc(summarise(spec, r, plan.predicted), {})) for r in (one, one_1, two)
+    ]
+    agree = all(d == serial == serial_1 for d in docs)
+    print(f"the five give the same study: {agree}")
     report(summarise(spec, two, plan.predicted), "demo first pass (plan1)")
     if args.full:
         from arraycal.api import plan_to_dir
@@ -131,10 +190,13 @@ def main():
         )
         full = read_plan_dir(tmp / "full")
         fspec = study_spec(full, load_scenario(SCENARIO))
-        res, _ = timed("study of it, 2 workers", lambda: on_engine(fspec, n, workers=2))
+        res, _ = timed("study of it, 2 workers", lambda: on_engine(fspec, n, "full", workers=2))
         report(summarise(fspec, res, full.predicted), f"no-budget plan ({len(full.lines)} lines)")
     print("\n" + uptime())
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:2] == ["--serial"]:
+        _serial_child(int(sys.argv[2]), sys.argv[3], sys.argv[4])
+    else:
+        main()
