@@ -164,14 +164,14 @@ def run_once(spec, index):
         except Exception as err:  # counted, with its reason: the study goes on
             why = f"the solve failed: {type(err).__name__}: {err}"
             return RunResult.miss(index, k, why, _messages(caught))
-    return _compare(index, sol, pose, spec, _messages(caught))
+    return _compare(index, sol, pose, spec, caught=_messages(caught))
 
 
 def _messages(caught):
     return tuple(sorted({str(w.message) for w in caught}))
 
 
-def _compare(index, sol, pose, spec, caught):
+def _compare(index, sol, pose, spec, *, caught):
     k, by_id = len(pose), sol.by_id()
     error = np.full((k, 6), np.nan)
     sp, sa, nees = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
