@@ -248,6 +248,11 @@ def test_study_bad_input(planned, tmp_path):
     assert r.returncode == 3 and "no plan.json" in r.stderr and "Traceback" not in r.stderr
     r = run("study", planned / "plan", "--scenario", PAPER, "--runs", "1", "--out", tmp_path)
     assert r.returncode == 3 and "has no sensor(s)" in r.stderr
+    r = run(
+        "study", planned / "plan", "--scenario", PAPER, "--runs", "1", "--out", tmp_path,
+        "--workers", "2", "--scheduler", "sync",
+    )  # fmt: skip
+    assert r.returncode == 2 and "not with --scheduler" in r.stderr
     layout = tmp_path / "bare.csv"
     lay = load_scenario(planned / "four.toml")
     write_layout(Layout(lay.sensor_ids, lay.sensor_pose, np.full((4, 2), np.nan)), layout, [])

@@ -34,6 +34,8 @@ def _guard(func):
             except ArraycalError as err:
                 click.echo(f"arraycal: error: {err}", err=True)
                 sys.exit(err.exit_code)
+            except click.ClickException:  # a usage error found by the command: exit 2
+                raise
             except KeyboardInterrupt:
                 click.echo("arraycal: interrupted", err=True)
                 sys.exit(130)

@@ -57,6 +57,8 @@ def study(*, plan_dir, scenario, runs, out, seed, config, layout, fixed_array, w
     plan's target. Writes study.csv (per sensor), study.png and study.json (last)."""
     from ..study import study_to_dir
 
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers sizes the embedded cluster; not with --scheduler")
     progress = _progress("study")
     result = study_to_dir(
         plan_dir,
@@ -110,6 +112,8 @@ def format_study(result, most=10):
             f"{len(result.missed_runs)} run(s) gave no solution, e.g. run "
             f"{result.missed_runs[0][0]}: {result.missed_runs[0][1]}"
         )
+    for message, runs in result.warnings[:3]:
+        lines.append(f"warning in {runs} run(s): {message}")
     lines += [
         "",
         "sensors most likely to miss (spread: Monte Carlo RMS error / predicted sigma):",
