@@ -260,8 +260,8 @@ def study_figure(result, most=15):
     axes[0].legend(fontsize=8)
     worst = result.most_likely_to_miss(most)[::-1]
     p = np.array([w.p_meet for w in worst])
-    lo = p - np.array([w.p_meet_interval[0] for w in worst])
-    hi = np.array([w.p_meet_interval[1] for w in worst]) - p
+    lo = np.clip(p - np.array([w.p_meet_interval[0] for w in worst]), 0, None)
+    hi = np.clip(np.array([w.p_meet_interval[1] for w in worst]) - p, 0, None)
     colours = ["C0" if w.predicted_meets else "C3" for w in worst]
     rows = np.arange(len(worst))
     axes[2].barh(rows, p, xerr=[lo, hi], color=colours, alpha=0.7)

@@ -59,7 +59,8 @@ def wilson_interval(successes, trials, z=_Z):
     p, n = successes / trials, trials
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (float(max(0.0, centre - half)), float(min(1.0, centre + half)))
+    # clipped so that it holds p to the last bit (at p = 1 the sum may round just below 1)
+    return (float(min(p, max(0.0, centre - half))), float(max(p, min(1.0, centre + half))))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -201,7 +201,8 @@ def test_summarise_against_hand_computation(planned):
 @pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (10, 10), (80, 100), (199, 200)])
 def test_wilson_interval_against_scipy(k, n):
     ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
-    assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+    lo, hi = wilson_interval(k, n)
+    assert (lo, hi) == pytest.approx((ci.low, ci.high), abs=1e-12) and lo <= k / n <= hi
 
 
 def test_the_true_array_drawn_around_the_layout():
