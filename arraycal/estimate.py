@@ -24,8 +24,10 @@ import numpy as np
 from .covariance import posterior
 from .errors import InputError
 from .frames import pose_m_deg
+from .gates import at_bound, check_fits, diagnose
 from .joint import JointNLP
 from .kernels import blas_single_threaded
+from .moved import movement_tests
 from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
@@ -48,9 +50,10 @@ def solve(observations, settings=None, layout=None, progress=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
-    ``settings.start == 'layout'``, a prior with its sigmas (method ``full``), and lists sensors
-    that have no data (reported unobservable). ``progress(done, total)`` hears of each
-    iteratively reweighted round. Returns a ``Solution``; check ``Solution.converged`` and each
+    ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
+    prior with its sigmas (method ``full``), and lists sensors that have no data (reported
+    unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
+    Returns a ``Solution``; check ``Solution.converged`` and each
     sensor's ``status``.
     """
     with blas_single_threaded():
@@ -59,6 +62,8 @@ def solve(observations, settings=None, layout=None, progress=None):
 
 def _solve(observations, settings, layout, progress):
     settings = settings or SolveSettings()
+    if settings.start is None:
+        settings = replace(settings, start="search" if layout is None else "layout")
     if settings.method not in METHODS:
         raise InputError(f"unknown method {settings.method!r} (available: {', '.join(METHODS)})")
     opt = settings.effective()
@@ -120,8 +125,20 @@ def _solve(observations, settings, layout, progress):
         def factor(chi2, dof):
             return max(1.0, chi2 / dof)
 
-    h, _, sq = samples.normals(*samples.linearised(x, weights))
+    checks, bounded = None, []
+    if opt.method == "full" and status in GOOD_STATUS:
+        plain, *_ = reweight(problem, samples, x, sensor_sigma, opt=opt, robust=False)
+        checks = check_fits(problem, samples, x, plain)
+        bounded = at_bound(problem, x, lbx, ubx)
+    h, grad, sq = samples.normals(*samples.linearised(x, weights))
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
+    moves = [None] * len(ids)
+    if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
+        dof = np.maximum(post.n_residuals - 12, 1)
+        moves = movement_tests(problem, h, grad, np.maximum(post.chi2 / dof, 1.0))
+        moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
+        if moved and not opt.assume_fixed:
+            return _solve_moved(observations, settings, layout, progress, moved=moved)
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [
@@ -139,8 +156,13 @@ def _solve(observations, settings, layout, progress):
         )
         for k, sid in enumerate(ids)
     ]
+    if checks is not None:
+        results = _gated(results, problem, checks, bounded)
+    results = [replace(r, movement=m) for r, m in zip(results, moves)] + results[len(moves) :]
     results += _no_data(layout, ids)
-    moment, passes = _shared_report(problem, x, post, nav_factor if opt.nav_weighting else None)
+    moment, passes = _shared_report(
+        problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
+    )
     return Solution(results, status, iterations, settings, moment, passes, irls)
 
 
@@ -291,7 +313,102 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _shared_report(problem, x, post, nav_factor):
+def _solve_moved(observations, settings, layout, progress, *, moved):
+    """Solve again with one pose per pass for each sensor in ``moved`` ({id: Movement}); report
+    its latest pass's pose as ``moved``, every pass's in ``pass_poses``."""
+    split = [
+        replace(o, sensor_id=f"{o.sensor_id}@{o.pass_name}") if o.sensor_id in moved else o
+        for o in observations
+    ]
+    if layout is not None:
+        ids, index = [], []
+        for k, sid in enumerate(layout.ids):
+            names = [None]
+            if sid in moved:
+                names = list(dict.fromkeys(o.pass_name for o in observations if o.sensor_id == sid))
+            for name in names:
+                ids.append(sid if name is None else f"{sid}@{name}")
+                index.append(k)
+        layout = replace(
+            layout, ids=ids, pose=layout.pose[index], sigma_hz_m=layout.sigma_hz_m[index]
+        )
+    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress)
+    out, parts = [], {}
+    for s in sol.sensors:
+        sid, _, name = s.sensor_id.partition("@")
+        if sid in moved and name:
+            parts.setdefault(sid, []).append((name, s))
+        else:
+            out.append(s)
+    for sid, m in moved.items():
+        pieces = parts.get(sid, [])
+        if not pieces:
+            continue
+        name, last = pieces[-1]
+        first = pieces[0][0]
+        d = m.change[name]
+        note = (
+            f"moved between passes: in {name} it is {np.linalg.norm(d[:3]):.3g} m and "
+            f"{np.degrees(np.abs(d[3:])).max():.3g} deg from where it was in {first} (chi-square "
+            f"{m.statistic:.4g} on {m.dof} dof, p = {m.p_value:.1e}); this is its pose in {name} "
+            "alone, every pass's pose is in solution.json (--assume-fixed fits one pose to all)"
+        )
+        status = "moved" if last.status in ("ok", "weak") else last.status
+        if status != "moved":
+            note = f"{last.note}; {note}"
+        out.append(
+            replace(
+                last,
+                sensor_id=sid,
+                status=status,
+                note=note,
+                passes=[n for n, _ in pieces],
+                pass_poses=[(n, s.pose, s.cov, s.status) for n, s in pieces],
+                movement=m,
+            )
+        )
+    order = {sid: i for i, sid in enumerate(dict.fromkeys(o.sensor_id for o in observations))}
+    out.sort(key=lambda s: order.get(s.sensor_id, len(order)))
+    return replace(sol, sensors=out, settings=settings)
+
+
+def _gated(results, problem, checks, bounded):
+    """Results with the goodness-of-fit gates applied (``arraycal.gates``): a sensor whose
+    residuals fail them, or whose fit shares a parameter held at its bound, is ``misfit``."""
+    unk = problem.unknowns
+    notes = diagnose(checks, problem.sensor_ids)
+    held = {}
+    for i in bounded:
+        j = next((j for j in range(len(unk.pass_names)) if i in unk.passes(j)), None)
+        what = (
+            "the coil moment scale"
+            if i == unk.moment
+            else f"{PARAMETER_WORDS[list(unk.passes(j)).index(i)]} of pass {unk.pass_names[j]}"
+        )
+        for k, bs in enumerate(problem.by_sensor):
+            if j is None or any(b.pass_index == j for b in bs):
+                held.setdefault(k, []).append(what)
+    out = []
+    for k, res in enumerate(results[: len(checks)]):
+        res = replace(res, fit=checks[k])
+        if res.status in ("ok", "weak") and (checks[k].failed or k in held):
+            note = notes.get(res.sensor_id, "misfit")
+            if k in held:
+                note = (
+                    f"misfit: {' and '.join(held[k])} sits at its bound: the data ask for more "
+                    "than the bound allows, so the fit is biased (check the coil's turns, "
+                    "sides and current, the navigation's attitude and the clocks)"
+                    + ("; " + note.removeprefix("misfit: ") if checks[k].failed else "")
+                )
+            res = replace(res, status="misfit", note=note)
+        out.append(res)
+    return out + results[len(checks) :]
+
+
+PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
+
+
+def _shared_report(problem, x, post, nav_factor, *, bounded=()):
     """The moment scale's ``SharedParameter`` and each pass's ``PassParameters`` (with the
     navigation noise its weights used, where ``nav_factor`` (passes, 2) is given)."""
     unk, sig, free = problem.unknowns, problem.sigma, problem.free
@@ -311,6 +428,7 @@ def _shared_report(problem, x, post, nav_factor):
             sigma=float(s),
             prior_sigma=float(prior),
             determined=bool(np.isfinite(s) and s < 0.7 * prior),
+            at_bound=i in bounded,
         )
 
     moment = entry(unk.moment, 1.0, "relative")
@@ -322,10 +440,15 @@ def _shared_report(problem, x, post, nav_factor):
             None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
-    if any(
-        p.estimated and not p.determined
-        for p in [moment] + [q for p in passes for q in p.parameters]
-    ):
+    every = [moment] + [q for p in passes for q in p.parameters]
+    for p in every:
+        if p.at_bound:
+            warnings.warn(
+                f"a shared parameter sits at its bound ({p.value:.4g} {p.unit}): the fits that "
+                "share it are marked misfit",
+                stacklevel=3,
+            )
+    if any(p.estimated and not p.determined for p in every):
         warnings.warn(
             "some shared parameters are not determined by the data (see solution.json"
             " 'shared'); their estimates are their priors",

@@ -39,6 +39,19 @@ TOP_UP_ROUNDS = 3  # top-ups of one design, while it leaves sensors short
 TOP_UPS = 4  # initial designs short of the target that are also tried with top-up lines
 
 
+@dataclass(frozen=True)
+class _Scoring:
+    """What every initial design is scored against: the layout, the poses planned for, each
+    sensor's prior information, the survey, the area and the settings."""
+
+    layout: Layout
+    poses: np.ndarray
+    priors: list
+    survey: object
+    area: SurveyArea
+    settings: PlanSettings
+
+
 @dataclass
 class Design:
     """A scored initial design: its lines in sailing order, the transits between them, their
@@ -82,6 +95,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         )
         for f in values
     ]
+    scoring = _Scoring(layout, poses, priors, survey, area, settings)
     scored = []
     for i, (fams, kind, f) in enumerate(designs):
         raw = [
@@ -93,18 +107,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         if progress:
             progress(i + 1, len(designs) + TOP_UPS)
         if lines:
-            scored.append(
-                _score(
-                    lines,
-                    [],
-                    layout=layout,
-                    poses=poses,
-                    priors=priors,
-                    survey=survey,
-                    area=area,
-                    settings=settings,
-                )
-            )
+            scored.append(_score(lines, [], scoring))
     if not scored:
         raise InputError("no survey line fits inside the survey area outside its keep-out zones")
     # the cheapest designs that leave a few sensors short, topped up with lines over those
@@ -118,9 +121,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         # again from the lines as sailed (their directions change the information a little)
         # while sensors are left short
         for _ in range(TOP_UP_ROUNDS):
-            d = _topped_up(
-                d, layout, poses=poses, priors=priors, survey=survey, area=area, settings=settings
-            )
+            d = _topped_up(d, scoring)
             if d is None:
                 break
             scored.append(d)
@@ -152,41 +153,33 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
     return plan
 
 
-def _topped_up(d, layout, *, poses, priors, survey, area, settings):
+def _topped_up(d, scoring):
     """``Design`` d with greedy lines over the sensors it leaves short, scored; None if no line
     helps or none fits the budget."""
-    state = sensor_information(d.information, priors)
+    settings = scoring.settings
+    state = sensor_information(d.information, scoring.priors)
     need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
     left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d.sailing_time_s)
     extra = top_up(
         need,
         set(),
         state,
-        layout.ids,
-        poses=poses,
-        survey=survey,
-        area=area,
+        scoring.layout.ids,
+        poses=scoring.poses,
+        survey=scoring.survey,
+        area=scoring.area,
         settings=left,
         pass_name="initial",
     )
     # the greedy counts no transits: drop its last lines until the design fits the budget
     for k in range(len(extra), max(len(extra) - 4, 0), -1):
-        new = _score(
-            d.lines,
-            extra[:k],
-            layout=layout,
-            poses=poses,
-            priors=priors,
-            survey=survey,
-            area=area,
-            settings=settings,
-        )
+        new = _score(d.lines, extra[:k], scoring)
         if not new.over_budget:
             return new
     return None
 
 
-def _score(lines, extra, *, layout, poses, priors, survey, area, settings):
+def _score(lines, extra, scoring):
     """The ``Design`` of ``lines`` and the top-up lines ``extra``, in sailing order.
 
     The information is that of the lines as sailed: the direction of each (set by the sailing
@@ -194,12 +187,14 @@ def _score(lines, extra, *, layout, poses, priors, survey, area, settings):
     every = [PlanLine("", ln.start, ln.end, ln.purpose) for ln in lines]
     every += [PlanLine("", e.start, e.end, "initial top-up: " + e.purpose) for e in extra]
     every = sailing_order(every)
+    s = scoring
     infos = line_information(
-        [ln.xy for ln in every], layout.ids, poses, survey, pass_name="initial"
+        [ln.xy for ln in every], s.layout.ids, s.poses, s.survey, pass_name="initial"
     )
-    missing = int(np.sum(~_quick_meets(infos, priors, settings)))
-    transits = _transits(every, area)
-    t = sailing_time_s(every, path_length_m(transits), survey, settings)
+    settings = s.settings
+    missing = int(np.sum(~_quick_meets(infos, s.priors, settings)))
+    transits = _transits(every, s.area)
+    t = sailing_time_s(every, path_length_m(transits), s.survey, settings)
     return Design(
         bool(settings.budget_s and t > settings.budget_s), missing, t, every, transits, infos
     )
@@ -284,9 +279,9 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     sigma_hz = layout.sigma_hz_m.copy()
     for k, sid in enumerate(ids):
         pose, cov, status = solved.get(sid, (None, None, "missing"))
-        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak"):
+        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
             poses[k] = pose
-        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak"):
+        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
             prior_info[k] = np.linalg.inv(cov)
             sigma_hz[k] = np.nan  # the solve already holds the layout's prior
     plan_layout = Layout(ids, poses, sigma_hz)
@@ -295,7 +290,12 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
     depth = survey.coil_z_m - poses[:, 2]
     meets = before.meets(settings.target)
-    need = [k for k, sid in enumerate(ids) if not meets[k] or status[sid] != "ok"]
+    # a misfit sensor needs its data or metadata fixed, not more lines
+    need = [
+        k
+        for k, sid in enumerate(ids)
+        if (not meets[k] or status[sid] != "ok") and status[sid] != "misfit"
+    ]
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = sensor_information([], priors)
@@ -322,7 +322,12 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     plan = Plan(
         "follow-up", lines, _transits(lines, area), prediction, survey, settings, poses, before
     )
-    plan.notes = _missing_notes(plan, layout, area)
+    plan.notes = _missing_notes(plan, layout, area) | {
+        sid: "misfit in the solve: no line is planned for it; its data or the metadata (coil, "
+        "navigation, monitor) must be fixed first, see its note in solution.json"
+        for sid in ids
+        if status[sid] == "misfit"
+    }
     return plan
 
 

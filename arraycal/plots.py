@@ -5,6 +5,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 
 from .io.atomic import write_atomic  # noqa: E402
 
@@ -79,13 +80,17 @@ def save_figure(fig, path, dpi=110):
 STATUS_COLOURS = {"ok": "C2", "weak": "C1", "unobservable": "C3", "failed": "k"}
 
 
-def _plan_view(ax, title):
-    """Equal-aspect east/north axes with grid, legend and title."""
+def _plan_view(ax, title, outside=False):
+    """Equal-aspect east/north axes with grid, legend and title; ``outside`` puts the legend
+    right of the axes (where "best" would search every artist for a free corner: slow)."""
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    if outside:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    else:
+        ax.legend(fontsize=8, loc="best")
     ax.set_title(title)
 
 
@@ -103,13 +108,15 @@ def _draw_area(ax, area):
 def survey_map(passes, solution, layout=None, *, ellipse_scale=None, area=None):
     """Plan view: survey area and keep-out zones (if given), coil-on tracks, nominal and solved
     sensor positions, 2-sigma horizontal error ellipses (magnified, the factor stated), coloured
-    by status. Returns a Figure."""
-    fig, ax = plt.subplots(figsize=(8, 7), layout="constrained")
+    by status. Returns a Figure. A few artists whatever the array's size: one line per pass
+    (tracks thinned to a point per metre or so), one marker set and one line collection of
+    ellipses per status, the labels as plain text."""
+    fig, ax = plt.subplots(figsize=(8.5, 7), layout="constrained")
     _draw_area(ax, area)
     for p in passes:
         on = p.nav.current_A != 0
         xy = np.where(on[:, None], p.nav.pose[:, :2], np.nan)
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="0.6", lw=0.8)
+        ax.plot(*_thin_track(xy).T, "-", color="0.6", lw=0.8)
     ax.plot([], [], "-", color="0.6", label="coil-on track")
     ok = [s for s in solution.sensors if np.all(np.isfinite(s.cov[:2, :2]))]
     if ellipse_scale is None:
@@ -117,29 +124,49 @@ def survey_map(passes, solution, layout=None, *, ellipse_scale=None, area=None):
         span = np.ptp(np.concatenate([p.nav.pose[:, :2] for p in passes]), axis=0).max()
         ellipse_scale = float(10 ** np.floor(np.log10(max(0.02 * span / max(worst, 1e-9), 1))))
     t = np.linspace(0, 2 * np.pi, 60)
+    circle = np.vstack([np.cos(t), np.sin(t)])
+    for status in list(STATUS_COLOURS) + sorted(
+        {s.status for s in solution.sensors} - set(STATUS_COLOURS)
+    ):
+        colour = STATUS_COLOURS.get(status, "k")
+        mine = [s for s in solution.sensors if s.status == status]
+        xy = np.array([s.pose[:2] for s in mine if np.all(np.isfinite(s.pose[:2]))])
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], "o", color=colour, ms=5, label=status)
+        elif mine:
+            ax.plot([], [], "o", color=colour, label=status)
+        rings = []
+        for s in mine:
+            if s in ok:
+                vals, vecs = np.linalg.eigh(s.cov[:2, :2])
+                ring = vecs @ (2 * np.sqrt(np.maximum(vals, 0))[:, None] * circle)
+                rings.append((s.pose[:2, None] + ellipse_scale * ring).T)
+        if rings:
+            ax.add_collection(LineCollection(rings, colors=colour, linewidths=1))
     for s in solution.sensors:
-        colour = STATUS_COLOURS.get(s.status, "k")
         if np.all(np.isfinite(s.pose[:2])):
-            ax.plot(*s.pose[:2], "o", color=colour, ms=5)
             ax.annotate(
                 s.sensor_id, s.pose[:2], fontsize=7, xytext=(3, 3), textcoords="offset points"
-            )
-        if s in ok:
-            vals, vecs = np.linalg.eigh(s.cov[:2, :2])
-            ring = vecs @ (2 * np.sqrt(vals)[:, None] * np.vstack([np.cos(t), np.sin(t)]))
-            ax.plot(
-                s.pose[0] + ellipse_scale * ring[0],
-                s.pose[1] + ellipse_scale * ring[1],
-                color=colour,
-                lw=1,
-            )
+            ).set_in_layout(False)  # inside the axes: the layout need not measure each
     if layout is not None:
         ax.plot(layout.pose[:, 0], layout.pose[:, 1], "+", color="C0", ms=8, label="nominal")
-    for status, colour in STATUS_COLOURS.items():
-        if any(s.status == status for s in solution.sensors):
-            ax.plot([], [], "o", color=colour, label=status)
-    _plan_view(ax, f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}")
+    _plan_view(
+        ax,
+        f"Solved sensors, 2-sigma horizontal ellipses magnified x{ellipse_scale:g}",
+        outside=True,
+    )
     return fig
+
+
+def _thin_track(xy, spacing_m=1.0):
+    """The points (n, 2) of a track (NaN rows break it) at least ``spacing_m`` apart along
+    it, with every break and end kept: the same line, drawn from fewer vertices."""
+    gap = ~np.all(np.isfinite(xy), axis=1)
+    step = np.r_[np.inf, np.hypot(*np.diff(np.where(gap[:, None], 0.0, xy), axis=0).T)]
+    keep = gap | np.r_[gap[1:], True] | np.r_[True, gap[:-1]]
+    along = np.cumsum(np.where(gap, 0.0, np.minimum(step, 1e9)))
+    keep |= np.r_[True, np.diff(np.floor(along / spacing_m)) > 0]
+    return xy[keep]
 
 
 def plan_map(plan, layout, area=None):
@@ -183,23 +210,41 @@ def plan_map(plan, layout, area=None):
         )
         ax.scatter([], [], s=40, facecolors="none", edgecolors="C3", label="misses the target")
         _plan_view(ax, f"predicted 3-D position sigma, {title}: {int(miss.sum())} miss")
-    fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
+    bar = fig.colorbar(sc, ax=axes[0].tolist(), label=f"sigma position (m); target {target} m")
+    ticks = sigma_ticks(norm.vmin, norm.vmax, target)
+    bar.ax.minorticks_off()
+    bar.set_ticks(ticks, labels=[f"{v:g}" + (" target" if v == target else "") for v in ticks])
     fig.suptitle(
         f"{plan.kind} plan: {len(plan.lines)} lines, {plan.coil_on_length_m:.0f} m coil-on, "
-        f"{plan.sailing_time_s / 60:.0f} min sailing"
+        f"{plan.sailing_time_s / 60:.1f} min sailing"
     )
     return fig
 
 
-def sensor_fit_figure(sensor):
-    """Measured against modelled field of one sensor (``SensorResult`` with its ``fits``), per
+def sigma_ticks(vmin, vmax, target):
+    """Readable ticks for a logarithmic colour bar from ``vmin`` to ``vmax``: the 1-2-3-5 series
+    inside it, with ``target`` among them (a 1-2-3-5 value too close to it is left out)."""
+    decades = np.arange(np.floor(np.log10(vmin)), np.ceil(np.log10(vmax)) + 1)
+    series = [m * 10**d for d in decades for m in (1, 2, 3, 5)]
+    ticks = [float(f"{v:.3g}") for v in series if vmin <= v <= vmax]
+    ticks = [v for v in ticks if abs(np.log10(v / target)) > 0.12] + [target]
+    return sorted(ticks)
+
+
+def sensor_fit_figure(fits, *, sensor_id, status, rms_nT, samples):
+    """Measured against modelled field of one sensor (``fits``: ``estimate.Fit`` per pass), per
     axis along time, and the residuals below; the coil-on windows (runs of fitted samples) are
-    shaded. One column per pass."""
-    fits = sensor.fits or []
+    shaded. One column per pass. The model is drawn over the measured dots (a dark line with a
+    white edge), so that it shows where the dots are dense; ``status``, ``rms_nT`` (nT) and
+    ``samples`` go into the title."""
+    from matplotlib import patheffects
+
+    fits = fits or []
     n = max(len(fits), 1)
     fig, axes = plt.subplots(
         2, n, figsize=(7 * n, 5.5), layout="constrained", squeeze=False, sharex="col"
     )
+    edge = [patheffects.withStroke(linewidth=2.2, foreground="white")]
     for j, fit in enumerate(fits):
         top, bottom = axes[0, j], axes[1, j]
         t = fit.time_s - fit.time_s[0]
@@ -213,21 +258,35 @@ def sensor_fit_figure(sensor):
             m, p = fit.measured_nT[:, i], fit.modelled_nT[:, i]
             gap = np.r_[np.diff(t) > 3 * dt, False]
             line = np.where(gap, np.nan, p)  # no line across coil-off gaps
-            top.plot(t, m, ".", ms=1.5, color=f"C{i}", alpha=0.4, rasterized=True)
-            top.plot(t, line, "-", lw=1, color=f"C{i}", label=f"b{axis}")
+            top.plot(t, m, ".", ms=2.5, color=f"C{i}", alpha=0.5, zorder=2, rasterized=True)
+            top.plot(
+                t,
+                line,
+                "-",
+                lw=0.9,
+                color=_darker(f"C{i}"),
+                zorder=3,
+                path_effects=edge,
+                label=f"b{axis}",
+            )
             bottom.plot(t, m - p, ".", ms=2, color=f"C{i}")
         top.set_title(f"pass {fit.pass_name}")
-        top.set_ylabel("field (nT): dots measured, lines model")
+        top.set_ylabel("field (nT): light dots measured,\ndark lines model")
         bottom.set_ylabel("measured - model (nT)")
         bottom.set_xlabel("time from the first fitted sample (s); shaded: coil-on windows")
         top.legend(fontsize=8, loc="upper right")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
     fig.suptitle(
-        f"sensor {sensor.sensor_id}: {sensor.status}, residual rms {sensor.rms_nT:.3f} nT over "
-        f"{sensor.samples} samples"
+        f"sensor {sensor_id}: {status}, residual rms {rms_nT:.3f} nT over {samples} samples"
     )
     return fig
+
+
+def _darker(colour, factor=0.6):
+    """``colour`` with its RGB scaled by ``factor`` (darker for factor < 1)."""
+    r, g, b = matplotlib.colors.to_rgb(colour)
+    return (r * factor, g * factor, b * factor)
 
 
 def study_figure(result, most=15):

@@ -43,7 +43,9 @@ class SolveSettings:
     """Settings of ``estimate.solve``. Targets are on 1-sigma (``Target``)."""
 
     method: str = "full"
-    start: str = "search"  # 'search' (grid + Wahba), 'layout', or 'paper' (fixed start below)
+    # 'search' (grid + Wahba over the whole survey), 'layout' (the search near each layout
+    # position), 'paper' (fixed start below); None: 'layout' where a layout is given, else 'search'
+    start: str | None = None
     paper_start: tuple = (0.0, 0.0, -31.0, 0.0, 0.0, 0.0)  # m, deg
     self_calibration: bool = True
     moment_scale: bool = True
@@ -65,6 +67,7 @@ class SolveSettings:
     min_information: float = 1e-10  # smallest eigenvalue of a normalised information block
     unobservable_position_m: float = 10.0
     unobservable_attitude_deg: float = 30.0
+    assume_fixed: bool = False  # one pose for every pass, even where a sensor moved between them
 
     @property
     def target(self):

@@ -1,92 +1,14 @@
-"""Command definitions. Each command parses, calls one library function and reports."""
+"""The command group and the core commands: simulate, solve, plan."""
 
-import functools
-import json
-import sys
-import warnings
 from pathlib import Path
 
 import click
-import numpy as np
 
 from .. import __version__
-from ..errors import EXIT_INTERNAL, EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNOBSERVABLE, ArraycalError
+from ..errors import EXIT_OK
 from ..frames import pose_m_deg
 from ..settings import SolveSettings
-from .progress import Progress
-
-REPO_SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-
-EXIT_CODES = """Exit codes: 0 success; 1 internal error; 2 usage error; 3 bad input (the message
-names the file, line or column); 4 some sensor failed (the solver did not converge, or its
-channel is dead); 5 some sensor is unobservable from the data (its row says so)."""
-
-
-def _guard(func):
-    """Turn library errors into one line on stderr and the documented exit code; no traceback."""
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            try:
-                code = func(*args, **kwargs)
-            except ArraycalError as err:
-                click.echo(f"arraycal: error: {err}", err=True)
-                sys.exit(err.exit_code)
-            except click.ClickException:  # a usage error found by the command: exit 2
-                raise
-            except KeyboardInterrupt:
-                click.echo("arraycal: interrupted", err=True)
-                sys.exit(130)
-            except Exception as err:  # a bug: say so in one line
-                click.echo(
-                    f"arraycal: internal error: {type(err).__name__}: {err} (please report it)",
-                    err=True,
-                )
-                sys.exit(EXIT_INTERNAL)
-            finally:
-                for w in caught:
-                    click.echo(f"arraycal: warning: {w.message}", err=True)
-        sys.exit(code or EXIT_OK)
-
-    return wrapper
-
-
-def _output_options(func):
-    """--json (a machine-readable summary on stdout, nothing else there) and --quiet (no text,
-    no progress; errors still go to stderr) for a command."""
-
-    @functools.wraps(func)
-    def wrapper(*args, json_out=False, quiet=False, **kwargs):
-        meta = click.get_current_context().meta
-        meta["arraycal.json"], meta["arraycal.quiet"] = json_out, quiet or json_out
-        return func(*args, **kwargs)
-
-    wrapper = click.option(
-        "--json", "json_out", is_flag=True, help="Print a JSON summary on stdout instead of text."
-    )(wrapper)
-    return click.option("--quiet", is_flag=True, help="No text and no progress on success.")(
-        wrapper
-    )
-
-
-def _say(text):
-    if not click.get_current_context().meta.get("arraycal.quiet"):
-        click.echo(text)
-
-
-def _emit(doc):
-    if click.get_current_context().meta.get("arraycal.json"):
-        from ..io.solution import json_safe
-
-        click.echo(json.dumps(json_safe(doc), indent=1))
-
-
-def _progress(label):
-    return Progress(
-        label, False if click.get_current_context().meta.get("arraycal.quiet") else None
-    )
+from .common import EXIT_CODES, _emit, _guard, _output_options, _progress, _say, exit_code
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_CODES)
@@ -122,7 +44,9 @@ def main():
     "--noise-seed",
     type=int,
     default=None,
-    help="Draw the pass noise from (seed, noise-seed): the same array surveyed again.",
+    help="Draw the pass noise from (seed, noise-seed): the same array surveyed again; the "
+    "layout.csv written is then the same for every noise seed (the one `arraycal example` and "
+    "`arraycal demo` write). Without it, --seed draws everything, layout.csv included.",
 )
 @_output_options
 @_guard
@@ -139,6 +63,7 @@ def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
         pass_name=pass_name,
         noise_seed=noise_seed,
     )
+    dirs = [Path(out) / Path(d).name for d in dirs]  # as --out was given, like the layout
     _say(f"wrote {', '.join(str(d) for d in dirs)} and {Path(out) / 'layout.csv'}")
     _emit({"passes": [str(d) for d in dirs], "layout": str(Path(out) / "layout.csv"), "seed": seed})
 
@@ -169,15 +94,26 @@ def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
 @click.option("--no-time-offset", is_flag=True, help="Do not estimate the clock offset.")
 @click.option("--no-robust", is_flag=True, help="Plain least squares instead of Huber.")
 @click.option(
+    "--assume-fixed",
+    is_flag=True,
+    help="One pose per sensor for every pass: no test for sensors that moved between passes.",
+)
+@click.option(
     "--start",
     type=click.Choice(["search", "layout", "paper"]),
-    default="search",
-    show_default=True,
-    help="Starting poses: grid search + Wahba (no prior needed), the "
-    "layout, or the paper's fixed start (0, 0, -31 m, 0, 0, 0).",
+    default=None,
+    help="Starting poses: grid search + Wahba over the whole survey (no prior needed), the "
+    "same search near each --array position, or the paper's fixed start (0, 0, -31 m, 0, 0, "
+    "0).  [default: layout with --array, else search]",
 )
 @click.option("--verbose", is_flag=True, help="Show IPOPT's iterations.")
 @click.option("--report", is_flag=True, help="Also write fits/*.png and report.html.")
+@click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw survey_map.png (after solution.csv is written, before solution.json).",
+)
 @click.option(
     "--monitor",
     type=click.Path(dir_okay=False),
@@ -204,9 +140,11 @@ def solve(
     no_nav_bias,
     no_time_offset,
     no_robust,
+    assume_fixed,
     start,
     verbose,
     report,
+    figures,
     monitor,
     plan_config,
 ):
@@ -229,11 +167,13 @@ def solve(
             nav_bias=not no_nav_bias,
             time_offset=not no_time_offset,
             robust=not no_robust,
+            assume_fixed=assume_fixed,
         ),
         report=report,
         monitor=monitor,
         area=area,
         progress=progress,
+        figures=figures,
     )
     progress.close()
     _say(_solution_table(sol))
@@ -356,146 +296,6 @@ def format_plan_summary(summary):
     ]
     lines += [f"  {sid}: {why}" for sid, why in miss.items()]
     return "\n".join(lines)
-
-
-@main.command(
-    epilog="Examples:\n\n  arraycal report sol1\n\n  arraycal report plan1\n\n" + EXIT_CODES
-)
-@click.argument("directory", type=click.Path(file_okay=False, exists=False))
-@_output_options
-@_guard
-def report(*, directory):
-    """Write DIRECTORY/report.html: one self-contained page (figures embedded) for a solve or a
-    plan output directory, readable offline."""
-    from ..report import write_report
-
-    path = write_report(directory)
-    _say(f"wrote {path}")
-    _emit({"report": str(path)})
-
-
-@main.command(
-    epilog="Example:\n\n  arraycal reproduce scenarios/paper.toml --runs 50 --out table4"
-    "\n\n" + EXIT_CODES
-)
-@click.argument(
-    "scenario", type=click.Path(dir_okay=False), default=str(REPO_SCENARIOS / "paper.toml")
-)
-@click.option("--runs", default=50, show_default=True, type=click.IntRange(1))
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(1))
-@click.option("--scheduler", default=None, help="tcp://HOST:8786, or 'sync' (as arraycal study).")
-@click.option(
-    "--out",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="Also write table4.csv, table4.json and table4.png here.",
-)
-@_output_options
-@_guard
-def reproduce(*, scenario, runs, seed, workers, scheduler, out):
-    """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs (on Dask)."""
-    from ..reproduce import format_table, reproduce, write_table
-
-    progress = _progress("reproduce")
-    results = reproduce(
-        scenario, runs, seed, workers=workers, scheduler=scheduler, progress=progress
-    )
-    _say(format_table(results))
-    if out:
-        write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
-        _say(f"wrote {Path(out) / 'table4.csv'}, table4.json and table4.png")
-    _emit(
-        {
-            "seed": seed,
-            "runs": runs,
-            "results": [
-                {
-                    "config": r.name,
-                    "method": r.method,
-                    "mean_e_s_m": float(np.mean(r.e_s)),
-                    "mean_e_o_deg": float(np.mean(r.e_o)),
-                }
-                for r in results
-            ],
-        }
-    )
-
-
-@main.command(
-    epilog="Example:\n\n  arraycal loop scenarios/array24.toml scenarios/array24-site.toml "
-    "--out loop --seed 3\n\n" + EXIT_CODES
-)
-@click.argument("scenario", type=click.Path(dir_okay=False))
-@click.argument("plan_config", type=click.Path(dir_okay=False))
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
-@click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the array.")
-@click.option("--report", is_flag=True, help="report.html for both plans and the solution.")
-@_output_options
-@_guard
-def loop(*, scenario, plan_config, out, config, seed, report):
-    """The closed loop on a simulated array: plan, sail, solve, plan the follow-up, sail, solve
-    both; then the result against the truth."""
-    return _run_loop(
-        scenario=scenario, plan_config=plan_config, out=out, config=config, seed=seed, report=report
-    )
-
-
-@main.command(epilog=EXIT_CODES)
-@click.option(
-    "--out",
-    type=click.Path(file_okay=False),
-    default="arraycal-demo",
-    show_default=True,
-    help="Where the plans, simulated passes and solutions go.",
-)
-@click.option("--seed", default=3, show_default=True, type=int)
-@_output_options
-@_guard
-def demo(*, out, seed):
-    """The closed loop on the built-in 24-sensor array (scenarios/array24.toml with the harbour
-    of scenarios/array24-site.toml): plan the first pass, sail it, solve, plan the follow-up
-    over the sensors it left short, sail that, solve both; print the result beside the truth
-    and write the reports (plans and final solution)."""
-    return _run_loop(
-        scenario=REPO_SCENARIOS / "array24.toml",
-        plan_config=REPO_SCENARIOS / "array24-site.toml",
-        out=out,
-        config=None,
-        seed=seed,
-        report=True,
-    )
-
-
-def _run_loop(*, scenario, plan_config, out, config, seed, report):
-    from ..io.loopfile import loop_doc
-    from ..loop import closed_loop, format_loop
-
-    progress = _progress("closed loop")
-    result = closed_loop(
-        scenario, plan_config, out, config=config, seed=seed, progress=progress, report=report
-    )
-    _say(f"arraycal closed loop: {Path(scenario).name}, seed {seed}; everything in {out}")
-    _say(format_loop(result))
-    if report:
-        _say(
-            f"\nreports: {Path(out) / 'solution2' / 'report.html'} (the result), "
-            f"{Path(out) / 'plan1' / 'report.html'} and {Path(out) / 'plan2' / 'report.html'}"
-        )
-    _emit({"out": str(out), **loop_doc(result)})
-    return exit_code(r.status for r in result.final)
-
-
-def exit_code(statuses):
-    """The exit code of a run whose sensors ended with ``statuses``: 4 if any failed, else 5 if
-    any is unobservable, else 0."""
-    status = set(statuses)
-    if "failed" in status:
-        return EXIT_NOT_CONVERGED
-    if "unobservable" in status:
-        return EXIT_UNOBSERVABLE
-    return EXIT_OK
 
 
 def _solution_table(sol):

@@ -5,7 +5,8 @@ from pathlib import Path
 import click
 
 from ..errors import EXIT_OK
-from .main import EXIT_CODES, _emit, _guard, _output_options, _progress, _say, main
+from .common import EXIT_CODES, _emit, _guard, _output_options, _progress, _say
+from .main import main
 
 
 @main.command(

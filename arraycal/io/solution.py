@@ -47,15 +47,18 @@ def file_digest(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def write_solution(solution, out, inputs, site=None):
+def write_solution(solution, out, inputs, *, site=None, before_json=None):
     """Write solution.csv and then solution.json into directory ``out``.
 
     ``inputs`` is a JSON-able description of what was read (paths and hashes); with a ``site``
-    both carry the sensors' WGS84 positions too.
+    both carry the sensors' WGS84 positions too. ``before_json()``, if given, runs between the
+    two (the figures: solution.json, written last, says that everything is there).
     """
     out = Path(out)
     rows = sensor_rows(solution, site)
     write_csv(out / "solution.csv", rows)
+    if before_json is not None:
+        before_json()
     doc = {
         "format": SOLUTION_FORMAT,
         "arraycal_version": __version__,
@@ -107,6 +110,8 @@ def parameter_doc(p):
         "estimated": True,
         "determined": p.determined,
     }
+    if p.at_bound:
+        doc["at_bound"] = True
     if p.note:
         doc["note"] = p.note
     if p.applied_by_reinterpolation is not None:
@@ -175,6 +180,33 @@ def _sensor_doc(s):
             ],
         }
     )
+    if s.movement is not None:
+        doc["movement_test"] = {
+            "statistic": s.movement.statistic,
+            "dof": s.movement.dof,
+            "p_value": s.movement.p_value,
+            "moved": s.movement.moved,
+        }
+    if s.pass_poses:
+        doc["poses_by_pass"] = [
+            {
+                "pass": name,
+                **dict(zip(POSE, pose_m_deg(pose), strict=True)),
+                **{
+                    c: math.sqrt(v) if np.isfinite(v) else None
+                    for c, v in zip(SIGMA, np.diag(cov_m_deg(cov)), strict=True)
+                },
+                "status": status,
+            }
+            for name, pose, cov, status in s.pass_poses
+        ]
+    if s.status == "misfit" and s.fit is not None:
+        doc["fit"] = {
+            "chi2_per_dof": s.fit.chi2_per_dof,
+            "lines": [dataclasses.asdict(ln) for ln in s.fit.lines],
+            "coil_field_share": s.fit.coil_scale,
+            "monitor_share": s.fit.monitor_scale,
+        }
     return doc
 
 
