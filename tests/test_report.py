@@ -123,7 +123,17 @@ def test_report_renders_in_headless_chromium(solved):
 
 
 def test_every_command_has_an_example_and_the_exit_codes():
-    for cmd in ("simulate", "solve", "plan", "report", "reproduce", "loop", "demo", "example"):
+    for cmd in (
+        "simulate",
+        "solve",
+        "plan",
+        "report",
+        "reproduce",
+        "loop",
+        "demo",
+        "example",
+        "study",
+    ):
         r = run(cmd, "--help")
         assert r.returncode == 0 and "Exit codes" in r.stdout, cmd
         assert "Example" in r.stdout, cmd

@@ -51,7 +51,12 @@ def report(*, directory):
     default=2,
     show_default=True,
     type=click.IntRange(1),
-    help="Processes to run the Monte Carlo runs in (one per core).",
+    help="Processes of the embedded Dask cluster that runs the Monte Carlo runs (one per core).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    help="A running Dask scheduler (tcp://HOST:8786) instead, or 'sync' (this process).",
 )
 @click.option(
     "--out",
@@ -61,7 +66,7 @@ def report(*, directory):
 )
 @_output_options
 @_guard
-def reproduce(*, scenario, runs, seed, workers, out):
+def reproduce(*, scenario, runs, seed, workers, scheduler, out):
     """Reproduce the paper's Table 4: every configuration x RUNS Monte Carlo runs, on SCENARIO
     (default: the built-in paper.toml)."""
     from ..examples import scenario_path
@@ -69,7 +74,10 @@ def reproduce(*, scenario, runs, seed, workers, out):
 
     scenario = scenario or str(scenario_path("paper.toml"))
 
-    results = reproduce(scenario, runs, seed, workers=workers, progress=_progress("reproduce"))
+    progress = _progress("reproduce")
+    results = reproduce(
+        scenario, runs, seed, workers=workers, scheduler=scheduler, progress=progress
+    )
     _say(format_table(results))
     if out:
         write_table(results, out, {"scenario": scenario, "runs": runs, "seed": seed})
