@@ -15,6 +15,7 @@ _PUBLIC = {
     "solve_passes": "api",
     "plan_to_dir": "api",
     "closed_loop": "loop",
+    "study_to_dir": "study",
     # the computation, on the domain types
     "simulate": "simulate",
     "prepare": "prepare",
