@@ -18,7 +18,6 @@ sensor moved: it is solved again with one pose per pass (``arraycal.estimate``).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2 as chi2_dist
 
 from .nlp import N_KEPT, N_SENSOR
 
@@ -39,6 +38,16 @@ class Movement:
     @property
     def moved(self):
         return self.p_value < FALSE_ALARM
+
+
+def chi2_sf_even(x, dof):
+    """P(X > x) for X chi-square with an even number ``dof`` of degrees of freedom, in closed
+    form: exp(-x/2) sum_{i < dof/2} (x/2)^i / i! (no scipy.stats import: a second of start-up)."""
+    half, term, total = x / 2.0, 1.0, 1.0
+    for i in range(1, dof // 2):
+        term *= half / i
+        total += term
+    return float(np.exp(-half) * total)
 
 
 def movement_tests(problem, normals, gradients, variance_factor):
@@ -75,7 +84,7 @@ def movement_tests(problem, normals, gradients, variance_factor):
             Movement(
                 statistic=t,
                 dof=dof,
-                p_value=float(chi2_dist.sf(t, dof)),
+                p_value=chi2_sf_even(t, dof),
                 change={name: d - first for name, d in zip(by_pass, steps)},
             )
         )

@@ -68,3 +68,11 @@ def test_assume_fixed_fits_one_pose():
     (s,) = _solve(passes, assume_fixed=True).sensors
     assert s.status != "moved" and not s.pass_poses
     assert s.movement.moved  # still tested and reported in solution.json, not acted on
+
+
+def test_the_closed_form_chi_square_tail_is_scipys():
+    from arraycal.moved import chi2_sf_even
+
+    for x in (0.5, 3.0, 22.46, 40.0, 300.0):
+        for dof in (6, 12, 18):
+            assert chi2_sf_even(x, dof) == pytest.approx(chi2.sf(x, dof), rel=1e-9, abs=1e-300)

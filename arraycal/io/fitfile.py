@@ -64,7 +64,10 @@ def write_fit_series(solution, out, most=MOST, max_samples=MAX_SAMPLES):
     path = Path(out) / FIT_FILE
 
     def write(tmp):
-        with open(tmp, "wb") as raw, gzip.GzipFile("", "wb", fileobj=raw, mtime=0) as gz:
+        with (
+            open(tmp, "wb") as raw,
+            gzip.GzipFile("", "wb", compresslevel=6, fileobj=raw, mtime=0) as gz,
+        ):
             gz.write(text.encode("utf-8"))
 
     write_atomic(path, write)
