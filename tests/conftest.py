@@ -71,3 +71,17 @@ def toml_value(v):
     if isinstance(v, float) and not np.isfinite(v):
         return "nan" if np.isnan(v) else ("inf" if v > 0 else "-inf")
     return repr(v)
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    """A clean pass directory (the paper's scenario, H-H(5)) and its layout.csv, for the tests
+    that break one thing in a copy of it."""
+    from arraycal.io.passdir import write_layout, write_pass
+    from arraycal.simulate import simulate
+
+    root = tmp_path_factory.mktemp("good")
+    passes, _, layout = simulate(scenario(), "H-H(5)", seed=0)
+    write_pass(passes[0], root / "pass1")
+    write_layout(layout, root / "layout.csv")
+    return root

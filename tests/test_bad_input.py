@@ -9,10 +9,6 @@ from click.testing import CliRunner
 
 from arraycal.cli.main import main
 from arraycal.io import csvfile
-from arraycal.io.passdir import write_layout, write_pass
-from arraycal.simulate import simulate
-
-from .conftest import scenario
 
 
 @pytest.fixture(autouse=True, params=["row by row", "pyarrow"])
@@ -20,15 +16,6 @@ def reader(request, monkeypatch):
     """Every case through both CSV readers: the C parser must hand each broken file to the
     row-by-row reader, whose message stands."""
     monkeypatch.setattr(csvfile, "FAST_MIN_BYTES", 0 if request.param == "pyarrow" else 1 << 62)
-
-
-@pytest.fixture(scope="module")
-def good(tmp_path_factory):
-    root = tmp_path_factory.mktemp("good")
-    passes, truth, layout = simulate(scenario(), "H-H(5)", seed=0)
-    write_pass(passes[0], root / "pass1")
-    write_layout(layout, root / "layout.csv")
-    return root
 
 
 def lines_of(path):

@@ -12,20 +12,8 @@ import pytest
 from click.testing import CliRunner
 
 from arraycal.cli.main import main
-from arraycal.io.passdir import write_layout, write_pass
-from arraycal.simulate import simulate
 
-from .conftest import scenario
 from .test_bad_input import edit, set_cell
-
-
-@pytest.fixture(scope="module")
-def good(tmp_path_factory):
-    root = tmp_path_factory.mktemp("good")
-    passes, truth, layout = simulate(scenario(), "H-H(5)", seed=0)
-    write_pass(passes[0], root / "pass1")
-    write_layout(layout, root / "layout.csv")
-    return root
 
 
 @pytest.fixture(scope="module")
