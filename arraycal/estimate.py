@@ -154,7 +154,7 @@ def _solve(observations, settings, layout, progress):
             noise=sensor_sigma[k],
             down=down[k],
             others=searched[sid][1:],
-            raws=[raws[i] for i, b in enumerate(problem.blocks) if b.sensor == k],
+            raws=[raws[i] for i in problem.block_rows(k)],
         )
         for k, sid in enumerate(ids)
     ]

@@ -103,23 +103,23 @@ def check_fits(problem, samples, x, whitening):
     )
     unk = problem.unknowns
     checks = []
-    for k, blocks in enumerate(problem.by_sensor):
+    for k in range(len(problem.by_sensor)):
+        rows_k = problem.block_rows(k)
+        blocks = [problem.blocks[i] for i in rows_k]
         pose = x[unk.sensor(k)[:6]]
         c_gs = world2body_matrix(*pose[3:6])
         chi2, fits = {}, []
         num = np.zeros(2)
         den = np.zeros(2)
-        for b in blocks:
-            i = problem.blocks.index(b)
+        total = sum(len(b.obs) for b in blocks)
+        for i, b in zip(rows_k, blocks):
             rows = samples.rows(i)
             rb = r[rows]
-            n = len(rb)
-            # the pose's 6 and the calibration's 6 are shared between the sensor's passes
-            share = n / sum(len(o.obs) for o in blocks)
-            dof = max(3 * n - 12 * share, 1.0)
-            name = problem.pass_names[b.pass_index]
-            chi2[name] = float(np.sum(rb**2) / dof)
             e2 = np.sum(rb**2, axis=1)
+            # the pose's 6 and the calibration's 6 are shared between the sensor's passes
+            dof = max(3 * len(rb) - 12 * len(rb) / total, 1.0)
+            name = problem.pass_names[b.pass_index]
+            chi2[name] = float(e2.sum() / dof)
             edges = lines[name]
             which = np.searchsorted(edges[:, 0], b.obs.time_s, side="right") - 1
             for li in np.unique(which):

@@ -56,10 +56,10 @@ def movement_tests(problem, normals, gradients, variance_factor):
     ``variance_factor`` (K,) each sensor's (at least 1)."""
     prior = np.where(np.isfinite(problem.sigma), 1.0 / np.square(problem.sigma), 0.0)
     out = []
-    for k, blocks in enumerate(problem.by_sensor):
+    for k in range(len(problem.by_sensor)):
         by_pass = {}
-        for b in blocks:
-            i = problem.blocks.index(b)
+        for i in problem.block_rows(k):
+            b = problem.blocks[i]
             h, g = normals[i], gradients[i]
             z = b.z_index
             nuis = _NUISANCE[problem.free[z[_NUISANCE]]]

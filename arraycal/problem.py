@@ -90,6 +90,10 @@ class Problem:
         """Pass j's reading noise, nT (``reading_sigma``)."""
         return reading_sigma(self.pass_noise[j], self.pass_monitor[j])
 
+    def block_rows(self, k):
+        """Indices into ``blocks`` of sensor k's blocks (the order of ``by_sensor[k]``)."""
+        return [i for i, b in enumerate(self.blocks) if b.sensor == k]
+
     def sensor_reading_sigma(self, k):
         """Sensor k's reading noise as its first pass gives it, nT (None: to be estimated)."""
         return self.reading_sigma(self.by_sensor[k][0].pass_index)
