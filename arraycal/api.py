@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,6 @@ from . import __version__
 from .arrays import line_pass
 from .data import Layout
 from .errors import InputError
-from .estimate import solve
 from .frames import pose_m_deg
 from .geodesy import Site
 from .io.atomic import prepare_output_dir, removed_on_failure, write_text
@@ -20,9 +18,8 @@ from .io.passdir import read_layout, read_pass, write_layout, write_pass
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan
-from .prepare import prepare
 from .report import write_report
-from .results import SensorResult
+from .rounds import solve_passes
 from .scenario import load_scenario, pass_plan
 from .settings import SolveSettings
 from .simulate import simulate
@@ -200,66 +197,6 @@ def _distinct(pass_dirs):
             seen[k] = d
 
 
-def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None):
-    """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
-
-    The NLP applies a pass's clock offset tau to first order (navigation rates times tau), which
-    is exact only for small offsets; where |tau| > 10 ms, navigation and monitor are interpolated
-    anew at the corrected times and the pass is solved again. The offset reported in
-    ``Solution.shared`` is the total.
-    """
-    offsets = {p.name: 0.0 for p in passes}
-    for last in range(rounds):
-        sol = solve(
-            prepare(passes, time_offsets=offsets),
-            settings,
-            layout,
-            progress,
-        )
-        taus = {p.pass_name: p.time_offset for p in sol.passes}
-        if (
-            last == rounds - 1
-            or not sol.converged
-            or all(not t.estimated or abs(t.value) < 0.01 for t in taus.values())
-        ):
-            break
-        for n, t in taus.items():
-            offsets[n] += t.value if t.estimated else 0.0
-    sol.passes = [
-        dataclasses.replace(
-            p,
-            time_offset=dataclasses.replace(
-                p.time_offset,
-                value=p.time_offset.value + offsets[p.pass_name],
-                applied_by_reinterpolation=offsets[p.pass_name],
-            ),
-        )
-        if p.time_offset.estimated
-        else p
-        for p in sol.passes
-    ]
-    return _with_dead_sensors(sol, passes)
-
-
-def _with_dead_sensors(sol, passes):
-    """Sensors left out as dead channels in every pass become ``failed`` rows that say why."""
-    found = {s.sensor_id for s in sol.sensors if s.samples > 0}
-    dead = {}
-    for p in passes:
-        for sid, why in p.dead.items():
-            if sid not in found:
-                dead.setdefault(sid, why)
-    if dead:
-        warnings.warn(f"dead sensor(s) left out: {'; '.join(dead.values())}", stacklevel=3)
-    keep = [s for s in sol.sensors if s.sensor_id not in dead]
-    nan6 = np.full((6, 6), np.nan)
-    for sid, why in dead.items():
-        keep.append(SensorResult(sid, np.full(6, np.nan), nan6, status="failed", note=why))
-    sol.sensors = keep
-    return sol
-
-
-@removed_on_failure()
 def plan_to_dir(
     layout_path,
     out,

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .model import CoilGeometry
-from .noise import NoiseSpec
+from .noise import NoiseSpec, TransferPrior
 
 
 @dataclass
@@ -43,6 +43,7 @@ class Pass:
     sensor_lag_s: float = 0.0
     site: dict | None = None
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    monitor_prior: TransferPrior = field(default_factory=TransferPrior)
     dead: dict = field(default_factory=dict)  # sensor id -> why its data was left out
     path: Path | None = None
     meta: dict = field(default_factory=dict)

@@ -46,21 +46,24 @@ from .weighting import identity, initial_noise, reweight
 METHODS = ("full", "paper")
 
 
-def solve(observations, settings=None, layout=None, progress=None):
+def solve(observations, settings=None, layout=None, progress=None, *, starts=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
     ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
     prior with its sigmas (method ``full``), and lists sensors that have no data (reported
     unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
+    ``starts`` maps sensor ids to starting poses, best first, with their delta chi-square
+    ([(pose (6,), dchi2), ...]: a previous solution's pose and alternatives): no search.
     Returns a ``Solution``; check ``Solution.converged`` and each
     sensor's ``status``.
     """
     with blas_single_threaded():
-        return _solve(observations, settings, layout, progress)
+        return _solve(observations, settings, layout, progress, given=starts)
 
 
-def _solve(observations, settings, layout, progress):
+def _solve(observations, settings, layout, progress, *, given=None):
+    given = given or {}
     settings = settings or SolveSettings()
     if settings.start is None:
         settings = replace(settings, start="search" if layout is None else "layout")
@@ -71,7 +74,8 @@ def _solve(observations, settings, layout, progress):
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
     searched = {
-        sid: _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
+        sid: given.get(sid)
+        or _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
         for sid in ids
     }
     starts = {sid: found[0][0] for sid, found in searched.items()}

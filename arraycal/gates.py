@@ -139,6 +139,8 @@ def check_fits(problem, samples, x, whitening):
             wb = w[rows]
             reading = b.obs.b_nT
             monitor = b.obs.dmon_nT @ c_gs.T
+            if b.obs.fluct_nT is not None:
+                monitor = monitor + b.obs.fluct_nT
             for m, s in enumerate((reading, monitor)):
                 sw = np.einsum("nij,nj->ni", wb, s)
                 num[m] += float(np.sum(sw * rb))

@@ -98,3 +98,32 @@ class NoiseSpec:
 
 def _or(value, default):
     return default if value is None else value
+
+
+@dataclass(frozen=True)
+class TransferPrior:
+    """What pass.toml's ``[monitor]`` says of how the monitor's fluctuation reaches the array
+    (every key optional): the monitor records ``gain`` times the array's fluctuation, ``lag_s``
+    seconds earlier; ``gain_sigma`` and ``lag_sigma_s`` the priors' 1-sigma (0 holds a value)."""
+
+    lag_s: float = 0.0
+    lag_sigma_s: float = 10.0
+    gain: float = 1.0
+    gain_sigma: float = 0.5
+
+    @classmethod
+    def from_table(cls, table, path=None):
+        """From ``[monitor]`` (its other keys are the reader's); bad numbers are errors."""
+        checks = {
+            "lag_s": ("a number", lambda v: True),
+            "lag_sigma_s": ("a number >= 0", lambda v: v >= 0),
+            "gain": ("a number > 0", lambda v: v > 0),
+            "gain_sigma": ("a number >= 0", lambda v: v >= 0),
+        }
+        return cls(
+            **{
+                k: number(table[k], f"[monitor] {k}", path, expect=e, allowed=ok)
+                for k, (e, ok) in checks.items()
+                if k in table
+            }
+        )

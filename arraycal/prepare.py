@@ -43,6 +43,8 @@ class Observations:
     n_off: int
     has_monitor: bool
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    fluct_nT: np.ndarray | None = None  # the fluctuation subtracted from b_nT (n, 3), sensor axes
+    background_extra_nT: float = 0.0  # background error beyond the windows' noise (bridges)
 
     def __len__(self):
         return self.time_s.size
@@ -55,14 +57,18 @@ class Observations:
                 k: getattr(self, k)[keep]
                 for k in ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
             },
+            fluct_nT=None if self.fluct_nT is None else self.fluct_nT[keep],
         )
 
 
-def prepare(passes, sensor_ids=None, time_offsets=None):
+def prepare(passes, sensor_ids=None, time_offsets=None, fluctuations=None):
     """Observations for every sensor of every pass (or only ``sensor_ids``), as a list.
 
     ``time_offsets`` maps a pass name to a clock offset tau (s) of its seabed sensors: their
     lag-corrected times plus tau are the navigation (and monitor) clock's times.
+    ``fluctuations`` maps a pass name to its ``fluctuation.PassFluctuation`` (estimated at the
+    same offsets): each sensor's background and fluctuation are then that stage's, functions
+    of time, instead of its mean coil-off reading and the monitor's record.
 
     A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
     when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
@@ -77,7 +83,8 @@ def prepare(passes, sensor_ids=None, time_offsets=None):
             if sensor_ids is not None and sid not in sensor_ids:
                 continue
             tau = (time_offsets or {}).get(p.name, 0.0)
-            obs = _prepare_one(p, sid, series, tau=tau, shared=shared)
+            fl = (fluctuations or {}).get(p.name)
+            obs = _prepare_one(p, sid, series, tau=tau, shared=shared, fl=fl)
             if obs is not None:
                 out.append(obs)
     return out
@@ -116,7 +123,7 @@ def classify_coil(nav, times, interval):
     return state
 
 
-def _not_spike(b, off, k=6.0):
+def not_spike(b, off, k=6.0):
     """Coil-off samples whose reading lies within k robust deviations (MAD) of the coil-off
     median on every axis: one 100 nT spike would otherwise shift the background of every
     coil-on sample. The monitor's background is taken over the same samples."""
@@ -185,7 +192,7 @@ def _timebase(p, t, shared):
     return tb
 
 
-def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
+def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
     t = series.time_s - p.sensor_lag_s + tau
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
@@ -213,7 +220,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
             f"its background needs at least {MIN_BACKGROUND_SAMPLES}",
             where,
         )
-    off = off & _not_spike(series.b_nT, off)
+    off = off & not_spike(series.b_nT, off)
     if p.monitor is not None:
         mt, cover = p.monitor.time_s, tb.cover
         if not cover[on].any():
@@ -236,6 +243,8 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
         dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
     else:
         dmon = np.zeros((int(on.sum()), 3))
+    if fl is not None and sid in fl.background:
+        return _corrected(p, sid, series, tb, fl=fl, on=on, off=off)
     background = series.b_nT[off].mean(axis=0)
     return Observations(
         sid,
@@ -251,4 +260,36 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
         int(off.sum()),
         p.monitor is not None,
         p.noise,
+    )
+
+
+def _corrected(p, sid, series, tb, *, fl, on, off):
+    """The observations with the background and fluctuation of ``fl`` taken off the readings:
+    no monitor term is left to the model; the fluctuation's error counts as a monitor's."""
+    b = series.b_nT - fl.background[sid]
+    local = fl.fluctuation.get(sid)
+    if local is not None:
+        b = b - local
+    noise = p.noise
+    if fl.source != "none":
+        noise = replace(noise, monitor_nT=fl.noise_nT)
+    drift = fl.drift.get(sid)
+    extra = drift.bridge_nT if drift is not None and np.isfinite(drift.bridge_nT) else 0.0
+    n = int(on.sum())
+    return Observations(
+        sid,
+        p.name,
+        p.coil,
+        tb.t[on],
+        tb.pose,
+        tb.rate,
+        p.coil.turns * tb.current,
+        b[on],
+        fl.enu[sid][on] if sid in fl.enu else np.zeros((n, 3)),
+        fl.background[sid][on].mean(axis=0),
+        int(off.sum()),
+        fl.source != "none",
+        noise,
+        fluct_nT=None if local is None else local[on],
+        background_extra_nT=float(extra),
     )

@@ -63,7 +63,10 @@ class Problem:
         for b in reversed(blocks):
             reading = reading_sigma(pass_noise[b.pass_index], pass_monitor[b.pass_index])
             sigma[b.z_index] = block_prior_sigma(
-                pass_noise[b.pass_index], background_nT=background_sigma(reading, b.obs.n_off)
+                pass_noise[b.pass_index],
+                background_nT=np.hypot(
+                    background_sigma(reading, b.obs.n_off), b.obs.background_extra_nT
+                ),
             )
         if settings.layout_prior and layout is not None:
             row = layout.index()

@@ -59,6 +59,7 @@ class PassParameters:
     roll_bias: SharedParameter
     time_offset: SharedParameter
     navigation_noise: NavigationNoise | None = None
+    fluctuation: object = None  # fluctuation.PassFluctuation: backgrounds, monitor transfer
 
     @property
     def parameters(self):
@@ -100,6 +101,7 @@ class SensorResult:
     fit: object = None  # gates.FitCheck: the goodness-of-fit gates' verdict (method full)
     movement: object = None  # moved.Movement: the test of a pose change between passes
     pass_poses: list = field(default_factory=list)  # moved: [(pass, pose, cov, status)]
+    backgrounds: list = field(default_factory=list)  # [(pass, fluctuation.Drift)]
 
     @property
     def sigma(self):

@@ -68,6 +68,10 @@ class SolveSettings:
     unobservable_position_m: float = 10.0
     unobservable_attitude_deg: float = 30.0
     assume_fixed: bool = False  # one pose for every pass, even where a sensor moved between them
+    # backgrounds as functions of time, the monitor's transfer, the array as its own monitor
+    # (``arraycal.fluctuation``); off: each background the mean coil-off reading, the monitor
+    # subtracted as it is (the paper's)
+    fluctuation: bool = True
 
     @property
     def target(self):
@@ -86,6 +90,7 @@ class SolveSettings:
                 background_offset=False,
                 robust=False,
                 layout_prior=False,
+                fluctuation=False,
             )
         return self
 

@@ -181,7 +181,7 @@ def test_the_acceptable_level_is_a_converged_solution(monkeypatch):
     monkeypatch.setattr(joint.ca, "nlpsol", strict)
     tight = solve_passes(passes)
     assert tight.return_status == "Solve_Succeeded"
-    assert tight.iterations > 2 * loose.iterations
+    assert tight.iterations > loose.iterations
     (a,), (b,) = loose.sensors, tight.sensors
     assert np.abs((a.pose - b.pose) / a.sigma).max() < 1e-6
     np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-5)

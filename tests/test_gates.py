@@ -15,7 +15,7 @@ from arraycal.errors import EXIT_MISFIT
 from arraycal.model import CoilGeometry
 from arraycal.plan import followup_plan
 from arraycal.scenario import load_scenario
-from arraycal.settings import Survey
+from arraycal.settings import SolveSettings, Survey
 from arraycal.simulate import simulate
 
 from .conftest import ROOT, scenario
@@ -29,10 +29,10 @@ def paper_pass():
     return passes, truth
 
 
-def _solve(passes, layout=None):
+def _solve(passes, layout=None, **settings):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return solve_passes(passes, layout=layout)
+        return solve_passes(passes, SolveSettings(**settings), layout=layout)
 
 
 def test_a_clean_pass_passes_the_gates(paper_pass):
@@ -93,10 +93,22 @@ def test_a_monitor_in_the_wrong_units_fails_every_sensor_of_an_array():
     sc = load_scenario(ROOT / "scenarios" / "array24.toml")
     passes, truth, layout = simulate(sc, "L-L(5)", seed=1, noise_seed=0)
     bad = [replace(p, monitor=Series(p.monitor.time_s, 3 * p.monitor.b_nT)) for p in passes]
-    sol = _solve(bad, layout)
+    # subtracted as it is (no transfer estimated): every sensor misfits alike
+    sol = _solve(bad, layout, fluctuation=False)
     assert {s.status for s in sol.sensors} == {"misfit"}
     assert all("every sensor misfits alike" in s.note for s in sol.sensors)
     assert exit_code(s.status for s in sol.sensors) == EXIT_MISFIT
+
+
+def test_a_monitor_in_the_wrong_units_is_estimated_and_said():
+    sc = load_scenario(ROOT / "scenarios" / "array24.toml")
+    passes, truth, layout = simulate(sc, "L-L(5)", seed=1, noise_seed=0)
+    bad = [replace(p, monitor=Series(p.monitor.time_s, 3 * p.monitor.b_nT)) for p in passes]
+    with pytest.warns(UserWarning, match="3.0 times the array's"):
+        sol = solve_passes(bad, layout=layout)
+    gain = sol.passes[0].fluctuation.transfer.gain
+    assert np.allclose(gain, 3.0, rtol=0.01), gain
+    assert {s.status for s in sol.sensors} == {"ok"}
 
 
 def test_the_follow_up_plans_no_line_for_a_misfit_sensor():

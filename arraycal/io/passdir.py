@@ -8,7 +8,7 @@ from ..checks import number, positive
 from ..data import Layout, Pass, Series
 from ..errors import InputError
 from ..model import CoilGeometry
-from ..noise import NoiseSpec
+from ..noise import NoiseSpec, TransferPrior
 from . import sources
 from .atomic import write_text
 from .csvfile import read_table, write_csv
@@ -58,6 +58,7 @@ def read_pass(directory, monitor=None):
         sensor_lag_s=float(lag),
         site=meta.get("site"),
         noise=NoiseSpec.from_table(meta.get("noise", {}), d / "pass.toml"),
+        monitor_prior=TransferPrior.from_table(meta.get("monitor", {}), toml),
         path=d,
         meta=meta,
     )

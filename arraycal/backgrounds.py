@@ -1,0 +1,153 @@
+"""A sensor's background as a function of time, from its coil-off windows.
+
+The background (the main field in the sensor's axes plus its offset) drifts, random-walks and,
+with a tilt creep of 0.01 deg in soft sediment, turns 50,000 nT into a 9 nT change over a pass:
+it is not one constant. Here it is a level that random-walks about a straight line, seen through
+the means of the coil-off windows (before and after every line) with their noise; the walk's
+intensity q (nT^2/s, one for the three axes) is chosen by restricted maximum likelihood (q = 0:
+the straight line; large: every window followed), the smoothed window values are joined by
+straight lines (the conditional mean of such a walk between its knots), constant beyond the
+first and last. What it cannot know, the walk's departure between two windows (a Brownian
+bridge: sqrt(q gap / 4) at mid-line), is reported as ``Drift.bridge_nT`` and carried into the
+prior of the block's background error.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .prepare import MIN_BACKGROUND_SAMPLES
+
+CHI2_3_MEDIAN = 2.365974
+
+
+@dataclass
+class Drift:
+    """One sensor's background in one pass: its ``rate_nT_per_h`` (3,) per sensor axis (a
+    straight line through the coil-off windows), its largest departure from a constant (nT,
+    norm), the number of windows, the bridge error between windows beyond their noise
+    (``bridge_nT``, rms per axis: each interior window predicted by its neighbours; NaN with
+    fewer than three windows) and whether the windows follow it (that error under the sensor's
+    noise). With a monitor, the slow geomagnetic change it records is taken out first."""
+
+    rate_nT_per_h: np.ndarray
+    max_departure_nT: float
+    windows: int
+    bridge_nT: float
+    followable: bool
+
+
+def backgrounds(g, r, sigma):
+    """Each sensor's background (K, T, 3) from its readings less the fluctuation ``r`` (K, T,
+    3): the means of its coil-off windows smoothed as a level that random-walks about a
+    straight line (the walk's intensity by restricted maximum likelihood: none, the line; a
+    wild one, every window followed), joined by straight lines; its ``Drift``; its noise."""
+    bg = np.empty_like(r)
+    drifts, noise = [], sigma.copy()
+    for k in range(r.shape[0]):
+        tk, vk, nk = window_means(g.t, g.windows, r[k], g.offs[k])
+        if tk.size == 0:
+            bg[k] = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else 0.0
+            drifts.append(Drift(np.zeros(3), 0.0, 0, np.nan, False))
+            continue
+        e = r[k][g.offs[k]] - window_value(g.windows, g.offs[k], r[k])[g.offs[k]]
+        if e.shape[0] > 10:
+            noise[k] = max(np.sqrt(np.median(np.sum(e**2, axis=1)) / CHI2_3_MEDIAN), 1e-3)
+        level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk)
+        bg[k] = piecewise(g.t, tk, level)
+        gaps = np.diff(tk)
+        bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
+        departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
+        drifts.append(Drift(rate, departure, int(tk.size), bridge, bool(not bridge > noise[k])))
+    return bg, drifts, noise
+
+
+def window_value(labels, keep, v):
+    """(T, 3) each epoch's window mean of ``v`` over the ``keep`` epochs (NaN outside)."""
+    sel = keep & (labels >= 0)
+    n = np.bincount(labels[sel], minlength=labels.max() + 1)
+    means = np.stack(
+        [np.bincount(labels[sel], v[sel, i], n.size) / np.maximum(n, 1) for i in range(3)], axis=1
+    )
+    out = np.full(v.shape, np.nan)
+    out[labels >= 0] = means[labels[labels >= 0]]
+    return out
+
+
+Q_GRID = np.r_[0.0, np.logspace(-8, 0, 17)]  # random-walk intensities tried, nT^2/s
+
+
+def smooth(t, v, var):
+    """Smoothed knot values (W, 3) of knots ``v`` (W, 3) at times ``t`` (W,) with noise
+    variances ``var`` (W,): level = a + b t + a random walk of intensity q (nT^2/s, the same
+    on the three axes, by restricted maximum likelihood over Q_GRID); the rate b (3,) nT/h
+    and q."""
+    w = t.size
+    tau = t - t[0]
+    h = np.column_stack([np.ones(w), tau / 3600.0])[:, : min(w, 2)]
+    kmin = np.minimum(tau[:, None], tau[None, :])
+    best = None
+    for q in Q_GRID if w >= 3 else [0.0]:
+        c = q * kmin + np.diag(var)
+        ci = np.linalg.inv(c)
+        a = h.T @ ci @ h
+        beta = np.linalg.solve(a, h.T @ ci @ v)
+        res = v - h @ beta
+        ll = -0.5 * (
+            np.einsum("wi,wx,xi->", res, ci, res)
+            + 3 * np.linalg.slogdet(c)[1]
+            + 3 * np.linalg.slogdet(a)[1]
+        )
+        if best is None or ll > best[0]:
+            best = (ll, q, beta, res, ci)
+    _, q, beta, res, ci = best
+    smooth = h @ beta + q * kmin @ ci @ res
+    rate = beta[1] if beta.shape[0] > 1 else np.zeros(3)
+    return smooth, rate, q
+
+
+def window_labels(off):
+    """(T,) the coil-off window of each epoch (0, 1, ... in time order; -1 outside one):
+    runs of ``off`` (T,) epochs of at least MIN_BACKGROUND_SAMPLES."""
+    labels = np.full(off.size, -1)
+    edges = np.flatnonzero(np.diff(np.r_[0, off.astype(int), 0]))
+    n = 0
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= MIN_BACKGROUND_SAMPLES:
+            labels[a:b] = n
+            n += 1
+    return labels
+
+
+def window_means(t, labels, v, keep):
+    """Per window with at least MIN_BACKGROUND_SAMPLES ``keep`` epochs: its mean time (W,),
+    the mean of ``v`` (W, 3) and the number of epochs (W,)."""
+    sel = keep & (labels >= 0)
+    lab = labels[sel]
+    n = np.bincount(lab, minlength=labels.max() + 1) if lab.size else np.zeros(0, int)
+    good = n >= MIN_BACKGROUND_SAMPLES
+    den = np.where(n > 0, n, 1)
+    tm = np.bincount(lab, t[sel], n.size) / den
+    vm = np.stack([np.bincount(lab, v[sel, i], n.size) / den for i in range(3)], axis=1)
+    return tm[good], vm[good], n[good]
+
+
+def piecewise(t, knot_t, knot_v):
+    """(T, 3) the piecewise-linear function through the knots, constant beyond the ends (zero
+    without knots)."""
+    if knot_t.size == 0:
+        return np.zeros((t.size, 3))
+    return np.stack([np.interp(t, knot_t, knot_v[:, i]) for i in range(3)], axis=1)
+
+
+def first_noise(u, use):
+    """(K,) a first guess of each sensor's noise (nT): its epoch-to-epoch differences where
+    ``use`` (K, T)."""
+    d = np.diff(u, axis=1)
+    both = use[:, 1:] & use[:, :-1]
+    out = np.ones(u.shape[0])
+    for k in range(u.shape[0]):
+        dk = d[k][both[k]]
+        if dk.size:
+            out[k] = np.sqrt(np.median(np.sum(dk**2, axis=1)) / (2 * CHI2_3_MEDIAN))
+    return np.maximum(out, 1e-3)

@@ -1,0 +1,488 @@
+"""Each pass's backgrounds and geomagnetic fluctuation, from every sensor at once and the monitor.
+
+The reading of sensor k at time t (sensor axes, nT) is::
+
+    y_k(t) = coil_k(t) + M_k d(t) + g_k(t) + noise
+
+- ``g_k``, the sensor's background (the main field in its axes plus its offset), is smooth in
+  time but not constant: offsets drift and random-walk, a tilt creep of 0.01 deg turns 50,000 nT
+  into a 9 nT change. It is taken as the piecewise-linear function through the means of the
+  coil-off windows (knots at the windows' mean times, constant beyond the first and the last):
+  exact for a linear drift, a bridge error between windows otherwise, which is measured (each
+  interior window predicted from its neighbours) and reported as ``Drift``.
+- ``d``, the geomagnetic fluctuation, is one field over an array a few hundred metres wide;
+  ``M_k`` (3 x 3) turns it into sensor k's axes (its attitude and its axis errors). The same
+  piecewise-linear detrending through the windows is applied to ``d``: what is left of it
+  is the fast part, which no background can follow.
+- a monitor, where there is one, is one more observation of ``d``: the fluctuation it records
+  is ``gain`` times the array's, ``lag_s`` earlier (``Transfer``, estimated: the lag by a search
+  of the least-squares cost, the gain from the solved attitudes, each with its prior).
+
+For fixed M_k and coil model the fluctuation is linear: at each epoch it is the weighted
+least-squares solution over the sensors (and the monitor), and M_k, for a fixed d, a 3 x 3
+least-squares fit: alternated, with Huber weights, a sensor close under the coil weighted down
+by its modelled coil field (``COIL_MODEL_REL`` of it counts as noise) or, before any pose is
+known, by its residuals. The fluctuation subtracted from sensor k leaves sensor k out (its own
+noise is then independent of it); its variance is carried into the weights as a monitor's noise.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .array_monitor import HUBER, alternate, subsample
+from .backgrounds import (
+    CHI2_3_MEDIAN,
+    backgrounds,
+    first_noise,
+    window_labels,
+    window_value,
+)
+from .frames import world2body
+from .model import as_components, measurement
+from .noise import TransferPrior
+from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
+
+COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
+MAX_LAG_S = 120.0
+MIN_ARRAY = 2  # sensors, at least, for the array to be its own monitor
+
+
+@dataclass
+class Transfer:
+    """How a monitor's fluctuation reaches the array: the monitor records ``gain`` (per axis,
+    monitor over array) times the array's fluctuation, ``lag_s`` earlier; ``matrix`` the full
+    3 x 3 (array over monitor, geographic axes) once the attitudes are known; each with its
+    1-sigma and its prior (``prior``); ``misfit_nT``: the rms per axis of what the monitor
+    records that the array does not see, beyond the monitor's noise (NaN where the array cannot
+    tell: fewer than MIN_ARRAY sensors)."""
+
+    lag_s: float
+    lag_sigma_s: float
+    prior: TransferPrior = field(default_factory=TransferPrior)
+    gain: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    gain_sigma: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    matrix: np.ndarray | None = None
+    misfit_nT: float = np.nan
+    array_map: np.ndarray = field(default_factory=lambda: np.eye(3))  # array over monitor
+
+    @property
+    def lag_determined(self):
+        return _determined(self.lag_sigma_s, self.prior.lag_sigma_s)
+
+    @property
+    def gain_determined(self):
+        return all(_determined(s, self.prior.gain_sigma) for s in self.gain_sigma)
+
+
+def _determined(sigma, prior):
+    return bool(np.isfinite(sigma) and sigma < 0.7 * prior)
+
+
+@dataclass
+class PassFluctuation:
+    """What this stage found in one pass: ``source`` of the fluctuation ('monitor', 'array',
+    'monitor+array' or 'none'), its 1-sigma error per axis (``noise_nT``, rms over the sensors'
+    coil-on epochs), the monitor's ``transfer``, and per sensor id (at its samples, (n, 3)):
+    the ``background`` to subtract from its readings and the fluctuation, either in geographic
+    axes (``enu``: the model turns it by the sensor's attitude) or, where the attitudes are
+    not yet known, in the sensor's axes (``fluctuation``: subtracted as it is); its ``drift``.
+    ``note`` says what could not be done."""
+
+    pass_name: str
+    source: str
+    noise_nT: float
+    background: dict
+    drift: dict
+    enu: dict = field(default_factory=dict)
+    fluctuation: dict = field(default_factory=dict)
+    transfer: Transfer | None = None
+    note: str = ""
+
+
+@dataclass
+class _Grid:
+    """A pass on one time base: the epochs ``t`` (T,) (those of the sensor with most samples),
+    the coil state and coil-off windows there, per sensor (K) its readings ``y`` (K, T, 3),
+    where it has data (``have``) and its coil-off epochs clear of spikes (``offs``)."""
+
+    ids: list
+    times: dict
+    t: np.ndarray
+    state: np.ndarray
+    windows: np.ndarray
+    y: np.ndarray
+    have: np.ndarray
+    offs: np.ndarray
+
+
+def _grid(p, tau):
+    """The pass on one time base: its sensors with enough coil-off epochs (None: none has;
+    the others are left to ``prepare``, which says what is wrong with them)."""
+    ids = [s for s in p.sensors if p.sensors[s].time_s.size > 1]
+    times = {s: p.sensors[s].time_s - p.sensor_lag_s + tau for s in ids}
+    t = times[max(ids, key=lambda s: times[s].size)]
+    state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
+    state[in_gap(t, p.nav.time_s)[0]] = -1
+    windows = window_labels(state == 0)
+    y = np.stack([_on_grid(times[s], p.sensors[s].b_nT, t) for s in ids])  # (K, T, 3)
+    have = np.stack([(t >= times[s][0]) & (t <= times[s][-1]) for s in ids])
+    offs = have & (windows >= 0)[None, :]
+    for k in range(len(ids)):
+        if offs[k].sum() >= MIN_BACKGROUND_SAMPLES:
+            offs[k] &= not_spike(y[k], offs[k])
+    keep = offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES
+    if not keep.any():
+        return None
+    ids = [s for s, k in zip(ids, keep) if k]
+    times = {s: times[s] for s in ids}
+    return _Grid(ids, times, t, state, windows, y[keep], have[keep], offs[keep])
+
+
+@dataclass
+class _Fluct:
+    local: np.ndarray  # (K, T, 3) the fluctuation in each sensor's axes (for its background)
+    source: str
+    noise_nT: float
+    enu: np.ndarray | None = None  # (K, T, 3) geographic, for the model to turn
+    transfer: Transfer | None = None
+    note: str = ""
+
+
+def estimate(p, *, tau=0.0, poses=None):
+    """The backgrounds and fluctuation of pass ``p`` (a ``Pass``), its sensors' times shifted by
+    the clock offset ``tau`` (s). ``poses`` maps sensor ids to what a solve found (objects with
+    ``pose`` (6,) m/rad and ``calibration`` (6,)): their coil field is then taken off every
+    coil-on epoch, so that the sensors far from the coil watch the fluctuation while it sails,
+    and their attitudes put it in geographic axes. Without, the monitor's record (through the
+    prior transfer, at the lag that fits best) is the fluctuation, or with no monitor the
+    sensors' coil-off epochs give it, in each sensor's axes. Fluctuation and backgrounds are
+    estimated in turn, twice."""
+    if not any(s.time_s.size > 1 for s in p.sensors.values()):
+        return PassFluctuation(p.name, "none", 0.0, {}, {}, note="no sensor data")
+    g = _grid(p, tau)
+    if g is None:
+        return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
+    if p.monitor is not None:  # the backgrounds from the windows the monitor saw
+        g.offs &= _monitor_ok(p, g)[None, :]
+    k_n = len(g.ids)
+    bg = np.stack([g.y[k][g.offs[k]].mean(axis=0) for k in range(k_n)])[:, None, :]
+    sigma = first_noise(g.y, g.offs)
+    lag = None
+    for _ in range(2):
+        u = g.y - bg
+        if p.monitor is None and k_n < MIN_ARRAY:
+            f = _Fluct(
+                np.zeros_like(u),
+                "none",
+                0.0,
+                note=(
+                    f"no monitor and {k_n} sensor: the array is too small to be its own "
+                    "monitor; the geomagnetic fluctuation is not removed"
+                ),
+            )
+        elif poses:
+            f = _with_poses(p, g, u, sigma=sigma, poses=poses)
+        elif p.monitor is not None:
+            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag)
+        else:
+            f = _from_array(g, u, sigma)
+        bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
+    return PassFluctuation(
+        p.name,
+        f.source,
+        f.noise_nT,
+        _each(g, bg),
+        dict(zip(g.ids, drift)),
+        enu={} if f.enu is None else _each(g, f.enu),
+        fluctuation={} if f.enu is not None or f.source == "none" else _each(g, f.local),
+        transfer=f.transfer,
+        note=f.note,
+    )
+
+
+def _from_monitor(p, g, u, *, sigma, lag):
+    """Before any pose is known: the monitor's record through the prior gain, at the lag that
+    fits the sensors' coil-off epochs best (searched where ``lag`` is None); each sensor's map
+    of it fitted to the departures from their window means (free of any slow drift)."""
+    ok = _monitor_ok(p, g)
+    base = (g.offs & ok[None, :]) / sigma[:, None] ** 2
+    prior = p.monitor_prior
+    fast = np.stack([u[k] - window_value(g.windows, g.offs[k], u[k]) for k in range(len(u))])
+    fast = np.nan_to_num(fast)
+    if lag is None:
+        lag = _lag(p, g, ok, fast, w=base, prior=prior)
+    ref = monitor_ref(p, g, ok, lag[0])
+    ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
+    local = np.einsum("kij,tj->kti", _maps(fast, base, ref_fast), ref)
+    f = _Fluct(
+        local,
+        "monitor",
+        float(p.noise.monitor_nT / prior.gain),
+        enu=np.broadcast_to(ref / prior.gain, u.shape),
+        transfer=Transfer(lag[0], lag[1], prior),
+    )
+    return f, lag
+
+
+def _from_array(g, u, sigma):
+    base = g.offs.astype(float)
+    fit = alternate(u, base, sigma.copy())
+    on = (g.state == 1)[None, :] & g.have & np.isfinite(fit.loo_var)
+    noise = float(np.sqrt(np.mean(fit.loo_var[on]))) if on.any() else 0.0
+    return _Fluct(fit.loo, "array", noise, note=_unmonitored(fit.unmonitored))
+
+
+def _with_poses(p, g, u, *, sigma, poses):
+    """The fluctuation in geographic axes from every sensor's reading less its modelled coil
+    field, turned by its attitude, each sensor left out of its own; the monitor, through the
+    transfer fitted to the array, one more observation of it."""
+    att = _attitudes(g.ids, poses)
+    coil = _coil_model(p, g, poses)
+    known = np.isfinite(coil[..., 0]) & g.have & (g.state >= 0)
+    v = np.einsum("kji,ktj->kti", att, u - np.nan_to_num(coil))  # C_k^T u_k: ENU
+    coil_norm = np.linalg.norm(np.nan_to_num(coil), axis=2)
+    w0 = known / (sigma[:, None] ** 2 + (COIL_MODEL_REL * coil_norm) ** 2)
+    w = w0
+    for _ in range(2 if len(g.ids) >= 3 else 0):  # Huber's: each departure from the others
+        d, var = _mean_leave_one_out(v, w)
+        z = np.sqrt(np.sum((v - d) ** 2, axis=2) / 3 / (sigma[:, None] ** 2 + var))
+        w = w0 * np.minimum(1.0, HUBER / np.maximum(z, 1e-12))
+    d_all = np.einsum("kt,kti->ti", w, v) / np.maximum(w.sum(axis=0), 1e-300)[:, None]
+    k_n = len(g.ids)
+    transfer, mon, w_m = None, None, None
+    if p.monitor is not None:
+        ok = _monitor_ok(p, g)
+        transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3)
+    d, var = _mean_leave_one_out(v, w, mon, w_m)
+    source = "array" if mon is None else "monitor"
+    if mon is not None and k_n >= MIN_ARRAY:
+        on = g.state == 1
+        array = w.sum(axis=0)
+        share = np.mean(array[on] / (array[on] + w_m[on])) if on.any() else 0.0
+        source = "monitor+array" if share > 0.1 else "monitor"
+    on = (g.state == 1)[None, :] & g.have & np.isfinite(var)
+    noise = float(np.sqrt(np.mean(var[on]))) if on.any() else 0.0
+    lost = int(np.sum(~np.isfinite(var) & (g.state == 1)[None, :] & g.have))
+    d[~np.isfinite(d)] = 0.0
+    local = np.einsum("kij,ktj->kti", att, d)
+    return _Fluct(local, source, noise, enu=d, transfer=transfer, note=_unmonitored(lost))
+
+
+def _unmonitored(n):
+    if not n:
+        return ""
+    return (
+        f"{n} coil-on sample(s) where no other sensor nor a monitor saw the fluctuation: it "
+        "is not removed there"
+    )
+
+
+def _each(g, a):
+    """Per sensor id, the rows (T, 3) of ``a`` (K, T, 3) at its own sample times."""
+    return {s: _back(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
+
+
+def _monitor_ok(p, g):
+    return ~in_gap(g.t, p.monitor.time_s)[0] & (g.state >= 0)
+
+
+def _mean_leave_one_out(v, w, mon=None, w_m=None):
+    """Per sensor k and epoch: the weighted mean (K, T, 3) of the others' ``v`` (K, T, 3,
+    geographic) and of ``mon`` (T, 3) weighted ``w_m`` (T,), and its variance per axis (K, T)
+    (inf where nothing else saw it)."""
+    total = w.sum(axis=0)
+    r = np.einsum("kt,kti->ti", w, v)
+    if mon is not None:
+        total = total + w_m
+        r = r + w_m[:, None] * mon
+    rest = total[None, :] - w
+    d = (r[None] - w[..., None] * v) / np.where(rest > 0, rest, 1.0)[..., None]
+    good = rest > 1e-12 * np.maximum(total.max(), 1e-300)
+    var = np.where(good, 1.0 / np.where(good, rest, 1.0), np.inf)
+    d[~good] = 0.0
+    return d, var
+
+
+def _transfer(p, g, ok, d_all, *, w, full):
+    """The monitor's ``Transfer`` fitted to the array's fluctuation ``d_all`` (T, 3, from every
+    sensor, weights ``w`` (K, T)): the lag by search, then array = A monitor(t - lag) by
+    weighted least squares (A full 3 x 3 where ``full``, else diagonal), the gain (monitor over
+    array) its inverse; the monitor's record through it, and its weights (T,): one over its
+    noise and what it records that the array does not see."""
+    prior = p.monitor_prior
+    wa = w.sum(axis=0) * ok  # the array's information per epoch and axis
+    sub = subsample(g.t.size)
+
+    def fit(lag):
+        m = monitor_ref(p, g, ok, lag)
+        ws = wa[sub]
+        for _ in range(3):  # Huber's weights on the regression's residuals
+            a = _regress(d_all[sub], m[sub], ws, full=full, prior=prior)
+            e = np.sqrt(np.sum((d_all[sub] - m[sub] @ a.T) ** 2, axis=1) / 3)
+            z = e * np.sqrt(wa[sub])
+            scale = max(np.median(z[wa[sub] > 0]) / 0.87 if (wa[sub] > 0).any() else 1.0, 1.0)
+            ws = wa[sub] * np.minimum(1.0, HUBER * scale / np.maximum(z, 1e-12)) ** 2
+        chi2 = np.sum(ws * e**2 * 3) * g.t.size / sub.size
+        return chi2 + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2, a, m
+
+    lag, lag_sigma = _search(lambda lag: fit(lag)[0], g, prior)
+    _, a, m = fit(lag)
+    mon = m @ a.T  # the array's fluctuation as the monitor gives it
+    e = d_all - mon
+    use = ok & (wa > 0)
+    resid = np.sum(e[use] ** 2, axis=1) / 3
+    misfit2 = max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1.0 / wa[use]), 0.0)
+    gain_m = np.linalg.inv(a)
+    floor = (p.noise.monitor_nT**2) * np.mean(np.diag(a @ a.T))
+    w_m = ok / (floor + misfit2)
+    # the gain's sigma: the regression's, from the array's weights and the misfit
+    info = np.einsum(
+        "t,ti,tj->ij", 1.0 / (1.0 / np.maximum(wa[use], 1e-300) + misfit2), m[use], m[use]
+    )
+    a_sd = np.sqrt(np.clip(np.diag(np.linalg.inv(info + 1e-12 * np.eye(3))), 0, None))
+    gain = np.diag(gain_m)
+    gain_sd = a_sd * gain**2
+    s0 = prior.gain_sigma
+    if s0 > 0:
+        w1, w0 = 1.0 / np.maximum(gain_sd, 1e-300) ** 2, 1.0 / s0**2
+        gain_sd = 1.0 / np.sqrt(w1 + w0)
+    t = Transfer(
+        lag,
+        lag_sigma,
+        prior,
+        gain,
+        gain_sd,
+        gain_m if full else None,
+        float(np.sqrt(misfit2)) if len(g.ids) >= MIN_ARRAY else np.nan,
+        a,
+    )
+    return t, mon, w_m
+
+
+def _regress(d, m, w, *, full, prior):
+    """A (3, 3) with d = A m, weights ``w`` (T,); the prior gain's inverse where the data are
+    silent (diagonal without ``full``)."""
+    a0 = np.eye(3) / prior.gain
+    lam = 0.0 if prior.gain_sigma <= 0 else 1.0 / (prior.gain_sigma / prior.gain**2) ** 2
+    if prior.gain_sigma <= 0:
+        return a0
+    if full:
+        mm = np.einsum("t,ti,tj->ij", w, m, m) + lam * np.eye(3)
+        dm = np.einsum("t,ti,tj->ij", w, d, m) + lam * a0
+        return np.linalg.solve(mm.T, dm.T).T
+    num = np.einsum("t,ti,ti->i", w, d, m) + lam / prior.gain
+    den = np.einsum("t,ti->i", w, m * m) + lam
+    return np.diag(num / den)
+
+
+def monitor_ref(p, g, ok, lag):
+    """The monitor's record at the epochs of ``g`` as the array sees it ``lag`` s later, less
+    its mean over the coil-off windows (where ``ok``), (T, 3)."""
+    m = _monitor_at(p, g.t - lag)
+    off = ok & (g.windows >= 0)
+    return m - (m[off].mean(axis=0) if off.any() else m.mean(axis=0))
+
+
+def _monitor_at(p, t):
+    mt, mb = p.monitor.time_s, p.monitor.b_nT
+    return np.stack([np.interp(t, mt, mb[:, i]) for i in range(3)], axis=1)
+
+
+def _on_grid(t, b, grid):
+    if t.size == grid.size and np.array_equal(t, grid):
+        return b
+    return np.stack([np.interp(grid, t, b[:, i]) for i in range(3)], axis=1)
+
+
+def _back(grid, v, t):
+    if t.size == grid.size and np.array_equal(t, grid):
+        return v
+    return np.stack([np.interp(t, grid, v[:, i]) for i in range(3)], axis=1)
+
+
+def _coil_model(p, g, poses):
+    """(K, T, 3) the modelled coil field at every sensor of ``g`` (NaN where no pose is
+    known; zero where the coil is off)."""
+    on = g.state == 1
+    out = np.zeros((len(g.ids), g.t.size, 3))
+    if not on.any():
+        return out
+    cp = as_components(interpolate_nav(p.nav, g.t[on]))
+    at = p.coil.turns * np.interp(g.t[on], p.nav.time_s, p.nav.current_A)
+    zero = np.zeros(on.sum())
+    for k, s in enumerate(g.ids):
+        r = poses.get(s)
+        if r is None or not np.all(np.isfinite(r.pose)):
+            out[k, on] = np.nan
+            continue
+        cal = np.asarray(r.calibration, float)
+        b = measurement(
+            list(np.asarray(r.pose, float)),
+            cp,
+            p.coil,
+            at,
+            field_world=[zero, zero, zero],
+            scale=tuple(cal[:3]),
+            nonorth=tuple(cal[3:]),
+        )
+        out[k, on] = np.stack(np.broadcast_arrays(*b), axis=-1)
+    return out
+
+
+def _attitudes(ids, poses):
+    """(K, 3, 3) each sensor's C_g^s from ``poses`` (identity where unknown)."""
+    out = np.tile(np.eye(3), (len(ids), 1, 1))
+    for k, s in enumerate(ids):
+        r = poses.get(s)
+        if r is not None and np.all(np.isfinite(r.pose)):
+            out[k] = world2body(*np.asarray(r.pose, float)[3:6])
+    return out
+
+
+def _maps(u, w, m):
+    """(K, 3, 3) least-squares maps with u_k(t) = M_k m(t), weights ``w`` (K, T)."""
+    a = np.einsum("kt,ti,tj->kij", w, m, m)
+    a += (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    b = np.einsum("kt,kti,tj->kij", w, u, m)
+    return np.linalg.solve(a, b.swapaxes(1, 2)).swapaxes(1, 2)
+
+
+def _lag(p, g, ok, u, *, w, prior):
+    """Before any pose is known: the lag (s) of the array behind the monitor that fits the
+    sensors' coil-off epochs best (weights ``w`` (K, T)), each sensor with its own 3 x 3 map,
+    and its 1-sigma."""
+    sub = subsample(g.t.size)
+    us, ws = u[:, sub], w[:, sub]
+
+    def cost(lag):
+        m = monitor_ref(p, g, ok, lag)
+        m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
+        maps = _maps(us, ws, m)
+        e = us - np.einsum("kij,tj->kti", maps, m)
+        chi2 = np.einsum("kt,kti,kti->", ws, e, e)
+        return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
+
+    return _search(cost, g, prior)
+
+
+def _search(cost, g, prior):
+    """The lag minimising ``cost`` within four prior sigmas of the prior's (at most MAX_LAG_S):
+    a grid, two finer ones, a parabola; and its 1-sigma from the parabola's curvature (the
+    cost a chi-square)."""
+    if prior.lag_sigma_s <= 0:
+        return prior.lag_s, 0.0
+    half = min(4 * prior.lag_sigma_s, MAX_LAG_S)
+    interval = float(np.median(np.diff(g.t)))
+    step = max(interval, half / 40)
+    lags = prior.lag_s + np.arange(-half, half + step / 2, step)
+    best = lags[int(np.argmin([cost(v) for v in lags]))]
+    for _ in range(2):
+        step = max(step / 8, interval / 50)
+        lags = best + step * np.arange(-4, 5)
+        costs = np.array([cost(v) for v in lags])
+        best = lags[int(np.argmin(costs))]
+    c = np.polyfit(lags - best, costs, 2)
+    if c[0] <= 0:
+        return float(best), float(prior.lag_sigma_s)
+    return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))

@@ -1,0 +1,150 @@
+"""From passes to a solution, in rounds: what one solve finds makes the next one's data better.
+
+A round prepares the passes (``arraycal.prepare``) with each pass's backgrounds and fluctuation
+(``arraycal.fluctuation``) and solves them jointly (``arraycal.estimate``). Another round follows,
+warm-started from the last one's poses (no search), where the last one's answer changes the
+data the solver fits:
+
+- a pass's clock offset is over 10 ms: the NLP applies it to first order (navigation rates times
+  tau), so navigation and monitor are interpolated anew at the corrected times;
+- a pass has no monitor: the first round has only the sensors' coil-off epochs to watch the
+  fluctuation; with poses, every sensor away from the coil watches it all the time (two more
+  rounds);
+- the monitor's transfer, fitted to the array once the attitudes are known, departs from its
+  prior (a gain away from 1, a monitor that records what the array does not see).
+"""
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from . import fluctuation
+from .estimate import solve
+from .prepare import prepare
+from .results import SensorResult
+
+MAX_ROUNDS = 4
+
+
+def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progress=None):
+    """Prepare and solve ``passes`` (a list of ``Pass``) in rounds (see the module docstring);
+    ``settings`` a ``SolveSettings``, ``layout`` the nominal ``Layout``. Returns the last
+    round's ``Solution``: the clock offset reported in its ``passes`` is the total, each pass
+    carries its ``fluctuation`` and each sensor its ``backgrounds``."""
+    use_fl = settings is None or settings.effective().fluctuation
+    offsets = {p.name: 0.0 for p in passes}
+    fl, starts, array_rounds, seen = None, None, 0, None
+    for last in range(rounds):
+        if use_fl and fl is None:
+            fl = {p.name: fluctuation.estimate(p, tau=offsets[p.name]) for p in passes}
+        observations = prepare(passes, time_offsets=offsets, fluctuations=fl)
+        sol = solve(observations, settings, layout, progress, starts=starts)
+        taus = {p.pass_name: p.time_offset for p in sol.passes}
+        clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
+        if last == rounds - 1 or not sol.converged:
+            break
+        for n, t in taus.items():
+            offsets[n] += t.value if t.estimated else 0.0
+        again = clock
+        if use_fl:
+            poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
+            new = {
+                p.name: fluctuation.estimate(p, tau=offsets[p.name], poses=poses) for p in passes
+            }
+            if any(p.monitor is None for p in passes) and array_rounds < 2:
+                array_rounds += 1
+                again = True
+            again |= any(_transfer_departs(new[p.name], p) for p in passes if fl is not None)
+            fl = new if again else fl
+            seen = new
+        if not again:
+            break
+        starts = {s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives) for s in sol.sensors}
+    sol.passes = [
+        dataclasses.replace(
+            p,
+            time_offset=dataclasses.replace(
+                p.time_offset,
+                value=p.time_offset.value + offsets[p.pass_name],
+                applied_by_reinterpolation=offsets[p.pass_name],
+            ),
+        )
+        if p.time_offset.estimated
+        else p
+        for p in sol.passes
+    ]
+    if use_fl:
+        # the transfer as the last poses see it, with the backgrounds the last round used
+        sol = _with_fluctuation(
+            sol,
+            {
+                n: dataclasses.replace(pf, transfer=seen[n].transfer) if seen and n in seen else pf
+                for n, pf in fl.items()
+            },
+        )
+    return _with_dead_sensors(sol, passes)
+
+
+def _transfer_departs(pf, p):
+    """Whether the transfer fitted with the poses departs from what the round before applied
+    (the prior's gain): a gain more than 3 sigma and 1 % away, or a monitor misfit over twice
+    its noise."""
+    t = pf.transfer
+    if t is None or p.monitor is None:
+        return False
+    away = np.abs(t.gain - t.prior.gain)
+    gain = bool(np.any((away > 3 * t.gain_sigma) & (away > 0.01 * t.prior.gain)))
+    misfit = bool(np.isfinite(t.misfit_nT) and t.misfit_nT > 2 * p.noise.monitor_nT)
+    return gain or misfit
+
+
+def _with_fluctuation(sol, fl):
+    """Each pass's fluctuation on its ``PassParameters``, each sensor's drift on its result; a
+    sensor whose background the windows cannot follow is ``misfit``, saying so."""
+    for name, pf in fl.items():
+        if pf.note:
+            warnings.warn(f"pass {name}: {pf.note}", stacklevel=3)
+        t = pf.transfer
+        if t is not None and np.any(np.abs(t.gain - t.prior.gain) > 3 * t.prior.gain_sigma):
+            warnings.warn(
+                f"pass {name}: the monitor records the fluctuation "
+                f"{', '.join(f'{g:.1f}' for g in t.gain)} times the array's (prior "
+                f"{t.prior.gain:g} +- {t.prior.gain_sigma:g}): its units or its station wrong?",
+                stacklevel=3,
+            )
+    sol.passes = [dataclasses.replace(p, fluctuation=fl.get(p.pass_name)) for p in sol.passes]
+    for s in sol.sensors:
+        s.backgrounds = [
+            (name, pf.drift[s.sensor_id])
+            for name, pf in fl.items()
+            if s.sensor_id in pf.drift and name in s.passes
+        ]
+        bad = [(n, d) for n, d in s.backgrounds if not d.followable]
+        if bad and s.status in ("ok", "weak"):
+            n, d = bad[0]
+            s.status = "misfit"
+            s.note = (
+                f"pass {n}: its background moves {d.bridge_nT:.2g} nT between coil-off windows, "
+                f"more than its noise ({s.noise_nT:.2g} nT): lines too long for the windows "
+                "to follow it"
+            )
+    return sol
+
+
+def _with_dead_sensors(sol, passes):
+    """Sensors left out as dead channels in every pass become ``failed`` rows that say why."""
+    found = {s.sensor_id for s in sol.sensors if s.samples > 0}
+    dead = {}
+    for p in passes:
+        for sid, why in p.dead.items():
+            if sid not in found:
+                dead.setdefault(sid, why)
+    if dead:
+        warnings.warn(f"dead sensor(s) left out: {'; '.join(dead.values())}", stacklevel=3)
+    keep = [s for s in sol.sensors if s.sensor_id not in dead]
+    nan6 = np.full((6, 6), np.nan)
+    for sid, why in dead.items():
+        keep.append(SensorResult(sid, np.full(6, np.nan), nan6, status="failed", note=why))
+    sol.sensors = keep
+    return sol
