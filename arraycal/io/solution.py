@@ -77,6 +77,11 @@ def write_solution(solution, out, inputs, *, site=None, before_json=None):
             for p in solution.passes
             if p.navigation_noise is not None
         },
+        "fluctuation": {
+            p.pass_name: fluctuation_doc(p.fluctuation)
+            for p in solution.passes
+            if p.fluctuation is not None
+        },
         "site": site_doc(site),
         "sensors": [_sensor_doc(s) for s in solution.sensors],
     }
@@ -133,6 +138,34 @@ def shared_doc(solution):
             "time_offset_s": parameter_doc(p.time_offset),
         }
     return out
+
+
+def fluctuation_doc(pf):
+    """A pass's geomagnetic fluctuation as solution.json writes it: where it came from, its
+    1-sigma, and the monitor's transfer (lag, gain per axis, 3 x 3 where determined)."""
+    doc = {"source": pf.source, "sigma_nT": pf.noise_nT, "note": pf.note}
+    t = pf.transfer
+    if t is not None:
+        doc["monitor"] = {
+            "lag_s": {
+                "value": t.lag_s,
+                "sigma": t.lag_sigma_s,
+                "prior": t.prior.lag_s,
+                "prior_sigma": t.prior.lag_sigma_s,
+                "determined": t.lag_determined,
+            },
+            "gain": {
+                "value": t.gain,
+                "sigma": t.gain_sigma,
+                "prior": t.prior.gain,
+                "prior_sigma": t.prior.gain_sigma,
+                "determined": t.gain_determined,
+                "order": ["east", "north", "up"],
+            },
+            "matrix": t.matrix,
+            "misfit_nT": t.misfit_nT,
+        }
+    return doc
 
 
 def _navigation_doc(n):
@@ -199,6 +232,18 @@ def _sensor_doc(s):
                 "status": status,
             }
             for name, pose, cov, status in s.pass_poses
+        ]
+    if s.backgrounds:
+        doc["background_drift"] = [
+            {
+                "pass": name,
+                "rate_nT_per_h": d.rate_nT_per_h,
+                "max_departure_nT": d.max_departure_nT,
+                "windows": d.windows,
+                "between_windows_nT": d.bridge_nT,
+                "followed": d.followable,
+            }
+            for name, d in s.backgrounds
         ]
     if s.status == "misfit" and s.fit is not None:
         doc["fit"] = {
