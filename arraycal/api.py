@@ -94,6 +94,7 @@ def simulate_to_dir(
     }
     if any(moved.values()):  # a sensor knocked between passes: its pose in each pass it moved
         doc["moved_pose_m_deg"] = {name: m for name, m in moved.items() if m}
+    doc.update(truth.sea)  # the real sea's draws (arraycal.realism), where the scenario has them
     write_text(out / "truth.json", json.dumps(json_safe(doc), indent=1) + "\n")
     return dirs
 

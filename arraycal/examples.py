@@ -5,6 +5,9 @@ top-level ``scenarios/`` links to the same files), and the example folders writt
 from: the scenario (``array24.toml`` and its base ``paper.toml``), the site's plan file
 (``array24-site.toml``: area, keep-out zone, equipment, target) and the nominal layout
 (``layout.csv``, what the crew believes), the same files ``arraycal demo`` starts from.
+``realism24`` is that array surveyed on two days by 40 m lawnmowers at headings 90 deg apart
+(``realism24.toml`` and its bases), where the real sea's departures (``arraycal.realism``) are
+tried.
 """
 
 from importlib.resources import files
@@ -20,6 +23,7 @@ from .simulate import nominal_layout
 EXAMPLES = {
     "array24": (("array24.toml", "paper.toml"), "array24-site.toml"),
     "paper": (("paper.toml",), None),
+    "realism24": (("realism24.toml", "array24.toml", "paper.toml"), None),
 }
 DEMO_SEED = 3  # the seed of ``arraycal demo`` and of the README's step-by-step
 

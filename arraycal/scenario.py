@@ -3,7 +3,10 @@
 A scenario describes the coil, the geomagnetic field and monitor, the equipment grades and the
 named configurations that combine them, the sensors (truth), the nominal layout the crew believes,
 and the passes as legs: coil-off periods and straight coil-on lines with their motion
-disturbances. ``scenarios/paper.toml`` documents every key.
+disturbances; and the real sea's departures from the paper's error model (``arraycal.realism``):
+``[sensor_drift]`` (offset drift, random walk, tilt creep), the monitor's transfer (``[monitor]``
+``gain``, ``lag_s``, ``interval_s``, ``stamp``) and ``[sensor_clocks]`` (sensors on their own
+clock). ``scenarios/paper.toml`` documents every key.
 """
 
 from dataclasses import dataclass, field
@@ -16,6 +19,7 @@ from .errors import InputError
 from .io.passdir import read_coil
 from .io.tomlfile import read_toml
 from .model import CoilGeometry
+from .realism import IDENTITY, STAMPS, MonitorTransfer, SensorClocks, SensorDrift
 
 SCENARIO_FORMAT = "arraycal-scenario/1"
 
@@ -113,6 +117,9 @@ class Scenario:
     # in that pass (``[[moves]] sensor, pass, dx_m, dy_m, dz_m, dheading_deg, dpitch_deg,
     # droll_deg``)
     moves: dict = field(default_factory=dict)
+    sensor_drift: SensorDrift = field(default_factory=SensorDrift)
+    monitor_transfer: MonitorTransfer = field(default_factory=MonitorTransfer)
+    sensor_clocks: SensorClocks = field(default_factory=SensorClocks)
 
     def sensor_pose_in(self, pass_name):
         """True sensor poses (K, 6) m/rad during pass ``pass_name``: with its moves."""
@@ -140,20 +147,21 @@ def _norm(name):
 def load_scenario(path):
     """Read and check a scenario TOML file. Raises InputError naming the file and key.
 
-    A scenario may start from another: ``base = "paper.toml"`` (relative to the file) takes every
+    A scenario may start from another: ``base = "paper.toml"`` (relative to the file; a base's
+    own base relative to the base) takes every
     table of the base and overrides it table by table (arrays such as [[sensors]] and [[passes]]
     are replaced whole).
     """
     path = Path(path)
     text, data = read_toml(path, "scenario file not found")
-    seen = {path.resolve()}
+    seen, here = {path.resolve()}, path.parent
     while "base" in data:
-        base_path = path.parent / str(data.pop("base"))
+        base_path = here / str(data.pop("base"))  # relative to the file that names it
         if base_path.resolve() in seen:
             raise InputError("'base' refers back to itself", path)
         seen.add(base_path.resolve())
         _, base = read_toml(base_path, "scenario file not found")
-        data = _merge(base, data)
+        data, here = _merge(base, data), base_path.parent
     return scenario_from_dict(data, path, text)
 
 
@@ -245,6 +253,9 @@ def scenario_from_dict(data, path=None, text=""):
         path=path,
         text=text,
         moves=_moves(r, ids),
+        sensor_drift=SensorDrift(**r.fields("sensor_drift", SensorDrift, at_least=0.0)),
+        monitor_transfer=_monitor_transfer(r),
+        sensor_clocks=_sensor_clocks(r, ids),
     )
     scen.config(default)
     return scen
@@ -261,6 +272,55 @@ def _moves(r, ids):
         a = [r.num(f"moves.{k}.{c}", 0.0) for c in ("dheading_deg", "dpitch_deg", "droll_deg")]
         out[(sid, name)] = np.array(d + list(np.radians(a)))
     return out
+
+
+def _monitor_transfer(r):
+    gain, what = r.get("monitor.gain", 1.0), "'monitor.gain'"
+    expect = "a number, [e, n, u] or 3 rows of 3 numbers"
+    if not isinstance(gain, list):
+        g = number(gain, what, r.path, expect=expect) * np.eye(3)
+    elif len(gain) == 3 and all(isinstance(row, list) and len(row) == 3 for row in gain):
+        g = np.array([[number(v, what, r.path, expect=expect) for v in row] for row in gain])
+    elif len(gain) == 3 and not any(isinstance(v, list) for v in gain):
+        g = np.diag([number(v, what, r.path, expect=expect) for v in gain])
+    else:
+        raise InputError(f"{what} must be {expect}, got {gain!r}", r.path)
+    interval = r.num_at_least("monitor.interval_s", 0.0)
+    return MonitorTransfer(
+        gain=IDENTITY if np.array_equal(g, IDENTITY) else tuple(map(tuple, g.tolist())),
+        lag_s=r.num("monitor.lag_s", 0.0),
+        interval_s=interval,
+        stamp=r.choice("monitor.stamp", "centre", tuple(STAMPS)),
+    )
+
+
+def _sensor_clocks(r, ids):
+    table = r.get("sensor_clocks", {})
+    keys = {"own", "offset_s", "drift_ppm", "distribution", "reference_time_s", "given"}
+    if set(table) - keys:
+        raise InputError(f"[sensor_clocks] unknown key(s) {sorted(set(table) - keys)}", r.path)
+    own = table.get("own", [])
+    own = list(ids) if own == "all" else own
+    if not isinstance(own, list):
+        raise InputError("'sensor_clocks.own' must be \"all\" or a list of sensor ids", r.path)
+    given = {}
+    for sid, value in table.get("given", {}).items():
+        if not isinstance(value, list) or len(value) != 2:
+            raise InputError(f"'sensor_clocks.given.{sid}' must be [offset_s, drift_ppm]", r.path)
+        given[sid] = tuple(number(v, f"'sensor_clocks.given.{sid}'", r.path) for v in value)
+    for sid in list(map(str, own)) + list(given):
+        if sid not in ids:
+            raise InputError(f"[sensor_clocks] names sensor {sid!r}, not in [[sensors]]", r.path)
+    own = set(map(str, own)) | set(given)
+    ref = r.get("sensor_clocks.reference_time_s", None)
+    return SensorClocks(
+        own=tuple(sid for sid in ids if sid in own),
+        offset_s=r.num_at_least("sensor_clocks.offset_s", 0.0),
+        drift_ppm=r.num_at_least("sensor_clocks.drift_ppm", 0.0),
+        distribution=r.choice("sensor_clocks.distribution", "gaussian"),
+        reference_time_s=None if ref is None else r.num("sensor_clocks.reference_time_s", 0.0),
+        given=given,
+    )
 
 
 def _pass(r, k):
@@ -337,15 +397,25 @@ class _Reader:
             return positive(value, f"'{key}'", self.path)
         return number(value, f"'{key}'", self.path)
 
+    def num_at_least(self, key, default, low=0.0):
+        """A number >= ``low`` (a 1-sigma: 0 or more)."""
+        value = self.num(key, default)
+        if value < low:
+            raise InputError(f"'{key}' must be at least {low:g}, got {value!r}", self.path)
+        return value
+
     def choice(self, key, default, allowed=("gaussian", "uniform", "sign")):
         value = self.get(key, default)
         if value not in allowed:
             raise InputError(f"'{key}' must be one of {allowed}, got {value!r}", self.path)
         return value
 
-    def fields(self, key, cls):
+    def fields(self, key, cls, at_least=None):
+        """The numbers of table ``key``, each a field of ``cls`` (and >= ``at_least``)."""
         table = self.get(key, {})
         unknown = set(table) - set(cls.__dataclass_fields__)
         if unknown:
             raise InputError(f"[{key}] unknown key(s) {sorted(unknown)}", self.path)
-        return {k: self.num(f"{key}.{k}", None) for k in table}
+        if at_least is None:
+            return {k: self.num(f"{key}.{k}", None) for k in table}
+        return {k: self.num_at_least(f"{key}.{k}", None, at_least) for k in table}

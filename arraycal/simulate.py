@@ -2,15 +2,19 @@
 
 ``simulate(scenario, config, seed)`` returns the passes as they would come off the boat (the file
 contract's content, in memory) and the truth. The coil field comes from ``arraycal.model``, the
-same forward model the solver fits.
+same forward model the solver fits. The real sea's departures from the paper's error model
+(sensor drift and tilt creep, a monitor's transfer, own clocks) come from ``arraycal.realism``,
+each drawn from a random stream of its own.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import realism
 from .data import Layout, Nav, Pass, Series
-from .model import as_components, measurement
+from .frames import pose_m_deg
+from .model import as_components, measurement, world2sensor
 from .noise import NoiseSpec
 
 
@@ -23,6 +27,9 @@ class Truth:
     sensor_errors: dict  # id -> {"scale", "nonorth", "linearity"} arrays (3,)
     nav_bias_rad: dict  # pass name -> (heading, pitch, roll) bias, rad
     moment_scale: float
+    # the real sea's departures (``arraycal.realism``), as truth.json writes them (m, deg, s,
+    # nT): "offset_drift", "tilt_creep", "monitor", "clocks"; only those the scenario has
+    sea: dict = field(default_factory=dict)
 
 
 def simulate(scenario, config=None, seed=0, noise_seed=None):
@@ -41,6 +48,7 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
     errors, moment_scale = _draw_array(rng, s, cfg)
     layout = None if noise_seed is None else _nominal_layout(rng, s)
     pass_rng = rng if noise_seed is None else np.random.default_rng([seed, noise_seed])
+    sea = _Sea(s, seed, noise_seed)
     passes, biases = [], {}
     for plan in s.passes:
         bias = np.radians(
@@ -49,11 +57,44 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
         biases[plan.name] = bias
         passes.append(
             _simulate_pass(
-                pass_rng, s, cfg, plan, errors=errors, bias=bias, moment_scale=moment_scale
+                pass_rng, s, cfg, plan, errors=errors, bias=bias, moment_scale=moment_scale, sea=sea
             )
         )
-    truth = Truth(list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale)
+    truth = Truth(
+        list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale, sea.doc(s)
+    )
     return passes, truth, layout if layout is not None else _nominal_layout(rng, s)
+
+
+class _Sea:
+    """The real sea's streams and what was drawn from them (``arraycal.realism``)."""
+
+    def __init__(self, s, seed, noise_seed):
+        self.drift_rng = realism.stream(seed, noise_seed, realism.OFFSET_DRIFT)
+        self.creep_rng = realism.stream(seed, noise_seed, realism.TILT_CREEP)
+        self.monitor_rng = realism.stream(seed, noise_seed, realism.MONITOR)
+        spec = s.sensor_clocks
+        self.reference_s = (
+            s.passes[0].start_time_s if spec.reference_time_s is None else spec.reference_time_s
+        )
+        # the clocks belong to the array: drawn from the seed alone
+        clock_rng = realism.stream(seed, None, realism.CLOCKS)
+        self.clocks = realism.draw_clocks(spec, clock_rng, s.sensor_ids)
+        self.drift, self.creep, self.spans = {}, {}, {}
+
+    def doc(self, s):
+        out = {}
+        if self.drift:
+            out["offset_drift"] = realism.drift_doc(s.sensor_drift, self.drift)
+        if self.creep:
+            out["tilt_creep"] = realism.creep_doc(s.sensor_drift, self.creep)
+        if not s.monitor or not s.monitor_transfer.identity:
+            out["monitor"] = realism.monitor_doc(s.monitor, s.monitor_transfer)
+        if self.clocks:
+            out["clocks"] = realism.clocks_doc(
+                s.sensor_clocks, self.clocks, self.reference_s, self.spans
+            )
+        return out
 
 
 def nominal_layout(scenario, config=None, seed=0):
@@ -184,9 +225,10 @@ def _sines(sines, u):
     return sum((a * np.sin(2 * np.pi * u / p) for a, p in sines), np.zeros_like(u))
 
 
-def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
+def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
     legs = _timeline(plan)
     t_start, t_end = legs[0][0], legs[-1][1]
+    sea.spans[plan.name] = (t_start, t_end)
     jitter = {
         k: leg.speed_jitter_mps
         * rng.uniform(-1, 1, int(np.ceil(leg.duration_s / leg.speed_jitter_interval_s)) + 1)
@@ -218,8 +260,9 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
     hold = s.random_nT * rng.uniform(-1, 1, (n_int, 3))
     d0, d1 = rng.uniform(*s.drift_start_nT, 3), rng.uniform(*s.drift_end_nT, 3)
 
-    def fluctuation(t):
-        k = np.clip(np.ceil((t - t_start) / dt_s - 1e-9).astype(int), 0, n_int - 1)
+    def fluctuation(t, hold=hold, before=0):
+        # ``before`` rows of ``hold`` are for the intervals before the pass
+        k = np.clip(np.ceil((t - t_start) / dt_s - 1e-9).astype(int) + before, 0, len(hold) - 1)
         f = np.clip((t - t_start) / (t_end - t_start), 0, 1)[:, None]
         return d0 + f * (d1 - d0) + hold[k]
 
@@ -231,12 +274,25 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
     coil_pose, coil_on = true_coil_track(plan, t_sub, jitter)
     ampere_turns = np.where(coil_on, s.coil.turns * s.current_A * moment_scale, 0.0)
     geo = as_components(s.stable_enu_nT + fluctuation(t_sub))
+    ids, poses = s.sensor_ids, s.sensor_pose_in(plan.name)
+    drift = creep = None
+    if s.sensor_drift.offset:
+        drift = realism.draw_offset_drift(s.sensor_drift, sea.drift_rng, t_stamp, len(ids))
+        sea.drift[plan.name] = dict(zip(ids, drift))
+    if s.sensor_drift.creep:
+        creep = realism.draw_tilt_creep(s.sensor_drift, sea.creep_rng, len(ids))
+        sea.creep[plan.name] = _creep_truth(s, poses, creep, (t_start, t_end))
     sensors = {}
-    for sid, p in zip(s.sensor_ids, s.sensor_pose_in(plan.name)):
+    for k, (sid, p) in enumerate(zip(ids, poses)):
         e = errors[sid]
+        pose = (
+            list(p)
+            if creep is None
+            else realism.crept_pose(p, creep[k], t_sub, (t_start + t_end) / 2)
+        )
         reading = np.column_stack(
             measurement(
-                list(p),
+                pose,
                 as_components(coil_pose),
                 s.coil,
                 ampere_turns,
@@ -248,9 +304,15 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
             )
         )
         reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
+        if drift is not None:
+            reading += drift[k][2]  # the offset's drift, in the sensor's axes
         reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)
-        # the seabed sensors' clock may run off the navigation (GNSS) clock by clock_offset_s
-        sensors[sid] = Series(t_stamp + s.clock_offset_s, reading)
+        if sid in sea.clocks:  # a sensor on its own clock
+            stamps = realism.clock_stamps(t_stamp, *sea.clocks[sid], sea.reference_s)
+        else:
+            # the seabed sensors' clock may run off the navigation (GNSS) clock by clock_offset_s
+            stamps = t_stamp + s.clock_offset_s
+        sensors[sid] = Series(stamps, reading)
 
     monitor = None
     if s.monitor:
@@ -258,9 +320,18 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
         t_mon = grid(cfg.monitor_hz) - (dt_s / 2 if s.sensor_averaging else 0.0)
         t_mon = t_mon[t_mon >= t_start]
         b = s.stable_enu_nT + fluctuation(t_mon)
-        b += s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution, b.size).reshape(
-            b.shape
-        )
+        noise = s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution, b.size)
+        b += noise.reshape(b.shape)
+        if not s.monitor_transfer.identity:  # a distant monitor: its record replaced
+            t_mon, b = _distant_monitor(
+                s,
+                t_mon,
+                noise.reshape(b.shape),
+                sea.monitor_rng,
+                fluctuation=fluctuation,
+                hold=hold,
+                span=(t_start, t_end, dt_s),
+            )
         monitor = Series(t_mon, b)
     lag = dt_s / 2 if s.sensor_averaging else 0.0
     noise = NoiseSpec(
@@ -277,6 +348,53 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale):
         time_offset_s=1.0,
     )
     return Pass(plan.name, s.coil, nav, sensors, monitor, sensor_lag_s=lag, noise=noise)
+
+
+def _distant_monitor(s, t_mon, noise, rng, *, fluctuation, hold, span):
+    """The monitor's stamps and record (ENU, nT) through the scenario's transfer, for a pass
+    ``span`` = (start s, end s, fluctuation interval s) whose fluctuation is ``hold`` (held over
+    each interval) plus the drift. Instantaneous samples (at ``t_mon``) keep their ``noise``
+    (N, 3), the clean record's draws; interval means draw theirs from ``rng``, after the
+    fluctuation of the intervals beyond the pass that the lag or the intervals reach."""
+    tr = s.monitor_transfer
+    t_start, t_end, dt_s = span
+    stamps, at = realism.monitor_times(tr, t_mon, t_start_s=t_start, t_end_s=t_end, dt_s=dt_s)
+    before = max(0, int(np.ceil((t_start - at.min()) / dt_s)) + 1)
+    after = max(0, int(np.ceil((at.max() - t_end) / dt_s)) + 1)
+    ext = np.vstack(
+        [
+            s.random_nT * rng.uniform(-1, 1, (before, 3)),
+            hold,
+            s.random_nT * rng.uniform(-1, 1, (after, 3)),
+        ]
+    )
+    d = fluctuation(at.ravel(), ext, before).reshape(at.shape + (3,))
+    b = s.stable_enu_nT + realism.monitor_values(tr, d)
+    if tr.interval_s > 0:
+        noise = s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution, b.size).reshape(
+            b.shape
+        )
+    return stamps, b + noise
+
+
+def _creep_truth(s, poses, rates, span):
+    """truth.json's record of one pass's tilt creep (m, deg, nT) per sensor, for its poses (K, 6)
+    and creep rates (K, 2) rad/s over ``span`` = (start, end) s."""
+    t_start, t_end = span
+    t_mid = (t_start + t_end) / 2
+    out = {}
+    for sid, p, r in zip(s.sensor_ids, poses, rates):
+        ends = [np.array(realism.crept_pose(p, r, t, t_mid), float) for t in (t_start, t_end)]
+        main = [np.array(world2sensor(list(q), list(s.stable_enu_nT)), float) for q in ends]
+        out[sid] = {
+            "pitch_deg_per_h": float(np.degrees(r[0]) * 3600),
+            "roll_deg_per_h": float(np.degrees(r[1]) * 3600),
+            "mid_time_s": t_mid,
+            "pose_at_start_m_deg": pose_m_deg(ends[0]),
+            "pose_at_end_m_deg": pose_m_deg(ends[1]),
+            "main_field_change_nT": main[1] - main[0],
+        }
+    return out
 
 
 def _nominal_layout(rng, s):

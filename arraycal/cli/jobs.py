@@ -162,7 +162,7 @@ def demo(*, out, seed):
     epilog="Examples:\n\n  arraycal example array24 --out .\n\n"
     "  arraycal example paper --out mine\n\n" + EXIT_CODES
 )
-@click.argument("name", type=click.Choice(["array24", "paper"]))
+@click.argument("name", type=click.Choice(["array24", "paper", "realism24"]))
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
 @click.option(
     "--seed", default=3, show_default=True, type=int, help="Seed of the nominal layout (array24)."
@@ -173,7 +173,9 @@ def example(*, name, out, seed):
     """Write a built-in example into --out: array24 writes its scenario (array24.toml and its
     base paper.toml), the harbour's plan file (array24-site.toml) and the nominal layout
     (layout.csv, the one `simulate --seed SEED --noise-seed N` writes); paper writes the
-    paper's scenario (paper.toml). Existing files are not overwritten."""
+    paper's scenario (paper.toml); realism24 the 24 sensors surveyed on two days
+    (realism24.toml and its bases array24.toml and paper.toml), where the scenario keys of the
+    real sea are tried. Existing files are not overwritten."""
     from ..examples import write_example
 
     written = write_example(name, out, seed)
