@@ -165,6 +165,8 @@ def estimate(p, *, tau=0.0, poses=None):
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     if p.monitor is not None:  # the backgrounds from the windows the monitor saw
         g.offs &= _monitor_ok(p, g)[None, :]
+        if (g.offs.sum(axis=1) < MIN_BACKGROUND_SAMPLES).any():  # left to prepare to say
+            return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     k_n = len(g.ids)
     bg = np.stack([g.y[k][g.offs[k]].mean(axis=0) for k in range(k_n)])[:, None, :]
     sigma = first_noise(g.y, g.offs)
