@@ -23,18 +23,19 @@ CHI2_3_MEDIAN = 2.365974
 
 @dataclass
 class Drift:
-    """One sensor's background in one pass: its ``rate_nT_per_h`` (3,) per sensor axis (a
-    straight line through the coil-off windows), its largest departure from a constant (nT,
-    norm), the number of windows, the bridge error between windows beyond their noise
-    (``bridge_nT``, rms per axis: each interior window predicted by its neighbours; NaN with
-    fewer than three windows) and whether the windows follow it (that error under the sensor's
-    noise). With a monitor, the slow geomagnetic change it records is taken out first."""
+    """One sensor's background in one pass: its ``rate_nT_per_h`` (3,) per sensor axis (the
+    straight line about which it walks), its largest departure from a constant (nT, norm), the
+    number of coil-off windows, its expected departure from the windows' line at mid-line
+    (``bridge_nT``, per axis: sqrt(q gap / 4) of the random walk; NaN with no gap), whether the
+    windows follow it (that departure under the sensor's noise), and the noise of a window's
+    mean (``knot_nT``, per axis)."""
 
     rate_nT_per_h: np.ndarray
     max_departure_nT: float
     windows: int
     bridge_nT: float
     followable: bool
+    knot_nT: float = 0.0
 
 
 def backgrounds(g, r, sigma):
@@ -58,7 +59,9 @@ def backgrounds(g, r, sigma):
         gaps = np.diff(tk)
         bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
-        drifts.append(Drift(rate, departure, int(tk.size), bridge, bool(not bridge > noise[k])))
+        knot = float(noise[k] / np.sqrt(np.median(nk)))
+        followed = bool(not bridge > noise[k])
+        drifts.append(Drift(rate, departure, int(tk.size), bridge, followed, knot))
     return bg, drifts, noise
 
 

@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .covariance import posterior
+from .covariance import background_consider, posterior
 from .errors import InputError
 from .frames import pose_m_deg
 from .gates import at_bound, check_fits, diagnose
@@ -136,8 +136,11 @@ def _solve(observations, settings, layout, progress, *, given=None):
         )
         checks = check_fits(problem, samples, x, plain)
         bounded = at_bound(problem, x, lbx, ubx)
-    h, grad, sq = samples.normals(*samples.linearised(x, weights))
+    r, jac = samples.linearised(x, weights)
+    h, grad, sq = samples.normals(r, jac)
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
+    extra = background_consider(problem, samples, jac, weights, h)
+    post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, extra)]
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)

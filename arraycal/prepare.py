@@ -274,7 +274,9 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
     if fl.source != "none":
         noise = replace(noise, monitor_nT=fl.noise_nT)
     drift = fl.drift.get(sid)
-    extra = drift.bridge_nT if drift is not None and np.isfinite(drift.bridge_nT) else 0.0
+    extra = 0.0
+    if drift is not None:  # a line's own background error: the walk's bridge, a window's noise
+        extra = float(np.hypot(np.nan_to_num(drift.bridge_nT), drift.knot_nT))
     n = int(on.sum())
     return Observations(
         sid,
