@@ -184,7 +184,7 @@ def estimate(p, *, tau=0.0, poses=None):
                 ),
             )
         elif poses:
-            f = _with_poses(p, g, u, sigma=sigma, poses=poses)
+            f, lag = _with_poses(p, g, u, sigma=sigma, poses=poses, lag=lag)
         elif p.monitor is not None:
             f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag)
         else:
@@ -235,7 +235,7 @@ def _from_array(g, u, sigma):
     return _Fluct(fit.loo, "array", noise, note=_unmonitored(fit.unmonitored))
 
 
-def _with_poses(p, g, u, *, sigma, poses):
+def _with_poses(p, g, u, *, sigma, poses, lag=None):
     """The fluctuation in geographic axes from every sensor's reading less its modelled coil
     field, turned by its attitude, each sensor left out of its own; the monitor, through the
     transfer fitted to the array, one more observation of it."""
@@ -255,7 +255,8 @@ def _with_poses(p, g, u, *, sigma, poses):
     transfer, mon, w_m = None, None, None
     if p.monitor is not None:
         ok = _monitor_ok(p, g)
-        transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3)
+        transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3, lag=lag)
+        lag = (transfer.lag_s, transfer.lag_sigma_s)
     d, var = _mean_leave_one_out(v, w, mon, w_m)
     source = "array" if mon is None else "monitor"
     if mon is not None and k_n >= MIN_ARRAY:
@@ -268,7 +269,8 @@ def _with_poses(p, g, u, *, sigma, poses):
     lost = int(np.sum(~np.isfinite(var) & (g.state == 1)[None, :] & g.have))
     d[~np.isfinite(d)] = 0.0
     local = np.einsum("kij,ktj->kti", att, d)
-    return _Fluct(local, source, noise, enu=d, transfer=transfer, note=_unmonitored(lost))
+    fl = _Fluct(local, source, noise, enu=d, transfer=transfer, note=_unmonitored(lost))
+    return fl, lag
 
 
 def _unmonitored(n):
@@ -306,7 +308,7 @@ def _mean_leave_one_out(v, w, mon=None, w_m=None):
     return d, var
 
 
-def _transfer(p, g, ok, d_all, *, w, full):
+def _transfer(p, g, ok, d_all, *, w, full, lag=None):
     """The monitor's ``Transfer`` fitted to the array's fluctuation ``d_all`` (T, 3, from every
     sensor, weights ``w`` (K, T)): the lag by search, then array = A monitor(t - lag) by
     weighted least squares (A full 3 x 3 where ``full``, else diagonal), the gain (monitor over
@@ -328,7 +330,13 @@ def _transfer(p, g, ok, d_all, *, w, full):
         chi2 = np.sum(ws * e**2 * 3) * g.t.size / sub.size
         return chi2 + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2, a, m
 
-    lag, lag_sigma = _search(lambda lag: fit(lag)[0], g, prior)
+    if lag is None:
+        m0 = monitor_ref(p, g, ok, 0.0)
+        m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
+        a0 = _normals(d_all[None], wa[None], m0)[0]
+        coarse = _coarse(p, g, ok, (wa[:, None] * d_all)[None], a0, prior)
+        lag = _search(lambda lag: fit(lag)[0], g, prior, coarse)
+    lag, lag_sigma = lag
     _, a, m = fit(lag)
     mon = m @ a.T  # the array's fluctuation as the monitor gives it
     e = d_all - mon
@@ -444,10 +452,24 @@ def _attitudes(ids, poses):
 
 def _maps(u, w, m):
     """(K, 3, 3) least-squares maps with u_k(t) = M_k m(t), weights ``w`` (K, T)."""
-    a = np.einsum("kt,ti,tj->kij", w, m, m)
-    a += (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
-    b = np.einsum("kt,kti,tj->kij", w, u, m)
-    return np.linalg.solve(a, b.swapaxes(1, 2)).swapaxes(1, 2)
+    return _normal_maps(*_normals(u, w, m))[0]
+
+
+def _normals(u, w, m):
+    """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3), B_k = sum_t w u m^T
+    (K, 3, 3), by matrix products (einsum's loops are many times slower here)."""
+    k_n, t_n = w.shape
+    a = (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
+    wu = (w[:, :, None] * u).transpose(0, 2, 1).reshape(3 * k_n, t_n)
+    b = (wu @ m).reshape(k_n, 3, 3)
+    return a, b
+
+
+def _normal_maps(a, b):
+    """The maps M_k = B_k A_k^-1 and the chi-square they take off: sum_k tr(B_k A_k^-1 B_k^T)."""
+    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    maps = np.linalg.solve(a, b.swapaxes(1, 2)).swapaxes(1, 2)
+    return maps, float(np.sum(maps * b))
 
 
 def _lag(p, g, ok, u, *, w, prior):
@@ -456,29 +478,33 @@ def _lag(p, g, ok, u, *, w, prior):
     and its 1-sigma."""
     sub = subsample(g.t.size)
     us, ws = u[:, sub], w[:, sub]
+    total = float(np.sum(ws[:, :, None] * us**2))
 
     def cost(lag):
         m = monitor_ref(p, g, ok, lag)
         m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
-        maps = _maps(us, ws, m)
-        e = us - np.einsum("kij,tj->kti", maps, m)
-        chi2 = np.einsum("kt,kti,kti->", ws, e, e)
+        chi2 = total - _normal_maps(*_normals(us, ws, m))[1]
         return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
 
-    return _search(cost, g, prior)
+    m0 = monitor_ref(p, g, ok, 0.0)
+    m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
+    a0 = _normals(u, w, m0)[0]
+    return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a0, prior))
 
 
-def _search(cost, g, prior):
+def _search(cost, g, prior, coarse=None):
     """The lag minimising ``cost`` within four prior sigmas of the prior's (at most MAX_LAG_S):
-    a grid, two finer ones, a parabola; and its 1-sigma from the parabola's curvature (the
-    cost a chi-square)."""
+    on every sample interval by ``coarse`` (lags -> costs, fast), else a grid of ``cost``; two
+    finer grids; a parabola; and its 1-sigma from the parabola's curvature (the cost a
+    chi-square)."""
     if prior.lag_sigma_s <= 0:
         return prior.lag_s, 0.0
     half = min(4 * prior.lag_sigma_s, MAX_LAG_S)
     interval = float(np.median(np.diff(g.t)))
-    step = max(interval, half / 40)
+    step = interval if coarse is not None else max(interval, half / 20)
     lags = prior.lag_s + np.arange(-half, half + step / 2, step)
-    best = lags[int(np.argmin([cost(v) for v in lags]))]
+    costs = coarse(lags) if coarse is not None else np.array([cost(v) for v in lags])
+    best = lags[int(np.argmin(costs))]
     for _ in range(2):
         step = max(step / 8, interval / 50)
         lags = best + step * np.arange(-4, 5)
@@ -488,3 +514,29 @@ def _search(cost, g, prior):
     if c[0] <= 0:
         return float(best), float(prior.lag_sigma_s)
     return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))
+
+
+def _coarse(p, g, ok, x, a, prior):
+    """``_search``'s coarse costs (less a constant) at lags on whole sample intervals: the
+    maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_t x_k(t)
+    m(t - L)^T by FFT cross-correlation of the weighted data ``x`` (K, T, 3) with the monitor
+    at lag 0 (its departures from its window means), A_k (K, 3, 3) held at lag 0."""
+    interval = float(np.median(np.diff(g.t)))
+    m = monitor_ref(p, g, ok, 0.0)
+    m = np.nan_to_num(m - window_value(g.windows, ok, m)) * ok[:, None]
+    nfft = 1 << int(np.ceil(np.log2(2 * g.t.size)))
+    spec_m = np.conj(np.fft.rfft(m, nfft, axis=0))  # (F, 3)
+    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    a_inv = np.linalg.inv(a)
+
+    def costs(lags):
+        n = np.rint(lags / interval).astype(int) % nfft
+        out = np.zeros(lags.size)
+        for k0 in range(0, x.shape[0], 8):
+            spec_x = np.fft.rfft(x[k0 : k0 + 8], nfft, axis=1)  # (k, F, 3)
+            b = np.fft.irfft(spec_x[..., :, None] * spec_m[None, :, None, :], nfft, axis=1)
+            b = b[:, n]  # (k, L, 3, 3)
+            out -= np.einsum("klij,kjm,klim->l", b, a_inv[k0 : k0 + 8], b)
+        return out + ((lags - prior.lag_s) / prior.lag_sigma_s) ** 2
+
+    return costs
