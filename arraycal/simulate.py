@@ -408,4 +408,9 @@ def _nominal_layout(rng, s):
     sig = np.column_stack(
         [np.full(k, lay.get("sigma_h_m", np.nan)), np.full(k, lay.get("sigma_z_m", np.nan))]
     )
-    return Layout(list(s.sensor_ids), pose, sig)
+    layout = Layout(list(s.sensor_ids), pose, sig)
+    if s.sensor_clocks.own:
+        # the crew knows which loggers keep their own clock: the layout's ``clock`` (each such
+        # sensor's own id, None for the navigation's clock), written as layout.csv's column
+        layout.clock = [sid if sid in s.sensor_clocks.own else None for sid in s.sensor_ids]
+    return layout

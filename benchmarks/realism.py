@@ -30,7 +30,8 @@ sensor its day-2 pose). Printed per case and method: the mean and largest positi
 and largest-angle attitude error (deg) over every sensor-run; the mean NEES of the 6-dof pose
 over the sensors reported with a finite covariance, with the 95 % chi-square band of such a
 mean; the sensors outside 3 sigma (NEES above the chi-square(6) point of 99.73 %, 20.06) with
-status ``ok``; and the sensors flagged, by status.
+status ``ok`` (of the sensor-runs with status ok); the solves' summed time; and the sensors
+flagged, by status. A run the solver refuses (an error) is counted and named, not fatal.
 
     python benchmarks/realism.py [--seeds 5] [--cases clean,drift,...] [--workers 2]
 """
@@ -121,8 +122,9 @@ def strip_noise_table(pass_toml):
 
 
 def errors_against_truth(solution, truth):
-    """Per sensor (status, position error m, attitude error deg, NEES or NaN) of a
-    solution.json against a truth.json (the pose of the last pass for a sensor that moved)."""
+    """Per sensor (status, position error m, attitude error deg, NEES or NaN, whether it was
+    knocked) of a solution.json against a truth.json (for a sensor that moved, the pose of the
+    last pass it moved in)."""
     last = {}
     for name in truth.get("moved_pose_m_deg", {}):
         last.update(truth["moved_pose_m_deg"][name])  # passes in order: the latest wins
@@ -141,7 +143,8 @@ def errors_against_truth(solution, truth):
                 nees = float(e @ np.linalg.solve(cov, e))
             except np.linalg.LinAlgError:
                 pass
-        rows.append((s["status"], float(np.linalg.norm(e[:3])), float(np.abs(e[3:]).max()), nees))
+        e_s, e_o = float(np.linalg.norm(e[:3])), float(np.abs(e[3:]).max())
+        rows.append((s["status"], e_s, e_o, nees, sid in last))
     return rows
 
 
@@ -202,6 +205,9 @@ def summary_row(case, method, results):
     out3 = int(np.sum((nees > OUT3) & (status == "ok")))
     flagged = {s: int(np.sum(status == s)) for s in sorted(set(status)) if s != "ok"}
     flags = " ".join(f"{s} {n}" for s, n in flagged.items()) or "-"
+    knocked = np.array([r[4] for r in rows])
+    if knocked.any():
+        flags += f"; knocked {int(np.sum(status[knocked] == 'moved'))}/{int(knocked.sum())} moved"
     mean_nees = f"{np.mean(nees[have]):8.2f}" if have.any() else f"{'-':>8}"
     line = (
         f"{case:<10} {method:<6} {len(results) - len(failed):4d} {np.mean(e_s):8.3f} "
@@ -241,7 +247,7 @@ def main(argv=None):
     )
     print(
         f"{'case':<10} {'method':<6} {'runs':>4} {'e_s mean':>8} {'e_s max':>8} {'e_o mean':>8} "
-        f"{'e_o max':>8} {'NEES':>8} {'band':<11} {'out3s/ok':>9} {'wall':>7}  flagged"
+        f"{'e_o max':>8} {'NEES':>8} {'band':<11} {'out3s/ok':>9} {'solve':>7}  flagged"
     )
     tasks = [(c, seed, a.noise_table) for c in cases for seed in range(a.seeds)]
     t0 = time.perf_counter()

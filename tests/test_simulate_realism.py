@@ -262,7 +262,8 @@ def test_own_clocks_stamp_with_their_offset_and_drift_across_days():
     (c1, c2), _, _ = simulate(scenario(days), "L-L(5)", seed=6)
     sc = with_keys(base=days, sensor_clocks={"given": {"S1": [0.4, 20.0]}, "offset_s": 9.0})
     assert sc.sensor_clocks.own == ("S1",)
-    (p1, p2), truth, _ = simulate(sc, "L-L(5)", seed=6)
+    (p1, p2), truth, layout = simulate(sc, "L-L(5)", seed=6)
+    assert layout.clock == ["S1"]  # the layout says which sensor keeps its own clock
     doc = truth.sea["clocks"]
     assert doc["reference_time_s"] == 0.0 and doc["sensors"]["S1"]["given"]
     for clean, p in ((c1, p1), (c2, p2)):
