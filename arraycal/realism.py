@@ -72,11 +72,15 @@ class MonitorTransfer:
 
 @dataclass(frozen=True)
 class SensorClocks:
-    """``[sensor_clocks]``: the sensors ``own`` (ids) that log on their own clock. Their stamps
-    are ``t + offset + drift * (t - reference_time_s)`` for navigation-clock time t; offset (s)
-    and drift (ppm) drawn with 1-sigma ``offset_s`` and ``drift_ppm`` (``distribution``:
-    gaussian, uniform within +-, or sign: +-), or ``given`` per sensor (id -> (s, ppm)).
-    ``reference_time_s`` None: the first pass's start."""
+    """``[sensor_clocks]``: the sensors ``own`` (ids) that log on their own clock. Such a
+    sensor's stamp t_s of a sample taken at navigation-clock time T satisfies
+
+        T = t_s + offset + drift * 1e-6 * (t_s - reference_time_s)
+
+    (the solver's convention: offset > 0, the clock is late by that much; drift > 0, it falls
+    further behind, in ppm); offset (s) and drift (ppm) drawn with 1-sigma ``offset_s`` and
+    ``drift_ppm`` (``distribution``: gaussian, uniform within +-, or sign: +-), or ``given`` per
+    sensor (id -> (s, ppm)). ``reference_time_s`` None: the first pass's start."""
 
     own: tuple = ()
     offset_s: float = 0.0
@@ -142,9 +146,10 @@ def draw_clocks(spec, rng, ids):
 
 
 def clock_stamps(t_s, offset_s, drift_ppm, reference_time_s):
-    """What an own clock reads (s) at navigation-clock times ``t_s``."""
-    t = np.asarray(t_s, float)
-    return t + offset_s + drift_ppm * 1e-6 * (t - reference_time_s)
+    """The stamps (s) an own clock (``SensorClocks``) puts on samples taken at navigation-clock
+    times ``t_s``: the exact inverse of T = t + offset + drift 1e-6 (t - reference)."""
+    d = drift_ppm * 1e-6
+    return (np.asarray(t_s, float) - offset_s + d * reference_time_s) / (1.0 + d)
 
 
 def monitor_times(transfer, t_samples, *, t_start_s, t_end_s, dt_s):
@@ -220,12 +225,14 @@ def monitor_doc(present, transfer):
 
 
 def clocks_doc(spec, clocks, reference_time_s, pass_spans):
-    """truth.json's ``clocks``: each own clock's offset and drift, and its offset (s) at the
-    start and end of every pass (``pass_spans`` {pass: (t_start, t_end)} s)."""
+    """truth.json's ``clocks``: each own clock's offset and drift, and how late it is (s) at the
+    start and end of every pass (``pass_spans`` {pass: (t_start, t_end)} navigation-clock s)."""
     return {
-        "model": "stamp = t + offset_s + drift_ppm * 1e-6 * (t - reference_time_s), t the "
-        "navigation clock's time of the sample's stamp; the other sensors share the navigation "
-        "clock (with sampling.clock_offset_s)",
+        "model": "navigation time T = t + offset_s + drift_ppm * 1e-6 * (t - reference_time_s) "
+        "for the clock's stamp t (the solver's convention: offset_s > 0 the clock is late); its "
+        "offset at another reference r: offset_s + drift_ppm * 1e-6 * (r - reference_time_s); "
+        "late_at_pass_s: T - t at each pass's first and last instant; the other sensors share "
+        "the navigation clock (stamps T + sampling.clock_offset_s)",
         "reference_time_s": reference_time_s,
         "offset_sigma_s": spec.offset_s,
         "drift_sigma_ppm": spec.drift_ppm,
@@ -234,8 +241,8 @@ def clocks_doc(spec, clocks, reference_time_s, pass_spans):
                 "offset_s": off,
                 "drift_ppm": ppm,
                 "given": sid in spec.given,
-                "offset_at_pass_s": {
-                    name: [float(clock_stamps(t, off, ppm, reference_time_s) - t) for t in span]
+                "late_at_pass_s": {
+                    name: [float(t - clock_stamps(t, off, ppm, reference_time_s)) for t in span]
                     for name, span in pass_spans.items()
                 },
             }

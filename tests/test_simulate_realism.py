@@ -268,12 +268,14 @@ def test_own_clocks_stamp_with_their_offset_and_drift_across_days():
     assert doc["reference_time_s"] == 0.0 and doc["sensors"]["S1"]["given"]
     for clean, p in ((c1, p1), (c2, p2)):
         true_t = clean.sensors["S1"].time_s - 0.05  # the shared clock's offset taken off
-        expect = true_t + 0.4 + 20e-6 * true_t
-        np.testing.assert_allclose(p.sensors["S1"].time_s, expect, rtol=0, atol=1e-9)
+        stamp = p.sensors["S1"].time_s
+        # navigation time = stamp + offset + drift (stamp - reference): 0.4 s late, 20 ppm slow
+        np.testing.assert_allclose(stamp + 0.4 + 20e-6 * stamp, true_t, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(p.sensors["S1"].b_nT, clean.sensors["S1"].b_nT)
-    late = p2.sensors["S1"].time_s[0] - (c2.sensors["S1"].time_s[0] - 0.05)
-    assert late == pytest.approx(0.4 + 20e-6 * 86400.0)  # 2.13 s a day later
-    np.testing.assert_allclose(doc["sensors"]["S1"]["offset_at_pass_s"]["day2"][0], late)
+    late = (c2.sensors["S1"].time_s[0] - 0.05) - p2.sensors["S1"].time_s[0]
+    assert late == pytest.approx(0.4 + 20e-6 * 86400.0, abs=1e-4)  # 2.13 s late a day later
+    np.testing.assert_allclose(doc["sensors"]["S1"]["late_at_pass_s"]["day2"][0], late)
+    np.testing.assert_allclose(doc["sensors"]["S1"]["late_at_pass_s"]["day1"][0], 0.4, atol=1e-5)
 
 
 def test_drawn_clocks_have_their_sigmas_and_leave_shared_sensors_alone():
@@ -302,7 +304,8 @@ def test_drawn_clocks_have_their_sigmas_and_leave_shared_sensors_alone():
             np.testing.assert_array_equal(p.sensors[sid].time_s, t0)
         else:
             off, ppm = clocks[sid]["offset_s"], clocks[sid]["drift_ppm"]
-            np.testing.assert_allclose(p.sensors[sid].time_s, t0 + off + ppm * 1e-6 * t0)
+            stamp = p.sensors[sid].time_s
+            np.testing.assert_allclose(stamp + off + ppm * 1e-6 * stamp, t0, rtol=0, atol=1e-9)
 
 
 def test_truth_json_carries_every_draw(tmp_path):
@@ -335,7 +338,7 @@ def test_truth_json_carries_every_draw(tmp_path):
         "offset_s",
         "drift_ppm",
         "given",
-        "offset_at_pass_s",
+        "late_at_pass_s",
     }
     assert "mid_time_s" in doc["tilt_creep"]["model"] or "mid-time" in doc["tilt_creep"]["model"]
     # the file is what the simulation drew
