@@ -132,13 +132,7 @@ def _draw_array(rng, s, cfg):
 _UNIT_SD = {"gaussian": 1.0, "uniform": 1 / np.sqrt(3), "sign": 1.0}  # of _unit_draw
 
 
-def _unit_draw(rng, kind, n):
-    """n draws of unit scale: 'gaussian' N(0, 1), 'uniform' in [-1, 1], 'sign' +-1."""
-    if kind == "gaussian":
-        return rng.standard_normal(n)
-    if kind == "uniform":
-        return rng.uniform(-1.0, 1.0, n)
-    return rng.choice([-1.0, 1.0], n)
+_unit_draw = realism.unit_draw  # n draws of unit scale: gaussian, uniform in +-1 or sign
 
 
 def _draw_sensor_errors(rng, mag, s):
