@@ -132,13 +132,7 @@ def _draw_array(rng, s, cfg):
 _UNIT_SD = {"gaussian": 1.0, "uniform": 1 / np.sqrt(3), "sign": 1.0}  # of _unit_draw
 
 
-def _unit_draw(rng, kind, n):
-    """n draws of unit scale: 'gaussian' N(0, 1), 'uniform' in [-1, 1], 'sign' +-1."""
-    if kind == "gaussian":
-        return rng.standard_normal(n)
-    if kind == "uniform":
-        return rng.uniform(-1.0, 1.0, n)
-    return rng.choice([-1.0, 1.0], n)
+_unit_draw = realism.unit_draw  # n draws of unit scale: gaussian, uniform in +-1 or sign
 
 
 def _draw_sensor_errors(rng, mag, s):
@@ -408,4 +402,9 @@ def _nominal_layout(rng, s):
     sig = np.column_stack(
         [np.full(k, lay.get("sigma_h_m", np.nan)), np.full(k, lay.get("sigma_z_m", np.nan))]
     )
-    return Layout(list(s.sensor_ids), pose, sig)
+    layout = Layout(list(s.sensor_ids), pose, sig)
+    if s.sensor_clocks.own:
+        # the crew knows which loggers keep their own clock: the layout's ``clock`` (each such
+        # sensor's own id, None for the navigation's clock), written as layout.csv's column
+        layout.clock = [sid if sid in s.sensor_clocks.own else None for sid in s.sensor_ids]
+    return layout
