@@ -115,35 +115,3 @@ def _offset_marginalised(normal, offset_index, prior_info, free):
     oo = normal[N_KEPT:, N_KEPT:][np.ix_(f, f)] + np.diag(prior_info[offset_index][f])
     ko = normal[:N_KEPT, N_KEPT:][:, f]
     return normal[:N_KEPT, :N_KEPT] - ko @ np.linalg.solve(oo, ko.T)
-
-
-def background_consider(problem, samples, jac, whitening, normals):
-    """(K, 12, 12) what each line's own background error adds to each sensor's covariance: a
-    block's background is known at its coil-off windows and follows the drift between them
-    with an error of 1-sigma ``obs.background_extra_nT`` (nT, per axis), one per line (a run
-    of samples between windows), which no unknown absorbs (the block's background error is one
-    for all its lines). Added as consider parameters: the sensitivity of the block's unknowns
-    to a line's offset, from the block's normal matrix ``normals`` (B, 20, 20) with its priors,
-    the whitened Jacobians ``jac`` (N, 3, 20) and ``whitening`` (N, 9)."""
-    out = np.zeros((len(problem.by_sensor), 12, 12))
-    prior = np.where(np.isfinite(problem.sigma), 1.0 / np.square(problem.sigma), 0.0)
-    w = whitening.reshape(-1, 3, 3)
-    for i, b in enumerate(problem.blocks):
-        s = b.obs.background_extra_nT
-        if not s > 0:
-            continue
-        rows = samples.rows(i)
-        g = np.einsum("nkz,nkl->nzl", jac[rows], w[rows])  # (n, 20, 3): J^T W per sample
-        t = b.obs.time_s
-        dt = np.diff(t)
-        cuts = np.flatnonzero(dt > 5 * np.median(dt)) + 1 if dt.size else np.zeros(0, int)
-        free = problem.free[b.z_index]
-        hb = normals[i] + np.diag(prior[b.z_index])
-        inv = np.linalg.pinv(hb[np.ix_(free, free)])
-        keep = np.flatnonzero(free[:12])  # the sensor's own unknowns among the free
-        for seg in np.split(np.arange(t.size), cuts):
-            dz = inv @ g[seg].sum(axis=0)[free]  # (free, 3)
-            dq = np.zeros((12, 3))
-            dq[free[:12]] = dz[: keep.size]
-            out[b.sensor] += s**2 * dq @ dq.T
-    return out

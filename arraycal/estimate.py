@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .covariance import background_consider, posterior
+from .covariance import posterior
 from .errors import InputError
 from .frames import pose_m_deg
 from .gates import at_bound, check_fits, diagnose
@@ -139,8 +139,6 @@ def _solve(observations, settings, layout, progress, *, given=None):
     r, jac = samples.linearised(x, weights)
     h, grad, sq = samples.normals(r, jac)
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
-    extra = background_consider(problem, samples, jac, weights, h)
-    post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, extra)]
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)
@@ -234,7 +232,7 @@ def _sensor_result(problem, k, x, post, *, opt, converged, noise, down, others, 
         cov12[:6, :6],
         rms_nT=float(np.sqrt(sq / n)),
         samples=n // 3,
-        passes=[b.obs.pass_name for b in blocks_k],
+        passes=list(dict.fromkeys(b.obs.pass_name for b in blocks_k)),
         calibration=x[idx[6:]].copy(),
         calibration_sigma=np.sqrt(np.diag(cov12))[6:],
         noise_nT=float(noise),
@@ -242,10 +240,7 @@ def _sensor_result(problem, k, x, post, *, opt, converged, noise, down, others, 
         chi2_per_dof=float(post.chi2[k] / max(post.n_residuals[k] - 6, 1)),
     )
     res.alternatives = _distinct_minima([b.obs for b in blocks_k], pose, others, opt)
-    res.fits = [
-        Fit(b.obs.pass_name, b.obs.time_s, b.obs.b_nT, b.obs.b_nT + r)
-        for b, r in zip(blocks_k, raws)
-    ]
+    res.fits = _fits_by_pass(blocks_k, raws)
     nan6 = np.full((6, 6), np.nan)
     if not converged:
         return replace(res, cov=nan6, status="failed", note="the solver did not converge")
@@ -498,3 +493,14 @@ def _no_data(layout, ids):
 
 
 __all__ = ["METHODS", "solve", "window_radius_m"]
+
+
+def _fits_by_pass(blocks, raws):
+    """One ``Fit`` per pass of a sensor's blocks (a pass may be cut into lines)."""
+    parts = {}
+    for b, r in zip(blocks, raws):
+        parts.setdefault(b.obs.pass_name, []).append((b.obs.time_s, b.obs.b_nT, b.obs.b_nT + r))
+    return [
+        Fit(name, *(np.concatenate([p[i] for p in ps]) for i in range(3)))
+        for name, ps in parts.items()
+    ]

@@ -108,7 +108,7 @@ def check_fits(problem, samples, x, whitening):
         blocks = [problem.blocks[i] for i in rows_k]
         pose = x[unk.sensor(k)[:6]]
         c_gs = world2body_matrix(*pose[3:6])
-        chi2, fits = {}, []
+        chi2, fits, parts = {}, [], {}
         num = np.zeros(2)
         den = np.zeros(2)
         total = sum(len(b.obs) for b in blocks)
@@ -119,7 +119,9 @@ def check_fits(problem, samples, x, whitening):
             # the pose's 6 and the calibration's 6 are shared between the sensor's passes
             dof = max(3 * len(rb) - 12 * len(rb) / total, 1.0)
             name = problem.pass_names[b.pass_index]
-            chi2[name] = float(e2.sum() / dof)
+            sq, n = parts.get(name, (0.0, 0.0))
+            parts[name] = (sq + float(e2.sum()), n + dof)
+            chi2[name] = parts[name][0] / parts[name][1]
             edges = lines[name]
             which = np.searchsorted(edges[:, 0], b.obs.time_s, side="right") - 1
             for li in np.unique(which):

@@ -295,3 +295,25 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
         fluct_nT=None if local is None else local[on],
         background_extra_nT=float(extra),
     )
+
+
+def by_line(observations):
+    """Each observation cut into its lines (runs of samples between coil-off windows: gaps of
+    more than five sample intervals), so that each line gets its own background error: where
+    the background is a function of time, what the windows cannot say of it between them
+    (``background_extra_nT``) is one error per line, estimated with the poses."""
+    out = []
+    for o in observations:
+        if not o.background_extra_nT > 0 or len(o) < 2:
+            out.append(o)
+            continue
+        dt = np.diff(o.time_s)
+        cuts = np.flatnonzero(dt > 5 * np.median(dt)) + 1
+        if not cuts.size:
+            out.append(o)
+            continue
+        line = np.zeros(len(o), int)
+        line[cuts] = 1
+        line = np.cumsum(line)
+        out += [o.subset(line == k) for k in range(line[-1] + 1)]
+    return out

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import fluctuation
 from .estimate import solve
-from .prepare import prepare
+from .prepare import by_line, prepare
 from .results import SensorResult
 
 MAX_ROUNDS = 4
@@ -38,7 +38,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     for last in range(rounds):
         if use_fl and fl is None:
             fl = {p.name: fluctuation.estimate(p, tau=offsets[p.name]) for p in passes}
-        observations = prepare(passes, time_offsets=offsets, fluctuations=fl)
+        observations = by_line(prepare(passes, time_offsets=offsets, fluctuations=fl))
         sol = solve(observations, settings, layout, progress, starts=starts)
         taus = {p.pass_name: p.time_offset for p in sol.passes}
         clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
