@@ -41,20 +41,30 @@ class Drift:
 def backgrounds(g, r, sigma):
     """Each sensor's background (K, T, 3) from its readings less the fluctuation ``r`` (K, T,
     3): the means of its coil-off windows smoothed as a level that random-walks about a
-    straight line (the walk's intensity by restricted maximum likelihood: none, the line; a
-    wild one, every window followed), joined by straight lines; its ``Drift``; its noise."""
+    straight line (the walk's intensity by restricted maximum likelihood, over the array's
+    sensors together, or the sensor's own where larger: none, the line; a wild one, every
+    window followed), joined by straight lines; its ``Drift``; its noise."""
     bg = np.empty_like(r)
-    drifts, noise = [], sigma.copy()
+    drifts, noise, knots = [], sigma.copy(), []
     for k in range(r.shape[0]):
-        tk, vk, nk = window_means(g.t, g.windows, r[k], g.offs[k])
+        kt = window_means(g.t, g.windows, r[k], g.offs[k])
+        e = r[k][g.offs[k]] - window_value(g.windows, g.offs[k], r[k])[g.offs[k]]
+        if e.shape[0] > 10:
+            noise[k] = max(np.sqrt(np.median(np.sum(e**2, axis=1)) / CHI2_3_MEDIAN), 1e-3)
+        knots.append(kt)
+    # the walk's intensity of the array, pooled (the sensors share their make and their
+    # seabed); a sensor whose own is larger keeps its own
+    ll = [likelihoods(tk, vk, noise[k] ** 2 / nk) for k, (tk, vk, nk) in enumerate(knots)]
+    own = [Q_GRID[int(np.argmax(x))] if np.all(np.isfinite(x[1:])) else 0.0 for x in ll]
+    usable = [x for x in ll if np.all(np.isfinite(x))]
+    pooled = Q_GRID[int(np.argmax(np.sum(usable, axis=0)))] if usable else 0.0
+    for k, (tk, vk, nk) in enumerate(knots):
         if tk.size == 0:
             bg[k] = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else 0.0
             drifts.append(Drift(np.zeros(3), 0.0, 0, np.nan, False))
             continue
-        e = r[k][g.offs[k]] - window_value(g.windows, g.offs[k], r[k])[g.offs[k]]
-        if e.shape[0] > 10:
-            noise[k] = max(np.sqrt(np.median(np.sum(e**2, axis=1)) / CHI2_3_MEDIAN), 1e-3)
-        level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk)
+        q = max(own[k], pooled) if tk.size >= 3 else 0.0
+        level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q)
         bg[k] = piecewise(g.t, tk, level)
         gaps = np.diff(tk)
         bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
@@ -80,33 +90,42 @@ def window_value(labels, keep, v):
 Q_GRID = np.r_[0.0, np.logspace(-8, 0, 17)]  # random-walk intensities tried, nT^2/s
 
 
-def smooth(t, v, var):
+def smooth(t, v, var, q=None):
     """Smoothed knot values (W, 3) of knots ``v`` (W, 3) at times ``t`` (W,) with noise
     variances ``var`` (W,): level = a + b t + a random walk of intensity q (nT^2/s, the same
-    on the three axes, by restricted maximum likelihood over Q_GRID); the rate b (3,) nT/h
-    and q."""
+    on the three axes; where not given, by restricted maximum likelihood over Q_GRID); the
+    rate b (3,) nT/h and q."""
+    if q is None:
+        q = Q_GRID[int(np.argmax(likelihoods(t, v, var)))]
+    return _fit(t, v, var, q)[1:] + (q,)
+
+
+def likelihoods(t, v, var):
+    """(len(Q_GRID),) the restricted log-likelihood of each intensity (zero but the first with
+    fewer than three knots: no walk is told from a line by two)."""
+    if t.size < 3:
+        return np.r_[0.0, np.full(Q_GRID.size - 1, -np.inf)]
+    return np.array([_fit(t, v, var, q)[0] for q in Q_GRID])
+
+
+def _fit(t, v, var, q):
     w = t.size
     tau = t - t[0]
     h = np.column_stack([np.ones(w), tau / 3600.0])[:, : min(w, 2)]
     kmin = np.minimum(tau[:, None], tau[None, :])
-    best = None
-    for q in Q_GRID if w >= 3 else [0.0]:
-        c = q * kmin + np.diag(var)
-        ci = np.linalg.inv(c)
-        a = h.T @ ci @ h
-        beta = np.linalg.solve(a, h.T @ ci @ v)
-        res = v - h @ beta
-        ll = -0.5 * (
-            np.einsum("wi,wx,xi->", res, ci, res)
-            + 3 * np.linalg.slogdet(c)[1]
-            + 3 * np.linalg.slogdet(a)[1]
-        )
-        if best is None or ll > best[0]:
-            best = (ll, q, beta, res, ci)
-    _, q, beta, res, ci = best
-    smooth = h @ beta + q * kmin @ ci @ res
+    c = q * kmin + np.diag(var)
+    ci = np.linalg.inv(c)
+    a = h.T @ ci @ h
+    beta = np.linalg.solve(a, h.T @ ci @ v)
+    res = v - h @ beta
+    ll = -0.5 * (
+        np.einsum("wi,wx,xi->", res, ci, res)
+        + 3 * np.linalg.slogdet(c)[1]
+        + 3 * np.linalg.slogdet(a)[1]
+    )
+    level = h @ beta + q * kmin @ ci @ res
     rate = beta[1] if beta.shape[0] > 1 else np.zeros(3)
-    return smooth, rate, q
+    return ll, level, rate
 
 
 def window_labels(off):

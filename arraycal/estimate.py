@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .covariance import posterior
+from .covariance import line_trend_consider, posterior
 from .errors import InputError
 from .frames import pose_m_deg
 from .gates import at_bound, check_fits, diagnose
@@ -139,6 +139,10 @@ def _solve(observations, settings, layout, progress, *, given=None):
     r, jac = samples.linearised(x, weights)
     h, grad, sq = samples.normals(r, jac)
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
+    trend = line_trend_consider(
+        problem, samples, jac, weights, normals=h, sensor_cov=post.sensor_cov
+    )
+    post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)

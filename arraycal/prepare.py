@@ -44,7 +44,8 @@ class Observations:
     has_monitor: bool
     noise: NoiseSpec = field(default_factory=NoiseSpec)
     fluct_nT: np.ndarray | None = None  # the fluctuation subtracted from b_nT (n, 3), sensor axes
-    background_extra_nT: float = 0.0  # background error beyond the windows' noise (bridges)
+    background_extra_nT: float = 0.0  # a line's own background error, 1-sigma (by_line)
+    background_trend_nT: float = 0.0  # and its trend over the line, 1-sigma at its ends
 
     def __len__(self):
         return self.time_s.size
@@ -274,9 +275,10 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
     if fl.source != "none":
         noise = replace(noise, monitor_nT=fl.noise_nT)
     drift = fl.drift.get(sid)
-    extra = 0.0
-    if drift is not None:  # a line's own background error: the walk's bridge, a window's noise
-        extra = float(np.hypot(np.nan_to_num(drift.bridge_nT), drift.knot_nT))
+    extra = trend = 0.0
+    if drift is not None and drift.bridge_nT > 0:  # a walking background: each line's own
+        extra = float(np.hypot(drift.bridge_nT, drift.knot_nT))  # the bridge, a window's noise
+        trend = float(drift.bridge_nT)
     n = int(on.sum())
     return Observations(
         sid,
@@ -294,6 +296,7 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
         noise,
         fluct_nT=None if local is None else local[on],
         background_extra_nT=float(extra),
+        background_trend_nT=trend,
     )
 
 

@@ -38,7 +38,10 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     for last in range(rounds):
         if use_fl and fl is None:
             fl = {p.name: fluctuation.estimate(p, tau=offsets[p.name]) for p in passes}
-        observations = by_line(prepare(passes, time_offsets=offsets, fluctuations=fl))
+        observations = prepare(passes, time_offsets=offsets, fluctuations=fl)
+        walks = any(o.background_extra_nT > 0 for o in observations)
+        if starts is not None:  # warm: cold, the lines' errors make IPOPT crawl a valley
+            observations = by_line(observations)
         sol = solve(observations, settings, layout, progress, starts=starts)
         taus = {p.pass_name: p.time_offset for p in sol.passes}
         clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
@@ -46,7 +49,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             break
         for n, t in taus.items():
             offsets[n] += t.value if t.estimated else 0.0
-        again = clock
+        again = clock or (walks and starts is None)
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
             new = {

@@ -55,6 +55,13 @@ def errors(sol, truth):
     return float(np.mean(e)), float(np.mean(nees)), outside
 
 
+def honest(nees, outside, clean):
+    """Sigmas as honest as the same survey's in the paper's world (whose own mean NEES, one
+    run of 24 sensors, is 6 within its noise): NEES within 30 % of it, and at most one sensor
+    (one in 24; the clean run may have one too) outside 3 sigma and not flagged."""
+    return nees < 1.3 * clean[1] and outside <= max(1, clean[2])
+
+
 @pytest.fixture(scope="module")
 def clean(tmp_path_factory):
     return errors(*run(array24(tmp_path_factory.mktemp("clean"))))
@@ -68,7 +75,7 @@ def test_a_drifting_background_is_followed_and_reported(tmp_path, clean):
     err, nees, outside = errors(sol, truth)
     paper_like = errors(*run(sc, settings=SolveSettings(fluctuation=False)))
     assert err < 1.5 * clean[0], (err, clean)
-    assert outside == 0 and nees < 9.0, (nees, outside)
+    assert honest(nees, outside, clean), (nees, outside, clean)
     assert paper_like[0] > 1.5 * err  # a constant background is wrong by much more
     rates = [np.linalg.norm(d.rate_nT_per_h) for s in sol.sensors for _, d in s.backgrounds]
     assert np.median(rates) > 2.0  # 4 nT/h per axis drawn: the report sees it
@@ -82,14 +89,14 @@ def test_a_distant_monitor_s_gain_and_lag_are_estimated(tmp_path, clean):
     assert np.allclose(t.gain, 1.1, rtol=0.01), t.gain
     assert t.lag_determined and t.gain_determined
     err, nees, outside = errors(sol, truth)
-    assert err < 1.5 * clean[0] and outside == 0, (err, clean, nees)
+    assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
 
 
 def test_with_no_monitor_the_array_is_its_own(tmp_path, clean):
     sol, truth = run(array24(tmp_path), monitor=False)
     assert {p.fluctuation.source for p in sol.passes} == {"array"}
     err, nees, outside = errors(sol, truth)
-    assert err < 1.5 * clean[0] and outside == 0, (err, clean, nees)
+    assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
     assert {s.status for s in sol.sensors} <= {"ok", "weak"}
 
 
