@@ -47,14 +47,13 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
         if last == rounds - 1 or not sol.converged:
             break
-        for n, t in taus.items():
-            offsets[n] += t.value if t.estimated else 0.0
         again = clock or (walks and starts is None)
+        ahead = {
+            n: offsets[n] + (t.value if t.estimated and clock else 0.0) for n, t in taus.items()
+        }
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
-            new = {
-                p.name: fluctuation.estimate(p, tau=offsets[p.name], poses=poses) for p in passes
-            }
+            new = {p.name: fluctuation.estimate(p, tau=ahead[p.name], poses=poses) for p in passes}
             if any(p.monitor is None for p in passes) and array_rounds < 2:
                 array_rounds += 1
                 again = True
@@ -63,6 +62,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             seen = new
         if not again:
             break
+        offsets = ahead
         starts = {s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives) for s in sol.sensors}
     sol.passes = [
         dataclasses.replace(
