@@ -39,12 +39,12 @@ from .backgrounds import (
     window_value,
 )
 from .frames import world2body
+from .lag import lag_fit, maps_fit, monitor_ref
 from .model import as_components, measurement
 from .noise import TransferPrior
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
-MAX_LAG_S = 120.0
 MIN_ARRAY = 2  # sensors, at least, for the array to be its own monitor
 
 
@@ -208,15 +208,13 @@ def _from_monitor(p, g, u, *, sigma, lag):
     fits the sensors' coil-off epochs best (searched where ``lag`` is None); each sensor's map
     of it fitted to the departures from their window means (free of any slow drift)."""
     ok = _monitor_ok(p, g)
-    base = (g.offs & ok[None, :]) / sigma[:, None] ** 2
+    base, fast = _coil_off(g, u, sigma, ok)
     prior = p.monitor_prior
-    fast = np.stack([u[k] - window_value(g.windows, g.offs[k], u[k]) for k in range(len(u))])
-    fast = np.nan_to_num(fast)
     if lag is None:
-        lag = _lag(p, g, ok, fast, w=base, prior=prior)
+        lag = lag_fit(p, g, ok, fast, w=base, prior=prior)
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
-    local = np.einsum("kij,tj->kti", _maps(fast, base, ref_fast), ref)
+    local = np.einsum("kij,tj->kti", maps_fit(fast, base, ref_fast), ref)
     f = _Fluct(
         local,
         "monitor",
@@ -225,6 +223,14 @@ def _from_monitor(p, g, u, *, sigma, lag):
         transfer=Transfer(lag[0], lag[1], prior),
     )
     return f, lag
+
+
+def _coil_off(g, u, sigma, ok):
+    """The sensors' coil-off epochs the monitor saw, weighted (K, T), and their readings'
+    departures from their window means (K, T, 3): free of any drift and of the coil."""
+    base = (g.offs & ok[None, :]) / sigma[:, None] ** 2
+    fast = np.stack([u[k] - window_value(g.windows, g.offs[k], u[k]) for k in range(len(u))])
+    return base, np.nan_to_num(fast)
 
 
 def _from_array(g, u, sigma):
@@ -255,6 +261,9 @@ def _with_poses(p, g, u, *, sigma, poses, lag=None):
     transfer, mon, w_m = None, None, None
     if p.monitor is not None:
         ok = _monitor_ok(p, g)
+        if lag is None:  # from the coil-off epochs, spikes left out: a wild coil-on sample
+            base, fast = _coil_off(g, u, sigma, ok)  # would make the array's fluctuation lie
+            lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
         transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3, lag=lag)
         lag = (transfer.lag_s, transfer.lag_sigma_s)
     d, var = _mean_leave_one_out(v, w, mon, w_m)
@@ -308,12 +317,12 @@ def _mean_leave_one_out(v, w, mon=None, w_m=None):
     return d, var
 
 
-def _transfer(p, g, ok, d_all, *, w, full, lag=None):
+def _transfer(p, g, ok, d_all, *, w, full, lag):
     """The monitor's ``Transfer`` fitted to the array's fluctuation ``d_all`` (T, 3, from every
-    sensor, weights ``w`` (K, T)): the lag by search, then array = A monitor(t - lag) by
-    weighted least squares (A full 3 x 3 where ``full``, else diagonal), the gain (monitor over
-    array) its inverse; the monitor's record through it, and its weights (T,): one over its
-    noise and what it records that the array does not see."""
+    sensor, weights ``w`` (K, T)) at the monitor's ``lag`` (s, and its sigma): array =
+    A monitor(t - lag) by weighted least squares (A full 3 x 3 where ``full``, else diagonal),
+    the gain (monitor over array) its inverse; the monitor's record through it, and its
+    weights (T,): one over its noise and what it records that the array does not see."""
     prior = p.monitor_prior
     wa = w.sum(axis=0) * ok  # the array's information per epoch and axis
     sub = subsample(g.t.size)
@@ -330,12 +339,6 @@ def _transfer(p, g, ok, d_all, *, w, full, lag=None):
         chi2 = np.sum(ws * e**2 * 3) * g.t.size / sub.size
         return chi2 + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2, a, m
 
-    if lag is None:
-        m0 = monitor_ref(p, g, ok, 0.0)
-        m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
-        a0 = _normals(d_all[None], wa[None], m0)[0]
-        coarse = _coarse(p, g, ok, (wa[:, None] * d_all)[None], a0, prior)
-        lag = _search(lambda lag: fit(lag)[0], g, prior, coarse)
     lag, lag_sigma = lag
     _, a, m = fit(lag)
     mon = m @ a.T  # the array's fluctuation as the monitor gives it
@@ -384,19 +387,6 @@ def _regress(d, m, w, *, full, prior):
     num = np.einsum("t,ti,ti->i", w, d, m) + lam / prior.gain
     den = np.einsum("t,ti->i", w, m * m) + lam
     return np.diag(num / den)
-
-
-def monitor_ref(p, g, ok, lag):
-    """The monitor's record at the epochs of ``g`` as the array sees it ``lag`` s later, less
-    its mean over the coil-off windows (where ``ok``), (T, 3)."""
-    m = _monitor_at(p, g.t - lag)
-    off = ok & (g.windows >= 0)
-    return m - (m[off].mean(axis=0) if off.any() else m.mean(axis=0))
-
-
-def _monitor_at(p, t):
-    mt, mb = p.monitor.time_s, p.monitor.b_nT
-    return np.stack([np.interp(t, mt, mb[:, i]) for i in range(3)], axis=1)
 
 
 def _on_grid(t, b, grid):
@@ -448,95 +438,3 @@ def _attitudes(ids, poses):
         if r is not None and np.all(np.isfinite(r.pose)):
             out[k] = world2body(*np.asarray(r.pose, float)[3:6])
     return out
-
-
-def _maps(u, w, m):
-    """(K, 3, 3) least-squares maps with u_k(t) = M_k m(t), weights ``w`` (K, T)."""
-    return _normal_maps(*_normals(u, w, m))[0]
-
-
-def _normals(u, w, m):
-    """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3), B_k = sum_t w u m^T
-    (K, 3, 3), by matrix products (einsum's loops are many times slower here)."""
-    k_n, t_n = w.shape
-    a = (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
-    wu = (w[:, :, None] * u).transpose(0, 2, 1).reshape(3 * k_n, t_n)
-    b = (wu @ m).reshape(k_n, 3, 3)
-    return a, b
-
-
-def _normal_maps(a, b):
-    """The maps M_k = B_k A_k^-1 and the chi-square they take off: sum_k tr(B_k A_k^-1 B_k^T)."""
-    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
-    maps = np.linalg.solve(a, b.swapaxes(1, 2)).swapaxes(1, 2)
-    return maps, float(np.sum(maps * b))
-
-
-def _lag(p, g, ok, u, *, w, prior):
-    """Before any pose is known: the lag (s) of the array behind the monitor that fits the
-    sensors' coil-off epochs best (weights ``w`` (K, T)), each sensor with its own 3 x 3 map,
-    and its 1-sigma."""
-    sub = subsample(g.t.size)
-    us, ws = u[:, sub], w[:, sub]
-    total = float(np.sum(ws[:, :, None] * us**2))
-
-    def cost(lag):
-        m = monitor_ref(p, g, ok, lag)
-        m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
-        chi2 = total - _normal_maps(*_normals(us, ws, m))[1]
-        return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
-
-    m0 = monitor_ref(p, g, ok, 0.0)
-    m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
-    a0 = _normals(u, w, m0)[0]
-    return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a0, prior))
-
-
-def _search(cost, g, prior, coarse=None):
-    """The lag minimising ``cost`` within four prior sigmas of the prior's (at most MAX_LAG_S):
-    on every sample interval by ``coarse`` (lags -> costs, fast), else a grid of ``cost``; two
-    finer grids; a parabola; and its 1-sigma from the parabola's curvature (the cost a
-    chi-square)."""
-    if prior.lag_sigma_s <= 0:
-        return prior.lag_s, 0.0
-    half = min(4 * prior.lag_sigma_s, MAX_LAG_S)
-    interval = float(np.median(np.diff(g.t)))
-    step = interval if coarse is not None else max(interval, half / 20)
-    lags = prior.lag_s + np.arange(-half, half + step / 2, step)
-    costs = coarse(lags) if coarse is not None else np.array([cost(v) for v in lags])
-    best = lags[int(np.argmin(costs))]
-    for _ in range(2):
-        step = max(step / 8, interval / 50)
-        lags = best + step * np.arange(-4, 5)
-        costs = np.array([cost(v) for v in lags])
-        best = lags[int(np.argmin(costs))]
-    c = np.polyfit(lags - best, costs, 2)
-    if c[0] <= 0:
-        return float(best), float(prior.lag_sigma_s)
-    return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))
-
-
-def _coarse(p, g, ok, x, a, prior):
-    """``_search``'s coarse costs (less a constant) at lags on whole sample intervals: the
-    maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_t x_k(t)
-    m(t - L)^T by FFT cross-correlation of the weighted data ``x`` (K, T, 3) with the monitor
-    at lag 0 (its departures from its window means), A_k (K, 3, 3) held at lag 0."""
-    interval = float(np.median(np.diff(g.t)))
-    m = monitor_ref(p, g, ok, 0.0)
-    m = np.nan_to_num(m - window_value(g.windows, ok, m)) * ok[:, None]
-    nfft = 1 << int(np.ceil(np.log2(2 * g.t.size)))
-    spec_m = np.conj(np.fft.rfft(m, nfft, axis=0))  # (F, 3)
-    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
-    a_inv = np.linalg.inv(a)
-
-    def costs(lags):
-        n = np.rint(lags / interval).astype(int) % nfft
-        out = np.zeros(lags.size)
-        for k0 in range(0, x.shape[0], 8):
-            spec_x = np.fft.rfft(x[k0 : k0 + 8], nfft, axis=1)  # (k, F, 3)
-            b = np.fft.irfft(spec_x[..., :, None] * spec_m[None, :, None, :], nfft, axis=1)
-            b = b[:, n]  # (k, L, 3, 3)
-            out -= np.einsum("klij,kjm,klim->l", b, a_inv[k0 : k0 + 8], b)
-        return out + ((lags - prior.lag_s) / prior.lag_sigma_s) ** 2
-
-    return costs

@@ -298,7 +298,7 @@ def test_no_monitor_at_all_is_warned_of(good, tmp_path):
     out = tmp_path / "out"
     result = solve(work / "pass1", out, work / LAY)
     said = [w for w in warnings_of(result) if "no monitor.csv" in w]
-    assert len(said) == 1 and "the geomagnetic fluctuation is not removed" in said[0], said
+    assert len(said) == 1 and "estimated from the array itself" in said[0], said
     assert str(work / "pass1") in said[0]
     statuses = [s["status"] for s in json.loads((out / "solution.json").read_text())["sensors"]]
     assert result.exit_code == exit_code(statuses) != 3

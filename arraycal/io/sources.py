@@ -303,7 +303,7 @@ def _vector(table, key, toml):
 
 def monitor(d, meta, override=None):
     """The monitor ``Series`` (ENU, survey clock) named by ``[monitor]``, or None (with a
-    warning: the fluctuation is then not removed) where there is no ``[monitor]`` and no
+    warning: the array is then its own monitor) where there is no ``[monitor]`` and no
     monitor.csv. A file given on the command line (``override``) replaces it; its format is
     IAGA-2002 if its first line says so, else the contract's CSV. A ``[monitor]`` whose file is
     missing, or a monitor.csv that is a dangling symbolic link, is an InputError."""
@@ -318,8 +318,9 @@ def monitor(d, meta, override=None):
         raise InputError(f"a symbolic link to {os.readlink(path)}, which does not exist", path)
     if override is None and "monitor" not in meta and not path.exists():
         warnings.warn(
-            f"{d}: no monitor.csv: the geomagnetic fluctuation is not removed from the "
-            "readings (give monitor.csv, [monitor] in pass.toml or --monitor)",
+            f"{d}: no monitor.csv: the geomagnetic fluctuation is estimated from the array "
+            "itself, as its own monitor, where it has sensors enough (give monitor.csv, "
+            "[monitor] in pass.toml or --monitor)",
             stacklevel=3,
         )
         return None

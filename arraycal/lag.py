@@ -1,0 +1,121 @@
+"""Where a monitor is: the lag at which its record fits the sensors' readings best.
+
+Before any pose is known, the sensors' coil-off epochs (their departures from their window
+means: free of drift and coil) are fitted by the monitor at a trial lag, each sensor through its
+own 3 x 3 map (its attitude and axis errors over the monitor's gain): the cost is the chi-square
+left. The lag is searched on every sample interval by FFT cross-correlation (a white fluctuation,
+the paper's, fits at one sample only), refined on two finer grids by the exact cost, and its
+sigma read off a parabola through the last (the cost a chi-square, its prior's term added).
+"""
+
+import numpy as np
+
+from .array_monitor import subsample
+from .backgrounds import window_value
+
+MAX_LAG_S = 120.0
+
+
+def monitor_ref(p, g, ok, lag):
+    """The monitor's record at the epochs of ``g`` as the array sees it ``lag`` s later, less
+    its mean over the coil-off windows (where ``ok``), (T, 3)."""
+    m = _monitor_at(p, g.t - lag)
+    off = ok & (g.windows >= 0)
+    return m - (m[off].mean(axis=0) if off.any() else m.mean(axis=0))
+
+
+def _monitor_at(p, t):
+    mt, mb = p.monitor.time_s, p.monitor.b_nT
+    return np.stack([np.interp(t, mt, mb[:, i]) for i in range(3)], axis=1)
+
+
+def maps_fit(u, w, m):
+    """(K, 3, 3) least-squares maps with u_k(t) = M_k m(t), weights ``w`` (K, T)."""
+    return _normal_maps(*_normals(u, w, m))[0]
+
+
+def _normals(u, w, m):
+    """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3), B_k = sum_t w u m^T
+    (K, 3, 3), by matrix products (einsum's loops are many times slower here)."""
+    k_n, t_n = w.shape
+    a = (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
+    wu = (w[:, :, None] * u).transpose(0, 2, 1).reshape(3 * k_n, t_n)
+    b = (wu @ m).reshape(k_n, 3, 3)
+    return a, b
+
+
+def _normal_maps(a, b):
+    """The maps M_k = B_k A_k^-1 and the chi-square they take off: sum_k tr(B_k A_k^-1 B_k^T)."""
+    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    maps = np.linalg.solve(a, b.swapaxes(1, 2)).swapaxes(1, 2)
+    return maps, float(np.sum(maps * b))
+
+
+def lag_fit(p, g, ok, u, *, w, prior):
+    """Before any pose is known: the lag (s) of the array behind the monitor that fits the
+    sensors' coil-off epochs best (weights ``w`` (K, T)), each sensor with its own 3 x 3 map,
+    and its 1-sigma."""
+    sub = subsample(g.t.size)
+    us, ws = u[:, sub], w[:, sub]
+    total = float(np.sum(ws[:, :, None] * us**2))
+
+    def cost(lag):
+        m = monitor_ref(p, g, ok, lag)
+        m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
+        chi2 = total - _normal_maps(*_normals(us, ws, m))[1]
+        return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
+
+    m0 = monitor_ref(p, g, ok, 0.0)
+    m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
+    a0 = _normals(u, w, m0)[0]
+    return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a=a0, prior=prior))
+
+
+def _search(cost, g, prior, coarse=None):
+    """The lag minimising ``cost`` within four prior sigmas of the prior's (at most MAX_LAG_S):
+    on every sample interval by ``coarse`` (lags -> costs, fast), else a grid of ``cost``; two
+    finer grids; a parabola; and its 1-sigma from the parabola's curvature (the cost a
+    chi-square)."""
+    if prior.lag_sigma_s <= 0:
+        return prior.lag_s, 0.0
+    half = min(4 * prior.lag_sigma_s, MAX_LAG_S)
+    interval = float(np.median(np.diff(g.t)))
+    step = interval if coarse is not None else max(interval, half / 20)
+    lags = prior.lag_s + np.arange(-half, half + step / 2, step)
+    costs = coarse(lags) if coarse is not None else np.array([cost(v) for v in lags])
+    best = lags[int(np.argmin(costs))]
+    for _ in range(2):
+        step = max(step / 8, interval / 50)
+        lags = best + step * np.arange(-4, 5)
+        costs = np.array([cost(v) for v in lags])
+        best = lags[int(np.argmin(costs))]
+    c = np.polyfit(lags - best, costs, 2)
+    if c[0] <= 0:
+        return float(best), float(prior.lag_sigma_s)
+    return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))
+
+
+def _coarse(p, g, ok, x, *, a, prior):
+    """``_search``'s coarse costs (less a constant) at lags on whole sample intervals: the
+    maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_t x_k(t)
+    m(t - L)^T by FFT cross-correlation of the weighted data ``x`` (K, T, 3) with the monitor
+    at lag 0 (its departures from its window means), A_k (K, 3, 3) held at lag 0."""
+    interval = float(np.median(np.diff(g.t)))
+    m = monitor_ref(p, g, ok, 0.0)
+    m = np.nan_to_num(m - window_value(g.windows, ok, m)) * ok[:, None]
+    nfft = 1 << int(np.ceil(np.log2(2 * g.t.size)))
+    spec_m = np.conj(np.fft.rfft(m, nfft, axis=0))  # (F, 3)
+    a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
+    a_inv = np.linalg.inv(a)
+
+    def costs(lags):
+        n = np.rint(lags / interval).astype(int) % nfft
+        out = np.zeros(lags.size)
+        for k0 in range(0, x.shape[0], 8):
+            spec_x = np.fft.rfft(x[k0 : k0 + 8], nfft, axis=1)  # (k, F, 3)
+            b = np.fft.irfft(spec_x[..., :, None] * spec_m[None, :, None, :], nfft, axis=1)
+            b = b[:, n]  # (k, L, 3, 3)
+            out -= np.einsum("klij,kjm,klim->l", b, a_inv[k0 : k0 + 8], b)
+        return out + ((lags - prior.lag_s) / prior.lag_sigma_s) ** 2
+
+    return costs
