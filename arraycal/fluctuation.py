@@ -45,7 +45,7 @@ from .noise import TransferPrior
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
-MIN_ARRAY = 2  # sensors, at least, for the array to be its own monitor
+MIN_ARRAY = 6  # sensors, at least, for the array to be its own (benchmarks/own_monitor.py)
 
 
 @dataclass
@@ -179,8 +179,9 @@ def estimate(p, *, tau=0.0, poses=None):
                 "none",
                 0.0,
                 note=(
-                    f"no monitor and {k_n} sensor: the array is too small to be its own "
-                    "monitor; the geomagnetic fluctuation is not removed"
+                    f"no monitor and {k_n} sensor(s): the array is too small to be its own "
+                    f"monitor (it takes {MIN_ARRAY}, spread out); the geomagnetic fluctuation "
+                    "is not removed"
                 ),
             )
         elif poses:
