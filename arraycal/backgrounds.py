@@ -97,7 +97,19 @@ def smooth(t, v, var, q=None):
     rate b (3,) nT/h and q."""
     if q is None:
         q = Q_GRID[int(np.argmax(likelihoods(t, v, var)))]
+    if q == 0 and t.size >= 2 and not _rate_significant(t, v, var):
+        return _fit(t, v, var, 0.0, slope=False)[1:] + (q,)  # a constant: the paper's mean
     return _fit(t, v, var, q)[1:] + (q,)
+
+
+def _rate_significant(t, v, var):
+    """Whether the knots' straight line has a rate the noise does not explain: its chi-square
+    over the three axes beyond chi-square(3)'s 99 % point (11.34)."""
+    h = np.column_stack([np.ones(t.size), (t - t[0]) / 3600.0])
+    a = h.T @ (h / var[:, None])
+    beta = np.linalg.solve(a, h.T @ (v / var[:, None]))
+    var_rate = np.linalg.inv(a)[1, 1]
+    return float(np.sum(beta[1] ** 2) / var_rate) > 11.34
 
 
 def likelihoods(t, v, var):
@@ -108,10 +120,10 @@ def likelihoods(t, v, var):
     return np.array([_fit(t, v, var, q)[0] for q in Q_GRID])
 
 
-def _fit(t, v, var, q):
+def _fit(t, v, var, q, slope=True):
     w = t.size
     tau = t - t[0]
-    h = np.column_stack([np.ones(w), tau / 3600.0])[:, : min(w, 2)]
+    h = np.column_stack([np.ones(w), tau / 3600.0])[:, : min(w, 2 if slope else 1)]
     kmin = np.minimum(tau[:, None], tau[None, :])
     c = q * kmin + np.diag(var)
     ci = np.linalg.inv(c)
