@@ -97,8 +97,10 @@ def smooth(t, v, var, q=None):
     rate b (3,) nT/h and q."""
     if q is None:
         q = Q_GRID[int(np.argmax(likelihoods(t, v, var)))]
-    if q == 0 and t.size >= 2 and not _rate_significant(t, v, var):
-        return _fit(t, v, var, 0.0, slope=False)[1:] + (q,)  # a constant: the paper's mean
+    if q == 0 and (t.size < 3 or not _rate_significant(t, v, var)):
+        # a constant, the paper's mean: with two windows a rate would rest on the noise the
+        # windows' scatter cannot check (the paper's passes: spurious rates of 5 nT/h)
+        return _fit(t, v, var, 0.0, slope=False)[1:] + (q,)
     return _fit(t, v, var, q)[1:] + (q,)
 
 
