@@ -122,7 +122,7 @@ def likelihoods(t, v, var):
     return np.array([_fit(t, v, var, q)[0] for q in Q_GRID])
 
 
-def _fit(t, v, var, q, slope=True):
+def _fit(t, v, var, q, *, slope=True):
     w = t.size
     tau = t - t[0]
     h = np.column_stack([np.ones(w), tau / 3600.0])[:, : min(w, 2 if slope else 1)]
