@@ -200,31 +200,54 @@ def _distinct(pass_dirs):
             seen[k] = d
 
 
+CLOCK_ROUNDS = 5  # solves at most where own clocks are declared (``solve_passes``)
+
+
 def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None):
     """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
 
     The NLP applies a pass's clock offset tau to first order (navigation rates times tau), which
     is exact only for small offsets; where |tau| > 10 ms, navigation and monitor are interpolated
     anew at the corrected times and the pass is solved again. The offset reported in
-    ``Solution.shared`` is the total.
+    ``Solution.shared`` is the total. The same for each own clock (``Solution.clocks``), where
+    its offset and drift move its samples by more than 10 ms, in up to ``CLOCK_ROUNDS`` rounds
+    where the layout declares own clocks (to first order, an offset of 0.4 s is found as
+    0.29 s and the rest in three more rounds: ``tests/test_clocks.py``).
     """
     offsets = {p.name: 0.0 for p in passes}
+    clocks = {}  # (clock, pass) -> (offset s, drift, reference s) applied by re-interpolation
+    if layout is not None and layout.clock is not None and any(layout.clock):
+        rounds = max(rounds, CLOCK_ROUNDS)
     for last in range(rounds):
         sol = solve(
-            prepare(passes, time_offsets=offsets),
+            prepare(
+                passes, time_offsets=offsets, sensor_clocks=_sensor_clocks(passes, layout, clocks)
+            ),
             settings,
             layout,
             progress,
+            clock_reference={key: ref + a for key, (a, _, ref) in clocks.items()},
         )
         taus = {p.pass_name: p.time_offset for p in sol.passes}
+        moved_clocks = [c for c in sol.clocks if _clock_moves(c)]
         if (
             last == rounds - 1
             or not sol.converged
-            or all(not t.estimated or abs(t.value) < 0.01 for t in taus.values())
+            or (
+                all(not t.estimated or abs(t.value) < 0.01 for t in taus.values())
+                and not moved_clocks
+            )
         ):
             break
         for n, t in taus.items():
             offsets[n] += t.value if t.estimated else 0.0
+        for c in moved_clocks:
+            a, d, ref = clocks.get((c.clock, c.pass_name), (0.0, 0.0, c.reference_time_s))
+            clocks[(c.clock, c.pass_name)] = (
+                a + c.offset.value,
+                d + 1e-6 * c.drift.value * (1 + d),
+                ref,
+            )
     sol.passes = [
         dataclasses.replace(
             p,
@@ -238,7 +261,56 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
         else p
         for p in sol.passes
     ]
+    sol.clocks = [_clock_total(c, clocks) for c in sol.clocks]
     return _with_dead_sensors(sol, passes)
+
+
+def _sensor_clocks(passes, layout, applied):
+    """``prepare``'s sensor_clocks: for every sensor the layout puts on an own clock, in every
+    pass, its clock's (offset, drift, reference) applied so far (``applied``: {(clock, pass):
+    (offset, drift, reference)}; none yet: zeros)."""
+    if layout is None or layout.clock is None:
+        return None
+    return {
+        (p.name, sid): applied.get((clock, p.name), (0.0, 0.0, 0.0))
+        for p in passes
+        for sid, clock in zip(layout.ids, layout.clock)
+        if clock is not None
+    }
+
+
+def _clock_moves(c):
+    """Whether an own clock's estimate (``ClockParameters``) moves its samples by over 10 ms,
+    significantly (its offset or drift beyond 3 sigma: a clock its data leave to the prior is
+    not chased by re-interpolation)."""
+    if not c.offset.estimated:
+        return False
+    parts = [c.offset] + ([c.drift] if c.drift.estimated else [])
+    shift = abs(c.offset.value) + (abs(1e-6 * c.drift.value) * c.span_s if c.drift.estimated else 0)
+    return shift >= 0.01 and any(abs(p.value) > 3 * p.sigma for p in parts)
+
+
+def _clock_total(c, applied):
+    """``ClockParameters`` ``c`` with what re-interpolation applied added: offset and drift in
+    total, at the first round's reference time."""
+    if (c.clock, c.pass_name) not in applied or not c.offset.estimated:
+        return c
+    a, d, ref = applied[(c.clock, c.pass_name)]
+    drift = c.drift
+    if drift.estimated:
+        drift = dataclasses.replace(
+            drift,
+            value=1e6 * d + drift.value * (1 + d),
+            applied_by_reinterpolation=1e6 * d,
+        )
+    return dataclasses.replace(
+        c,
+        reference_time_s=ref,
+        offset=dataclasses.replace(
+            c.offset, value=c.offset.value + a, applied_by_reinterpolation=a
+        ),
+        drift=drift,
+    )
 
 
 def _with_dead_sensors(sol, passes):

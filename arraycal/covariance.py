@@ -12,11 +12,11 @@ S = C - sum_k B_k^T A_k^-1 B_k,
 which is exact (not an approximation) and never forms the full matrix.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .nlp import N_KEPT, N_SENSOR
+from .nlp import N_SENSOR, kept
 
 
 @dataclass
@@ -26,6 +26,8 @@ class Posterior:
     min_information: np.ndarray  # (K,) smallest eigenvalue of each normalised sensor block
     chi2: np.ndarray  # (K,) whitened residual sum of squares per sensor
     n_residuals: np.ndarray  # (K,)
+    # sensor k on an own clock: its (12, 12) covariance were its clock's unknowns known
+    given_clock: dict = field(default_factory=dict)
 
 
 def posterior(problem, normals, variance_factor, *, min_information, pose_prior_info=None):
@@ -52,8 +54,9 @@ def posterior(problem, normals, variance_factor, *, min_information, pose_prior_
     prior_info = np.zeros(prior_sigma.size)
     prior_info[has_prior] = 1.0 / np.square(prior_sigma[has_prior])
     for blk, (normal, sq) in zip(blocks, normals):
-        normal = _offset_marginalised(normal, blk.z_index[N_KEPT:], prior_info, free)
-        gi = blk.z_index[N_SENSOR:N_KEPT] - unknowns.moment
+        nk = kept(len(blk.z_index))
+        normal = _offset_marginalised(normal, blk.z_index[nk:], prior_info, free)
+        gi = blk.z_index[N_SENSOR:nk] - unknowns.moment
         k = blk.sensor
         a[k] += normal[:N_SENSOR, :N_SENSOR]
         b[k][:, gi] += normal[:N_SENSOR, N_SENSOR:]
@@ -96,22 +99,39 @@ def posterior(problem, normals, variance_factor, *, min_information, pose_prior_
                 bk = b[k][np.ix_(f, fs)]
                 schur -= bk.T @ inv_a[k][np.ix_(f, f)] @ bk
         shared_cov[np.ix_(fs, fs)] = np.linalg.inv(schur)
+    clock_of = {}  # sensor -> positions in ``shared`` of its own clocks' free unknowns
+    for blk in blocks:
+        if blk.clock is not None:
+            mine = unknowns.clock(blk.clock) - unknowns.moment
+            clock_of.setdefault(blk.sensor, set()).update(int(i) for i in mine if fs[i])
+    at = np.cumsum(fs) - 1  # position among the free shared unknowns
+    given_clock = {}
     for k in range(k_n):
         cov = inv_a[k].copy()
         if keep[k] and fs.any():
             f = free[unknowns.sensor(k)]
             g = inv_a[k][np.ix_(f, f)] @ b[k][np.ix_(f, fs)]
-            cov[np.ix_(f, f)] += g @ shared_cov[np.ix_(fs, fs)] @ g.T
+            s_ff = shared_cov[np.ix_(fs, fs)]
+            cov[np.ix_(f, f)] += g @ s_ff @ g.T
+            if clock_of.get(k):
+                # conditioned on the clock: cov - C_kc C_cc^-1 C_ck, C_kc = -g S^-1 (its columns)
+                cc = at[sorted(clock_of[k])]
+                cross = g @ s_ff[:, cc]
+                given = cov.copy()
+                given[np.ix_(f, f)] -= cross @ np.linalg.solve(s_ff[np.ix_(cc, cc)], cross.T)
+                given_clock[k] = given
         sensor_cov.append(cov)
-    return Posterior(sensor_cov, shared_cov, min_info, chi2, nres)
+    return Posterior(sensor_cov, shared_cov, min_info, chi2, nres, given_clock)
 
 
 def _offset_marginalised(normal, offset_index, prior_info, free):
-    """A block's normal matrix (20, 20) reduced to (17, 17) by marginalising its background
-    error (with its prior) by a Schur complement; the error is dropped where it is held fixed."""
+    """A block's normal matrix (20, 20) reduced to (17, 17) (21 to 18 with a drift) by
+    marginalising its background error (with its prior) by a Schur complement; the error is
+    dropped where it is held fixed."""
+    nk = kept(len(normal))
     f = free[offset_index]
     if not f.any():
-        return normal[:N_KEPT, :N_KEPT]
-    oo = normal[N_KEPT:, N_KEPT:][np.ix_(f, f)] + np.diag(prior_info[offset_index][f])
-    ko = normal[:N_KEPT, N_KEPT:][:, f]
-    return normal[:N_KEPT, :N_KEPT] - ko @ np.linalg.solve(oo, ko.T)
+        return normal[:nk, :nk]
+    oo = normal[nk:, nk:][np.ix_(f, f)] + np.diag(prior_info[offset_index][f])
+    ko = normal[:nk, nk:][:, f]
+    return normal[:nk, :nk] - ko @ np.linalg.solve(oo, ko.T)

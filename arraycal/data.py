@@ -50,12 +50,26 @@ class Pass:
 
 @dataclass
 class Layout:
-    """Nominal array: ids, pose (K, 6) m and rad (attitude NaN where unknown), sigmas (K, 2) m."""
+    """Nominal array: ids, pose (K, 6) m and rad (attitude NaN where unknown), sigmas (K, 2) m;
+    ``clock`` (K,) the clock each sensor logs on: None for the navigation's (shared), else the
+    name of its own clock (its id where it keeps one alone, a group's name where sensors share
+    one); None for all where the layout does not say."""
 
     ids: list
     pose: np.ndarray
     sigma_hz_m: np.ndarray
     path: Path | None = None
+    clock: list | None = None
 
     def index(self):
         return {sid: k for k, sid in enumerate(self.ids)}
+
+    def subset(self, index, ids=None):
+        """The layout of rows ``index`` (a list), renamed ``ids`` where given."""
+        return Layout(
+            list(ids) if ids is not None else [self.ids[k] for k in index],
+            self.pose[index],
+            self.sigma_hz_m[index],
+            self.path,
+            None if self.clock is None else [self.clock[k] for k in index],
+        )

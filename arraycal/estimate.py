@@ -2,11 +2,13 @@
 
 Method ``full`` (the default) estimates, with every sensor's pose: its per-axis scale and
 non-orthogonality (self-calibration), the coil moment scale, each pass's navigation attitude
-biases and clock offset (shared by all sensors), each with a prior from the equipment's figures
-(``arraycal.noise``). Samples are weighted by their own covariance, sensor and monitor noise
-plus navigation noise propagated through the model (a sample close under the coil, where the
-gradient is steep, is noisier), with a Huber loss on the whitened residuals; both by
-iteratively reweighted Gauss-Newton on one NLP.
+biases and clock offset (shared by all sensors on the navigation's clock) and, per pass, the
+offset and drift of each own clock (a sensor the layout says logs on its own clock, or a group
+of sensors sharing one), each with a prior from the equipment's figures (``arraycal.noise``).
+Samples are weighted by their own covariance, sensor and monitor noise plus navigation noise
+propagated through the model (a sample close under the coil, where the gradient is steep, is
+noisier), with a Huber loss on the whitened residuals; both by iteratively reweighted
+Gauss-Newton on one NLP.
 
 Method ``paper`` is eqs. 9-10 of the paper: pose only, unit weights, no priors.
 
@@ -32,6 +34,7 @@ from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
     GOOD_STATUS,
+    ClockParameters,
     Fit,
     NavigationNoise,
     PassParameters,
@@ -46,21 +49,22 @@ from .weighting import identity, initial_noise, reweight
 METHODS = ("full", "paper")
 
 
-def solve(observations, settings=None, layout=None, progress=None):
+def solve(observations, settings=None, layout=None, progress=None, *, clock_reference=None):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
     ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
-    prior with its sigmas (method ``full``), and lists sensors that have no data (reported
-    unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
-    Returns a ``Solution``; check ``Solution.converged`` and each
-    sensor's ``status``.
+    prior with its sigmas (method ``full``), the sensors on clocks of their own (its
+    ``clock``), and lists sensors that have no data (reported unobservable).
+    ``clock_reference`` ({(clock, pass name): s}) fixes the reference times of own clocks'
+    drifts (``Problem.build``). ``progress(done, total)`` hears of each iteratively reweighted
+    round. Returns a ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
     """
     with blas_single_threaded():
-        return _solve(observations, settings, layout, progress)
+        return _solve(observations, settings, layout, progress, clock_reference)
 
 
-def _solve(observations, settings, layout, progress):
+def _solve(observations, settings, layout, progress, clock_reference=None):
     settings = settings or SolveSettings()
     if settings.start is None:
         settings = replace(settings, start="search" if layout is None else "layout")
@@ -75,7 +79,9 @@ def _solve(observations, settings, layout, progress):
         for sid in ids
     }
     starts = {sid: found[0][0] for sid, found in searched.items()}
-    problem = Problem.build(_window(observations, starts, opt), opt, layout=layout)
+    problem = Problem.build(
+        _window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference
+    )
     unk, free, mu = problem.unknowns, problem.free, problem.mean
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
@@ -140,7 +146,9 @@ def _solve(observations, settings, layout, progress):
         moves = movement_tests(problem, h, grad, np.maximum(post.chi2 / dof, 1.0))
         moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
         if moved and not opt.assume_fixed:
-            return _solve_moved(observations, settings, layout, progress, moved=moved)
+            return _solve_moved(
+                observations, settings, layout, progress, moved=moved, reference=clock_reference
+            )
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [
@@ -161,11 +169,13 @@ def _solve(observations, settings, layout, progress):
     if checks is not None:
         results = _gated(results, problem, checks, bounded)
     results = [replace(r, movement=m) for r, m in zip(results, moves)] + results[len(moves) :]
-    results += _no_data(layout, ids)
-    moment, passes = _shared_report(
+    moment, passes, clocks = _shared_report(
         problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
     )
-    return Solution(results, status, iterations, settings, moment, passes, irls)
+    if converged:
+        results = _clock_notes(results, clocks, post)
+    results += _no_data(layout, ids)
+    return Solution(results, status, iterations, settings, moment, passes, irls, clocks)
 
 
 def _window(observations, starts, opt):
@@ -315,7 +325,7 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _solve_moved(observations, settings, layout, progress, *, moved):
+def _solve_moved(observations, settings, layout, progress, *, moved, reference=None):
     """Solve again with one pose per pass for each sensor in ``moved`` ({id: Movement}); report
     its latest pass's pose as ``moved``, every pass's in ``pass_poses``."""
     split = [
@@ -331,10 +341,8 @@ def _solve_moved(observations, settings, layout, progress, *, moved):
             for name in names:
                 ids.append(sid if name is None else f"{sid}@{name}")
                 index.append(k)
-        layout = replace(
-            layout, ids=ids, pose=layout.pose[index], sigma_hz_m=layout.sigma_hz_m[index]
-        )
-    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress)
+        layout = layout.subset(index, ids)
+    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress, reference)
     out, parts = [], {}
     for s in sol.sensors:
         sid, _, name = s.sensor_id.partition("@")
@@ -371,7 +379,11 @@ def _solve_moved(observations, settings, layout, progress, *, moved):
         )
     order = {sid: i for i, sid in enumerate(dict.fromkeys(o.sensor_id for o in observations))}
     out.sort(key=lambda s: order.get(s.sensor_id, len(order)))
-    return replace(sol, sensors=out, settings=settings)
+    clocks = [
+        replace(c, sensors=tuple(dict.fromkeys(s.partition("@")[0] for s in c.sensors)))
+        for c in sol.clocks
+    ]
+    return replace(sol, sensors=out, settings=settings, clocks=clocks)
 
 
 def _gated(results, problem, checks, bounded):
@@ -381,6 +393,16 @@ def _gated(results, problem, checks, bounded):
     notes = diagnose(checks, problem.sensor_ids)
     held = {}
     for i in bounded:
+        c = next((c for c in range(len(unk.clocks)) if i in unk.clock(c)), None)
+        if c is not None:
+            clock = problem.clocks[c]
+            what = (
+                f"the {CLOCK_WORDS[list(unk.clock(c)).index(i)]} of clock {clock.name} in pass "
+                f"{unk.pass_names[clock.pass_index]}"
+            )
+            for k in {b.sensor for b in problem.blocks if b.clock == c}:
+                held.setdefault(k, []).append(what)
+            continue
         j = next((j for j in range(len(unk.pass_names)) if i in unk.passes(j)), None)
         what = (
             "the coil moment scale"
@@ -408,11 +430,13 @@ def _gated(results, problem, checks, bounded):
 
 
 PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
+CLOCK_WORDS = ("offset", "drift")
 
 
 def _shared_report(problem, x, post, nav_factor, *, bounded=()):
-    """The moment scale's ``SharedParameter`` and each pass's ``PassParameters`` (with the
-    navigation noise its weights used, where ``nav_factor`` (passes, 2) is given)."""
+    """The moment scale's ``SharedParameter``, each pass's ``PassParameters`` (with the
+    navigation noise its weights used, where ``nav_factor`` (passes, 2) is given) and each own
+    clock's ``ClockParameters``."""
     unk, sig, free = problem.unknowns, problem.sigma, problem.free
     shared = unk.shared()
     sd = np.sqrt(np.diag(post.shared_cov))
@@ -442,7 +466,24 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
             None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
+    clocks = []
+    for c, clock in enumerate(problem.clocks):
+        idx = unk.clock(c)
+        mine = [b for b in problem.blocks if b.clock == c]
+        span = max(float(np.abs(b.obs.time_s - clock.t_ref).max()) for b in mine)
+        clocks.append(
+            ClockParameters(
+                clock.name,
+                unk.pass_names[clock.pass_index],
+                clock.sensors,
+                clock.t_ref,
+                span,
+                entry(idx[0], 1.0, "s"),
+                entry(idx[1], 1e6, "ppm"),
+            )
+        )
     every = [moment] + [q for p in passes for q in p.parameters]
+    every += [q for c in clocks for q in (c.offset, c.drift)]
     for p in every:
         if p.at_bound:
             warnings.warn(
@@ -450,13 +491,54 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
                 "share it are marked misfit",
                 stacklevel=3,
             )
-    if any(p.estimated and not p.determined for p in every):
+    # an own clock's drift is often left to its prior (its sensors seen for a minute or two):
+    # what it would do to them is in their covariance
+    if any(p.estimated and not p.determined for p in every if p.unit != "ppm"):
         warnings.warn(
             "some shared parameters are not determined by the data (see solution.json"
-            " 'shared'); their estimates are their priors",
+            " 'shared' and 'clocks'); their estimates are their priors",
             stacklevel=3,
         )
-    return moment, passes
+    return moment, passes, clocks
+
+
+CONFOUNDED = 2.0  # a position sigma this many times its sigma were the clock known
+
+
+def _clock_notes(results, clocks, post):
+    """Results of sensors on an own clock with a note where the data did not separate the clock
+    from the sensor's position along the lines: its position sigma more than ``CONFOUNDED``
+    times what it would be were the clock known, or the clock's offset left to its prior in some
+    pass (lines over it in one direction only, at one speed, and a smooth coil). The sigma is
+    honest (the clock is marginalised), so the status already says how well it is placed."""
+    loose = {}
+    for c in clocks:
+        if c.offset.estimated and not c.offset.determined:
+            for sid in c.sensors:
+                loose.setdefault(sid, []).append(c)
+    out = []
+    for k, r in enumerate(results):
+        notes = []
+        given = post.given_clock.get(k)
+        if given is not None and np.all(np.isfinite(r.cov)):
+            known = float(np.sqrt(np.trace(given[:3, :3])))
+            if r.sigma_position_m > CONFOUNDED * known:
+                notes.append(
+                    f"its position and its own clock are not separated by the data (sigma "
+                    f"{r.sigma_position_m:.3g} m, {known:.3g} m were its clock known)"
+                )
+        for c in loose.get(r.sensor_id, []):
+            notes.append(
+                f"its own clock ({c.clock}) is not determined in pass {c.pass_name} (sigma "
+                f"{c.offset.sigma:.3g} s, prior {c.offset.prior_sigma:.3g} s)"
+            )
+        if notes:
+            note = "; ".join(notes) + (
+                ": lines over it in both directions, or at changing speed, would separate them"
+            )
+            r = replace(r, note=f"{r.note}; {note}" if r.note else note)
+        out.append(r)
+    return out
 
 
 def _navigation_noise(noise, factor):

@@ -158,7 +158,9 @@ def predict(information, layout, settings=None, pose_prior_info=None):
     ``solve``); ``pose_prior_info`` (K, 6, 6) optional prior information on each pose (an
     earlier solve's inverse covariance). Self-calibration and shared parameters are estimated
     with the equipment's priors and marginalised, exactly as ``solve`` reports its covariance.
-    A sensor that no line reaches keeps its prior (NaN without one).
+    A sensor that no line reaches keeps its prior (NaN without one). A sensor the layout puts on
+    a clock of its own has that clock's offset as a further unknown per pass (``Problem``): lines
+    over it in one direction only leave its position along them to the priors.
     """
     settings = (settings or SolveSettings()).effective()
     ids = list(layout.ids)
@@ -186,8 +188,10 @@ def predict(information, layout, settings=None, pose_prior_info=None):
         replace(obs, n_off=int(obs.n_off * (lines[p] + 1) / 2))
         for (_, p), (obs, _) in groups.items()
     ]
+    # an own clock's offset is an unknown of the prediction (its drift is not: planned lines
+    # have no times in a pass)
     problem = Problem.build(
-        observations, settings, layout=layout, sensor_ids=[ids[k] for k in seen]
+        observations, settings, layout=layout, sensor_ids=[ids[k] for k in seen], drift=False
     )
     normals = [(normal, 0.0) for _, normal in groups.values()]
     prior = None if pose_prior_info is None else np.asarray(pose_prior_info)[seen]

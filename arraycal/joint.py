@@ -10,7 +10,7 @@ its gradient J^T r and the Gauss-Newton Hessian J^T J plus the priors' (positive
 exact at zero residual) by casadi Callbacks over the compiled kernels (``arraycal.kernels``):
 each IPOPT iteration costs one linearisation (residuals and Jacobians of all samples, for both
 the gradient and the Hessian) and one residual evaluation per trial point. The Hessian is sparse:
-each block's 20 unknowns together, and the diagonal.
+each block's 20 unknowns (21 with own clocks' drift) together, and the diagonal.
 """
 
 import contextlib
@@ -19,10 +19,6 @@ import threading
 
 import casadi as ca
 import numpy as np
-
-from .nlp import N_BLOCK
-
-_UPPER = np.triu_indices(N_BLOCK)
 
 
 class JointNLP:
@@ -37,12 +33,13 @@ class JointNLP:
         # sparsity of the upper triangle: z indices increase within a block, so a block's
         # (a <= c) entries are upper ones
         zi = samples.z_index
-        rows = np.concatenate([zi[:, _UPPER[0]].ravel(), np.arange(n)])
-        cols = np.concatenate([zi[:, _UPPER[1]].ravel(), np.arange(n)])
+        self._upper = upper = np.triu_indices(zi.shape[1])
+        rows = np.concatenate([zi[:, upper[0]].ravel(), np.arange(n)])
+        cols = np.concatenate([zi[:, upper[1]].ravel(), np.arange(n)])
         keys = np.unique(cols * n + rows)  # column-major order
         colind = np.searchsorted(keys // n, np.arange(n + 1))
         self.sparsity = ca.Sparsity(n, n, colind.tolist(), (keys % n).tolist())
-        self._block_pos = np.searchsorted(keys, zi[:, _UPPER[1]] * n + zi[:, _UPPER[0]])
+        self._block_pos = np.searchsorted(keys, zi[:, upper[1]] * n + zi[:, upper[0]])
         self._diag_pos = np.searchsorted(keys, np.arange(n) * (n + 1))
         self._callbacks = [_Callback(self, kind, n) for kind in ("f", "grad", "hess")]
         x, p = ca.MX.sym("x", n), ca.MX.sym("p", 0)
@@ -100,7 +97,7 @@ class JointNLP:
             n = x.size
             grad = np.bincount(self.samples.z_index.ravel(), g.ravel(), n) + pg
             d = self.scale[self.samples.z_index]  # (B, 20): d x_phys / d xs
-            hs = (h * d[:, :, None] * d[:, None, :])[:, _UPPER[0], _UPPER[1]]
+            hs = (h * d[:, :, None] * d[:, None, :])[:, self._upper[0], self._upper[1]]
             vals = np.bincount(self._block_pos.ravel(), hs.ravel(), self.sparsity.nnz())
             vals[self._diag_pos] += ph * self.scale**2
             lin = (xs.copy(), 0.5 * float(sq.sum()) + pf, grad * self.scale, vals)

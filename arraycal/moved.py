@@ -4,8 +4,10 @@ joint pose.
 At the joint solution, each pass's data alone would move the sensor's pose by one Gauss-Newton
 step ``d_j = -I_j^-1 g_j``, with ``I_j`` the pass's information on the pose and ``g_j`` its
 gradient, both with the sensor's self-calibration and the block's background error marginalised
-(their priors included) and the shared parameters (moment scale, the pass's biases and clock
-offset) held at the joint estimate, which every sensor of the array determines together. For a
+(their priors included), and its own clock's offset and drift where it logs on a clock of its
+own (they belong to its data alone), and the shared parameters (moment scale, the pass's biases
+and clock offset, a clock group's) held at the joint estimate, which the sensors that share them
+determine together. For a
 sensor that stayed put the spread of the per-pass poses about their combination::
 
     T = sum_j (d_j - d)^T I_j (d_j - d),   d = (sum_j I_j)^-1 sum_j I_j d_j
@@ -19,10 +21,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .nlp import N_KEPT, N_SENSOR
+from .nlp import N_SENSOR, TAU, kept
 
 FALSE_ALARM = 1e-3  # per sensor with two or more passes
-_NUISANCE = np.r_[6:N_SENSOR, N_KEPT : N_KEPT + 3]  # calibration (6) and background error (3)
+
+
+def _nuisance(width, own_clock):
+    """A block's unknowns marginalised in the test: calibration (6) and background error (3),
+    and an own clock's offset (and drift)."""
+    clock = np.arange(TAU, kept(width)) if own_clock else []
+    return np.r_[6:N_SENSOR, clock, kept(width) : width].astype(int)
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,10 @@ def movement_tests(problem, normals, gradients, variance_factor):
     and ``gradients`` (B, 20) of every block's whitened residuals at the joint solution,
     ``variance_factor`` (K,) each sensor's (at least 1)."""
     prior = np.where(np.isfinite(problem.sigma), 1.0 / np.square(problem.sigma), 0.0)
+    members = {}  # own clock -> the sensors on it
+    for b in problem.blocks:
+        if b.clock is not None:
+            members.setdefault(b.clock, set()).add(b.sensor)
     out = []
     for k in range(len(problem.by_sensor)):
         by_pass = {}
@@ -62,7 +74,8 @@ def movement_tests(problem, normals, gradients, variance_factor):
             b = problem.blocks[i]
             h, g = normals[i], gradients[i]
             z = b.z_index
-            nuis = _NUISANCE[problem.free[z[_NUISANCE]]]
+            nuis = _nuisance(len(z), b.clock is not None and len(members[b.clock]) == 1)
+            nuis = nuis[problem.free[z[nuis]]]
             hnn = h[np.ix_(nuis, nuis)] + np.diag(prior[z[nuis]])
             hpn = h[:6, nuis]
             info = h[:6, :6] - hpn @ np.linalg.solve(hnn, hpn.T)

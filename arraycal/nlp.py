@@ -9,14 +9,27 @@ Unknowns, in physical units (m, rad, relative, s):
 - shared by every sensor of a pass: the navigation attitude biases (heading, pitch, roll;
   recorded = true + bias) and the clock offset ``tau`` (navigation time = lag-corrected sensor
   time + tau, applied to first order with the navigation rates);
+- per own clock (a sensor logging on its own clock, or a group of sensors sharing one: the
+  layout's ``clock`` column) and pass: its offset ``tau_c`` (s), in place of the pass's tau for
+  its sensors, and its drift ``d_c`` (relative; navigation time = lag-corrected sensor time t +
+  tau_c + d_c (t - t_ref), t_ref the mean time of the clock's samples in the pass);
 - per block (one sensor in one pass): the error ``delta`` (3, nT, sensor axes) of the coil-off
   background subtracted from its readings, the mean of n_off noisy samples: it offsets every
   coil-on sample of the block alike, and its prior is the sensor noise / sqrt(n_off).
 
 The residual of sample i, whitened by the 3x3 matrix W_i, is::
 
-    r_i = W_i (distort(B_coil,s(pose, nav_i - bias + tau nav_rate_i, (1 + dk) NI)
+    r_i = W_i (distort(B_coil,s(pose, nav_i - bias + tau_i nav_rate_i, (1 + dk) NI)
                        + C_g^s dB_mon,i) + delta - b_i)
+
+with tau_i = tau for a sensor on the navigation's clock, tau_c + d_c (t_i - t_ref) on an own
+clock.
+
+A block's unknowns z (``Block.z_index``) are 20: the sensor's 12, dk, the pass's three biases,
+the clock offset (the pass's tau or the block's own clock's), the background error (3). Where a
+problem has own clocks whose drift is estimated, every block has 21 (``N_BLOCK_DRIFT``): the
+drift after the clock offset (a fixed zero for blocks on the navigation's clock), and the
+kernels take each sample's t_i - t_ref (0 on the navigation's clock) as a further input.
 """
 
 import functools
@@ -48,10 +61,15 @@ N_OFFSET = 3  # the block's background error delta (nT, sensor axes)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
 N_KEPT = N_SENSOR + N_BLOCK_SHARED  # a block's unknowns other than its background error
 N_BLOCK = N_KEPT + N_OFFSET  # a block's unknowns: z (20,)
+N_BLOCK_DRIFT = N_BLOCK + 1  # ... with an own clock's drift after the clock offset: z (21,)
+TAU = N_SENSOR + 4  # z's clock offset (the pass's, or the block's own clock's)
+DRIFT = TAU + 1  # z's clock drift, where z has N_BLOCK_DRIFT entries
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
 PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
 MOMENT_SCALE = 0.01
 OFFSET_SCALE = 0.05
+CLOCK_SCALE = np.array([0.1, 1e-5])  # an own clock's offset (s) and drift (relative)
+CLOCK_NAMES = ("offset_s", "drift")
 
 
 def predicted(q, g, cp, cpr, *, at, dm, coil, delta=(0.0, 0.0, 0.0)):
@@ -72,14 +90,20 @@ def predicted(q, g, cp, cpr, *, at, dm, coil, delta=(0.0, 0.0, 0.0)):
     return [reading[i] + delta[i] for i in range(3)]
 
 
+def kept(width):
+    """How many of a block's ``width`` unknowns are other than its background error."""
+    return width - N_OFFSET
+
+
 @functools.lru_cache(maxsize=16)
-def kernels(coil):
+def kernels(coil, width=N_BLOCK):
     """The per-sample kernels of ``coil`` (``arraycal.kernels``), of the block unknowns z (20,),
-    navigation cp (6,), its rate cpr (6,), ampere-turns, monitor dm (3,), reading b (3,) and, for
-    the first two, the whitening matrix w (9, row by row):
+    navigation cp (6,), its rate cpr (6,), ampere-turns, monitor dm (3,), reading b (3,) (with
+    ``width`` N_BLOCK_DRIFT: z (21,), and the sample's clock time from the reference, dt (s),
+    after b) and, for the first two, the whitening matrix w (9, row by row):
 
     - ``residual``: the whitened residual r (3,);
-    - ``linearised``: r and its Jacobian over z (3 x 20, row by row);
+    - ``linearised``: r and its Jacobian over z (3 x width, row by row);
     - ``navigation``: the unwhitened residual (model less reading, 3,) and d(model)/d(cp)
       (3 x 6, row by row);
     - ``field``, of a sensor position p (3,) in place of z, the coil position (3,) and attitude
@@ -87,12 +111,18 @@ def kernels(coil):
       geographic axes (3,), for the search (``arraycal.search``; the attitude is given as a
       matrix as the search evaluates each sample at thousands of positions).
     """
-    z, cp, cpr = ca.SX.sym("z", N_BLOCK), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
+    if width not in (N_BLOCK, N_BLOCK_DRIFT):
+        raise ValueError(f"a block has {N_BLOCK} or {N_BLOCK_DRIFT} unknowns, not {width}")
+    z, cp, cpr = ca.SX.sym("z", width), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
-    q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[N_SENSOR + 5 :]
+    q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[kept(width) :]
+    data = [z, cp, cpr, at, dm, b]
+    if width == N_BLOCK_DRIFT:
+        dt = ca.SX.sym("dt")
+        g = ca.vertcat(g[:4], g[4] + z[DRIFT] * dt)
+        data.append(dt)
     pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
-    data = [z, cp, cpr, at, dm, b]
     pos, cpos, cgb = ca.SX.sym("p", 3), ca.SX.sym("cpos", 3), ca.SX.sym("cgb", 9)
     field = ca.vertcat(*coil_field_world(pos, cpos, coil, at, cgb=ca.reshape(cgb, 3, 3).T)) + dm
     # transposed Jacobians: their column-major entries are the Jacobian's, row by row
@@ -114,6 +144,8 @@ class Block:
     pass_index: int
     obs: object
     z_index: np.ndarray  # (20,) indices into x: the sensor's 12, dk, the pass's 4, delta (3)
+    clock: int | None = None  # its own clock's index (``Unknowns.clock``); None: the pass's
+    t_ref: float = 0.0  # own clock: the reference time (s) of its drift
 
     @property
     def n(self):
@@ -122,19 +154,26 @@ class Block:
 
 class Unknowns:
     """Layout of the unknown vector x: K sensor blocks of 12, then dk, then 4 per pass, then
-    the background error (3) of each of the ``n_blocks`` blocks."""
+    2 per own clock and pass (``clocks``: (clock name, pass index) pairs; offset, drift), then,
+    where ``width`` is N_BLOCK_DRIFT, one unknown held at zero (the drift of the blocks on the
+    navigation's clock), then the background error (3) of each of the ``n_blocks`` blocks."""
 
-    def __init__(self, sensor_ids, pass_names, n_blocks=0):
+    def __init__(self, sensor_ids, pass_names, n_blocks=0, clocks=(), width=N_BLOCK):
         self.sensor_ids, self.pass_names = list(sensor_ids), list(pass_names)
-        k, p = len(self.sensor_ids), len(self.pass_names)
+        self.clocks, self.width = list(clocks), width
+        k, p, c = len(self.sensor_ids), len(self.pass_names), len(self.clocks)
         self.moment = N_SENSOR * k
-        self.offsets = self.moment + 1 + len(PASS_NAMES) * p
+        self.clock_start = self.moment + 1 + len(PASS_NAMES) * p
+        self.no_drift = self.clock_start + len(CLOCK_NAMES) * c  # width 21 only
+        self.offsets = self.no_drift + (width == N_BLOCK_DRIFT)
         self.n = self.offsets + N_OFFSET * n_blocks
         self.scale = np.concatenate(
             [
                 np.tile(SENSOR_SCALE, k),
                 [MOMENT_SCALE],
                 np.tile(PASS_SCALE, p),
+                np.tile(CLOCK_SCALE, c),
+                [CLOCK_SCALE[1]] * (width == N_BLOCK_DRIFT),
                 np.full(N_OFFSET * n_blocks, OFFSET_SCALE),
             ]
         )
@@ -146,29 +185,45 @@ class Unknowns:
         start = self.moment + 1 + len(PASS_NAMES) * j
         return np.arange(start, start + len(PASS_NAMES))
 
+    def clock(self, c):
+        """Own clock c's offset and drift (of one pass: ``clocks[c]``); with ``width`` N_BLOCK
+        the drift is in no block's z (held at zero)."""
+        start = self.clock_start + len(CLOCK_NAMES) * c
+        return np.arange(start, start + len(CLOCK_NAMES))
+
     def shared(self):
-        """Unknowns shared between sensors: dk and every pass's four."""
+        """Unknowns shared between sensors (or blocks): dk, every pass's four, every own
+        clock's two (and the zero drift)."""
         return np.arange(self.moment, self.offsets)
 
     def offset(self, b):
         return np.arange(self.offsets + N_OFFSET * b, self.offsets + N_OFFSET * (b + 1))
 
-    def block_index(self, k, j, b):
-        return np.concatenate([self.sensor(k), [self.moment], self.passes(j), self.offset(b)])
+    def block_index(self, k, j, b, clock=None):
+        """Block b's z (sensor k in pass j; on own clock ``clock``, else the pass's)."""
+        tau = self.passes(j)
+        if clock is not None:
+            tau = np.r_[tau[:3], self.clock(clock)[: self.width - N_BLOCK + 1]]
+        elif self.width == N_BLOCK_DRIFT:
+            tau = np.r_[tau, self.no_drift]
+        return np.concatenate([self.sensor(k), [self.moment], tau, self.offset(b)])
 
 
-def make_blocks(observations, unknowns):
+def make_blocks(observations, unknowns, clock_of=None, t_ref=None):
+    """One ``Block`` per observations; ``clock_of`` maps a sensor id to its own clock's name
+    (absent: the navigation's clock), ``t_ref`` an (own clock, pass) index to its reference
+    time (s)."""
     sid = {s: k for k, s in enumerate(unknowns.sensor_ids)}
     pid = {p: j for j, p in enumerate(unknowns.pass_names)}
-    return [
-        Block(
-            sid[o.sensor_id],
-            pid[o.pass_name],
-            o,
-            unknowns.block_index(sid[o.sensor_id], pid[o.pass_name], b),
-        )
-        for b, o in enumerate(observations)
-    ]
+    cid = {key: c for c, key in enumerate(unknowns.clocks)}
+    out = []
+    for b, o in enumerate(observations):
+        k, j = sid[o.sensor_id], pid[o.pass_name]
+        name = (clock_of or {}).get(o.sensor_id)
+        c = None if name is None else cid[(name, j)]
+        ref = 0.0 if c is None else float((t_ref or {})[c])
+        out.append(Block(k, j, o, unknowns.block_index(k, j, b, c), c, ref))
+    return out
 
 
 class Samples:
@@ -186,16 +241,25 @@ class Samples:
         self.n = int(stop[-1])
         self.block = np.repeat(order, n)  # each sample's block
         self.z_index = np.array([b.z_index for b in blocks])
+        self.width = self.z_index.shape[1]  # N_BLOCK, or N_BLOCK_DRIFT with own clocks' drift
         obs = [blocks[i].obs for i in order]
         self.data = [
             np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in obs])
             for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")
         ]
+        if self.width == N_BLOCK_DRIFT:  # each sample's time from its clock's reference
+            dt = [
+                blocks[i].obs.time_s - blocks[i].t_ref
+                if blocks[i].clock is not None
+                else np.zeros(blocks[i].n)
+                for i in order
+            ]
+            self.data.append(np.concatenate(dt)[:, None])
         self.groups = []  # (kernels, rows) per coil, in row order
         for c in coils:
             mine = [i for i, b in enumerate(blocks) if b.obs.coil == c]
             rows = slice(int(self.start[mine].min()), int(self.stop[mine].max()))
-            self.groups.append((kernels(c), rows))
+            self.groups.append((kernels(c, self.width), rows))
 
     def rows(self, i):
         return slice(int(self.start[i]), int(self.stop[i]))
@@ -218,9 +282,10 @@ class Samples:
         return self._run("residual", x, w)[0]
 
     def linearised(self, x, w):
-        """Whitened residuals (N, 3) and their Jacobians (N, 3, 20) over the block unknowns."""
+        """Whitened residuals (N, 3) and their Jacobians (N, 3, 20) over the block unknowns
+        ((N, 3, 21) where the blocks have a drift)."""
         r, j = self._run("linearised", x, w)
-        return r, j.reshape(-1, 3, N_BLOCK)
+        return r, j.reshape(-1, 3, self.width)
 
     def navigation(self, x):
         """Unwhitened residuals (N, 3) in nT and d(model)/d(navigation pose) (N, 3, 6)."""
@@ -233,12 +298,13 @@ class Samples:
 
     def normals(self, r, j):
         """Per block: Gauss-Newton normal matrix J^T J (B, 20, 20), gradient J^T r (B, 20) and
-        sum of squares (B,) of the whitened residuals ``r`` (N, 3) with Jacobians ``j``."""
-        nb = len(self.blocks)
-        h, g, sq = np.empty((nb, N_BLOCK, N_BLOCK)), np.empty((nb, N_BLOCK)), np.empty(nb)
+        sum of squares (B,) of the whitened residuals ``r`` (N, 3) with Jacobians ``j`` (21
+        in place of 20 where the blocks have a drift)."""
+        nb, nz = len(self.blocks), self.width
+        h, g, sq = np.empty((nb, nz, nz)), np.empty((nb, nz)), np.empty(nb)
         for i in range(nb):
             rows = self.rows(i)
-            jb, rb = j[rows].reshape(-1, N_BLOCK), r[rows].ravel()
+            jb, rb = j[rows].reshape(-1, nz), r[rows].ravel()
             h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
         return h, g, sq
 

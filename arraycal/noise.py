@@ -20,6 +20,9 @@ sensor_scale_rel               0.005    prior 1-sigma of each axis's scale-facto
 sensor_orthogonality_deg       0.5      prior 1-sigma of each non-orthogonality angle
 moment_rel                     0.01     prior 1-sigma of the coil moment (current source)
 time_offset_s                  1.0      prior 1-sigma of the sensor-to-navigation clock offset
+sensor_clock_offset_s          1.0      prior 1-sigma of an own clock's offset (a sensor the
+                                        layout says logs on its own clock, or a clock group)
+sensor_clock_drift_ppm         50.0     prior 1-sigma of an own clock's drift (ppm: 1e-6 s/s)
 =============================  =======  ===================================================
 
 Navigation noise that pass.toml does not give (``nav_position_m`` absent, or both attitude keys)
@@ -53,6 +56,8 @@ class NoiseSpec:
     sensor_orthogonality_deg: float = 0.5
     moment_rel: float = 0.01
     time_offset_s: float = 1.0
+    sensor_clock_offset_s: float = 1.0
+    sensor_clock_drift_ppm: float = 50.0
 
     @classmethod
     def from_table(cls, table, path=None):

@@ -284,7 +284,7 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
         if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
             prior_info[k] = np.linalg.inv(cov)
             sigma_hz[k] = np.nan  # the solve already holds the layout's prior
-    plan_layout = Layout(ids, poses, sigma_hz)
+    plan_layout = Layout(ids, poses, sigma_hz, clock=layout.clock)
     priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
     before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
     status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}

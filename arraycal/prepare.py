@@ -16,6 +16,7 @@ from .model import CoilGeometry
 from .noise import NoiseSpec
 
 MIN_BACKGROUND_SAMPLES = 5
+CLOCK_RATE_HALF_WINDOW_S = 1.0  # own clocks' navigation rates: over +-1 s (``prepare``)
 
 
 @dataclass
@@ -58,11 +59,16 @@ class Observations:
         )
 
 
-def prepare(passes, sensor_ids=None, time_offsets=None):
+def prepare(passes, sensor_ids=None, time_offsets=None, sensor_clocks=None):
     """Observations for every sensor of every pass (or only ``sensor_ids``), as a list.
 
     ``time_offsets`` maps a pass name to a clock offset tau (s) of its seabed sensors: their
     lag-corrected times plus tau are the navigation (and monitor) clock's times.
+    ``sensor_clocks`` maps (pass name, sensor id) to the (offset s, drift, reference time s) of
+    a sensor on its own clock, which replaces tau for it: lag-corrected time t plus offset plus
+    drift (t - reference). Such a sensor's navigation rate is the mean over
+    +-``CLOCK_RATE_HALF_WINDOW_S``, not over one navigation interval: its clock is estimated from
+    its data alone, and the noise of rates from one interval would pass for information on it.
 
     A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
     when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
@@ -77,7 +83,8 @@ def prepare(passes, sensor_ids=None, time_offsets=None):
             if sensor_ids is not None and sid not in sensor_ids:
                 continue
             tau = (time_offsets or {}).get(p.name, 0.0)
-            obs = _prepare_one(p, sid, series, tau=tau, shared=shared)
+            clock = (sensor_clocks or {}).get((p.name, sid))
+            obs = _prepare_one(p, sid, series, tau=tau, clock=clock, shared=shared)
             if obs is not None:
                 out.append(obs)
     return out
@@ -156,8 +163,8 @@ class _Timebase:
     current: np.ndarray = None
 
 
-def _timebase(p, t, shared):
-    key = (t.size, hash(t.tobytes()))
+def _timebase(p, t, shared, own_clock=False):
+    key = (t.size, hash(t.tobytes()), own_clock)
     tb = shared.get(key)
     if tb is not None and np.array_equal(tb.t, t):
         return tb
@@ -180,13 +187,16 @@ def _timebase(p, t, shared):
         tb.mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
     tb.pose = interpolate_nav(p.nav, t[on])
     h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
+    if own_clock:
+        h = max(h, CLOCK_RATE_HALF_WINDOW_S)
     tb.rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
     tb.current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
     return tb
 
 
-def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
-    t = series.time_s - p.sensor_lag_s + tau
+def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None):
+    t = series.time_s - p.sensor_lag_s
+    t = t + tau if clock is None else t + clock[0] + clock[1] * (t - clock[2])
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
         nav_file = (p.meta.get("nav") or {}).get("file", "nav.csv")
@@ -196,7 +206,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None):
             "(clocks or lag wrong?)",
             where,
         )
-    tb = _timebase(p, t, {} if shared is None else shared)
+    tb = _timebase(p, t, {} if shared is None else shared, clock is not None)
     if tb.lost:
         warnings.warn(
             f"pass {p.name}, sensor {sid}: {tb.lost} coil-on samples fall in navigation "

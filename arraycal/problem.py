@@ -8,12 +8,26 @@ here is part of the planner's prediction too. Priors come from the equipment's f
 """
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .nlp import N_BLOCK, N_KEPT, N_SENSOR, Unknowns, make_blocks
+from .nlp import DRIFT, N_BLOCK, N_BLOCK_DRIFT, N_SENSOR, TAU, Unknowns, kept, make_blocks
 from .noise import ASSUMED_SENSOR_NT
+
+CLOCK_OFFSET_BOUND_S = 20.0  # an own clock's offset within +-20 s of the navigation's
+CLOCK_DRIFT_BOUND = 1e-3  # ... and its drift within +-1000 ppm
+
+
+@dataclass(frozen=True)
+class Clock:
+    """An own clock in one pass: its name (the layout's), the pass's index, the ids of the
+    sensors on it and the reference time (s, lag-corrected sensor time) of its drift."""
+
+    name: str
+    pass_index: int
+    sensors: tuple
+    t_ref: float
 
 
 @dataclass
@@ -24,7 +38,8 @@ class Problem:
     ``pass_noise``: the ``NoiseSpec`` of each pass (by pass index), ``pass_monitor``: whether a
     monitor's fluctuation is subtracted in it; ``mean`` and ``sigma``: the
     prior (sigma inf where there is none); ``lower``, ``upper``: bounds; ``free``: the unknowns
-    estimated (the others are held at their prior mean)."""
+    estimated (the others are held at their prior mean); ``clocks``: the own clocks, one
+    ``Clock`` per pass they log in (``unknowns.clock(c)`` their offset and drift)."""
 
     unknowns: Unknowns
     blocks: list
@@ -36,22 +51,64 @@ class Problem:
     lower: np.ndarray
     upper: np.ndarray
     free: np.ndarray
+    clocks: list = field(default_factory=list)
 
     @classmethod
-    def build(cls, observations, settings, *, layout=None, sensor_ids=None):
+    def build(
+        cls,
+        observations,
+        settings,
+        *,
+        layout=None,
+        sensor_ids=None,
+        clock_reference=None,
+        drift=True,
+    ):
         """The problem of ``observations`` (a list of ``prepare.Observations``, one block each)
         under ``settings`` (``SolveSettings``, already ``effective()``); the ``layout``'s
-        positions and sigmas are the position prior where ``settings.layout_prior``.
-        ``sensor_ids`` orders the sensors (default: as they first appear)."""
+        positions and sigmas are the position prior where ``settings.layout_prior``, and its
+        ``clock`` says which sensors log on a clock of their own (where ``settings.time_offset``:
+        each own clock's offset and, with ``drift``, its drift are unknowns per pass).
+        ``clock_reference`` maps (clock name, pass name) to the drift's reference time (s;
+        default: the mean time of the clock's samples in the pass). ``sensor_ids`` orders the
+        sensors (default: as they first appear)."""
         ids = list(sensor_ids or dict.fromkeys(o.sensor_id for o in observations))
         pass_names = list(dict.fromkeys(o.pass_name for o in observations))
-        unk = Unknowns(ids, pass_names, len(observations))
-        blocks = make_blocks(observations, unk)
-        by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
         # what a pass says of its equipment is on each of its observations: read it once here
-        first = [next(b.obs for b in blocks if b.pass_index == j) for j in range(len(pass_names))]
+        first = [next(o for o in observations if o.pass_name == p) for p in pass_names]
         pass_noise = [o.noise for o in first]
         pass_monitor = [o.has_monitor for o in first]
+        clock_of = own_clocks(layout, ids) if settings.time_offset else {}
+        keys = list(
+            dict.fromkeys(
+                (clock_of[o.sensor_id], pass_names.index(o.pass_name))
+                for o in observations
+                if o.sensor_id in clock_of
+            )
+        )
+        with_drift = drift and any(pass_noise[j].sensor_clock_drift_ppm > 0 for _, j in keys)
+        width = N_BLOCK_DRIFT if with_drift else N_BLOCK
+        unk = Unknowns(ids, pass_names, len(observations), keys, width)
+        reference = {}
+        for c, (name, j) in enumerate(keys):
+            given = (clock_reference or {}).get((name, pass_names[j]))
+            times = [
+                o.time_s
+                for o in observations
+                if clock_of.get(o.sensor_id) == name and o.pass_name == pass_names[j]
+            ]
+            reference[c] = float(np.mean(np.concatenate(times))) if given is None else given
+        blocks = make_blocks(observations, unk, clock_of, reference)
+        by_sensor = [[b for b in blocks if b.sensor == k] for k in range(len(ids))]
+        clocks = [
+            Clock(
+                name,
+                j,
+                tuple(sid for sid in ids if clock_of.get(sid) == name),
+                reference[c],
+            )
+            for c, (name, j) in enumerate(keys)
+        ]
         if len(set(n.moment_rel for n in pass_noise)) > 1:
             warnings.warn(
                 "the passes give different [noise] moment_rel; the coil moment's prior is the "
@@ -63,7 +120,10 @@ class Problem:
         for b in reversed(blocks):
             reading = reading_sigma(pass_noise[b.pass_index], pass_monitor[b.pass_index])
             sigma[b.z_index] = block_prior_sigma(
-                pass_noise[b.pass_index], background_nT=background_sigma(reading, b.obs.n_off)
+                pass_noise[b.pass_index],
+                background_nT=background_sigma(reading, b.obs.n_off),
+                own_clock=b.clock is not None,
+                width=width,
             )
         if settings.layout_prior and layout is not None:
             row = layout.index()
@@ -73,9 +133,19 @@ class Problem:
                     mean[unk.sensor(k)[:3]] = layout.pose[row[sid], :3]
                     sigma[unk.sensor(k)[:3]] = [sh, sh, sz]
         lower, upper = _bounds(unk, by_sensor)
-        free = _free(unk, settings) & (sigma > 0)
+        free = _free(unk, settings, blocks) & (sigma > 0)
         return cls(
-            unk, blocks, by_sensor, pass_noise, pass_monitor, mean, sigma, lower, upper, free
+            unk,
+            blocks,
+            by_sensor,
+            pass_noise,
+            pass_monitor,
+            mean,
+            sigma,
+            lower,
+            upper,
+            free,
+            clocks,
         )
 
     @property
@@ -115,12 +185,17 @@ def background_sigma(reading_nT, n_off):
     return noise / np.sqrt(max(n_off, 1))
 
 
-def block_prior_sigma(noise, *, background_nT, sigma_hz_m=(np.nan, np.nan)):
+def block_prior_sigma(
+    noise, *, background_nT, sigma_hz_m=(np.nan, np.nan), own_clock=False, width=N_BLOCK
+):
     """Prior 1-sigma (20,) of one block's unknowns (``arraycal.nlp``): the layout's on
     position (``sigma_hz_m``: horizontal, vertical; inf where not finite), none on attitude,
     the equipment's (``noise``, a ``NoiseSpec``) on self-calibration, moment scale and the
-    pass's biases and clock offset, ``background_nT`` on the background error."""
-    sig = np.full(N_BLOCK, np.inf)
+    pass's biases and clock offset (an ``own_clock``'s offset where the block logs on one),
+    ``background_nT`` on the background error. With ``width`` N_BLOCK_DRIFT (21,): the drift
+    after the clock offset, the own clock's prior (none for the zero held on the navigation's
+    clock)."""
+    sig = np.full(width, np.inf)
     sh, sz = sigma_hz_m
     if np.isfinite(sh) and np.isfinite(sz):
         sig[:3] = [sh, sh, sz]
@@ -129,21 +204,45 @@ def block_prior_sigma(noise, *, background_nT, sigma_hz_m=(np.nan, np.nan)):
     ] * 3
     sig[N_SENSOR] = noise.moment_rel
     h, a = np.radians(noise.nav_heading_bias_deg), np.radians(noise.nav_attitude_bias_deg)
-    sig[N_SENSOR + 1 : N_KEPT] = [h, a, a, noise.time_offset_s]
-    sig[N_KEPT:] = background_nT
+    sig[N_SENSOR + 1 : TAU] = [h, a, a]
+    sig[TAU] = noise.sensor_clock_offset_s if own_clock else noise.time_offset_s
+    if width == N_BLOCK_DRIFT and own_clock:
+        sig[DRIFT] = 1e-6 * noise.sensor_clock_drift_ppm
+    sig[kept(width) :] = background_nT
     return sig
 
 
-def _free(unk, settings):
+def own_clocks(layout, ids):
+    """{sensor id: its own clock's name} of the sensors ``ids`` that the ``layout`` says log
+    on a clock other than the navigation's (none without a layout or its ``clock`` column)."""
+    if layout is None or getattr(layout, "clock", None) is None:
+        return {}
+    row = layout.index()
+    return {
+        sid: layout.clock[row[sid]]
+        for sid in ids
+        if sid in row and layout.clock[row[sid]] is not None
+    }
+
+
+def _free(unk, settings, blocks):
     free = np.ones(unk.n, bool)
     free[unk.offsets :] = settings.background_offset
     for k in range(len(unk.sensor_ids)):
         free[unk.sensor(k)[6:]] = settings.self_calibration
     free[unk.moment] = settings.moment_scale
+    # a pass's clock offset where some sensor logs on the navigation's clock in it
+    on_pass_clock = {b.pass_index for b in blocks if b.clock is None}
     for j in range(len(unk.pass_names)):
         idx = unk.passes(j)
         free[idx[:3]] = settings.nav_bias
-        free[idx[3]] = settings.time_offset
+        free[idx[3]] = settings.time_offset and j in on_pass_clock
+    for c in range(len(unk.clocks)):
+        idx = unk.clock(c)
+        free[idx[0]] = settings.time_offset
+        free[idx[1]] = settings.time_offset and unk.width == N_BLOCK_DRIFT
+    if unk.width == N_BLOCK_DRIFT:
+        free[unk.no_drift] = False
     return free
 
 
@@ -165,4 +264,9 @@ def _bounds(unk, by_sensor):
         idx = unk.passes(j)
         lo[idx] = [-np.radians(10)] * 3 + [-2.0]
         hi[idx] = [np.radians(10)] * 3 + [2.0]
+    for c in range(len(unk.clocks)):
+        lo[unk.clock(c)] = [-CLOCK_OFFSET_BOUND_S, -CLOCK_DRIFT_BOUND]
+        hi[unk.clock(c)] = [CLOCK_OFFSET_BOUND_S, CLOCK_DRIFT_BOUND]
+    if unk.width == N_BLOCK_DRIFT:
+        lo[unk.no_drift] = hi[unk.no_drift] = 0.0
     return lo, hi

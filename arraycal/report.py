@@ -120,7 +120,13 @@ def _solution_body(d):
         for s in sensors
     ]
     parts += ["<h2>Sensors</h2>", _table(head, rows, [s["status"] for s in sensors])]
-    parts += ["<h2>Shared parameters</h2>", _table(*_shared_rows(doc["shared"]))]
+    shared = dict(doc["shared"])
+    for name, clock in (doc.get("clocks") or {}).items():  # own clocks (solution.json 'clocks')
+        for pass_name, c in clock["passes"].items():
+            shared[f"clock {name} (pass {pass_name})"] = {
+                k: c[k] for k in ("offset_s", "drift_ppm")
+            }
+    parts += ["<h2>Shared parameters</h2>", _table(*_shared_rows(shared))]
     parts.append("<h2>Model against the recorded field</h2>")
     if (d / FIT_FILE).is_file():
         figures = _draw_fits(d, sensors)

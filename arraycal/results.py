@@ -65,6 +65,22 @@ class PassParameters:
         return (self.heading_bias, self.pitch_bias, self.roll_bias, self.time_offset)
 
 
+@dataclass(frozen=True)
+class ClockParameters:
+    """An own clock's unknowns in one pass (a sensor logging on its own clock, or a group of
+    sensors sharing one): navigation time = lag-corrected sensor time t + ``offset`` (s) +
+    ``drift`` (ppm) 1e-6 (t - ``reference_time_s``); ``span_s`` the largest |t - reference| of
+    its fitted samples."""
+
+    clock: str
+    pass_name: str
+    sensors: tuple
+    reference_time_s: float
+    span_s: float
+    offset: SharedParameter
+    drift: SharedParameter
+
+
 @dataclass
 class Fit:
     """The samples a sensor was fitted to in one pass: ``time_s`` (n,), the measured reading
@@ -128,6 +144,7 @@ class Solution:
     moment_scale: SharedParameter | None = None
     passes: list = field(default_factory=list)  # PassParameters per pass
     irls_iterations: int = 0
+    clocks: list = field(default_factory=list)  # ClockParameters per own clock and pass
 
     def by_id(self):
         return {s.sensor_id: s for s in self.sensors}
@@ -141,9 +158,10 @@ class Solution:
 
     @property
     def shared_parameters(self):
-        """Every shared parameter, the moment scale first."""
+        """Every shared parameter, the moment scale first, the own clocks' last."""
         first = [self.moment_scale] if self.moment_scale is not None else []
-        return first + [q for p in self.passes for q in p.parameters]
+        clocks = [q for c in self.clocks for q in (c.offset, c.drift)]
+        return first + [q for p in self.passes for q in p.parameters] + clocks
 
 
 @dataclass

@@ -163,7 +163,8 @@ def read_layout(path, site=None):
     With a ``site``, positions may be WGS84 ``lat_deg, lon_deg, depth_m`` (depth below the sea
     surface, the site's height) or, with its ``crs``, ``easting_m, northing_m, depth_m`` instead
     of ``x_m, y_m, z_m``; headings ``heading_deg`` (true) or ``grid_heading_deg`` (from grid
-    north), see ``arraycal.io.projected``."""
+    north), see ``arraycal.io.projected``. The optional ``clock`` column says which clock each
+    sensor logs on (``read_clocks``)."""
     t = read_table(path)
     t.require(("sensor_id",))
     for c, (limit, unit) in {**NAV_LIMITS, "depth_m": (1e7, "m")}.items():
@@ -206,7 +207,52 @@ def read_layout(path, site=None):
             bad = np.flatnonzero(~(sig[:, i] > 0))
             if bad.size:
                 raise InputError(f"{c} must be positive", t.path, int(t.lines[bad[0]]), c)
-    return Layout(ids, pose, sig, t.path)
+    clock = read_clocks(t, ids) if t.has("clock") else None
+    return Layout(ids, pose, sig, t.path, clock)
+
+
+SHARED_CLOCK, OWN_CLOCK = "shared", "own"
+
+
+def read_clocks(t, ids):
+    """The ``clock`` column of a layout table ``t``: per sensor None where it logs on the
+    navigation's clock (``shared``, or an empty cell), its own id where it keeps a clock of its
+    own (``own``), or a group's name (any other text: the sensors naming one group share one
+    clock). The keywords are read in any case. A group named like a sensor on a clock of its own
+    is refused (which clock would it be?)."""
+    cells = [c.strip() for c in t.columns["clock"]]
+    own = {sid for sid, c in zip(ids, cells) if c.lower() == OWN_CLOCK}
+    out = []
+    for k, (sid, c) in enumerate(zip(ids, cells)):
+        if c in own and c != sid:
+            raise InputError(
+                f"clock group '{c}' has the name of sensor '{c}''s own clock: name the group "
+                "otherwise",
+                t.path,
+                int(t.lines[k]),
+                "clock",
+            )
+        if c.lower() in ("", SHARED_CLOCK):
+            out.append(None)
+        else:
+            out.append(sid if c.lower() == OWN_CLOCK else c)
+    return out
+
+
+def clock_cells(layout):
+    """The ``clock`` column ``write_layout`` writes for ``layout`` (None: it has none)."""
+    if layout.clock is None or all(c is None for c in layout.clock):
+        return None
+    count = {}
+    for c in layout.clock:
+        count[c] = count.get(c, 0) + 1
+    return np.array(
+        [
+            SHARED_CLOCK if c is None else OWN_CLOCK if c == sid and count[c] == 1 else c
+            for sid, c in zip(layout.ids, layout.clock)
+        ],
+        dtype=object,
+    )
 
 
 def write_layout(layout, path, comments=()):
@@ -216,4 +262,7 @@ def write_layout(layout, path, comments=()):
         cols.update({c: np.degrees(layout.pose[:, 3 + i]) for i, c in enumerate(POSE_COLUMNS[3:])})
     if np.all(np.isfinite(layout.sigma_hz_m)):
         cols["sigma_h_m"], cols["sigma_z_m"] = layout.sigma_hz_m[:, 0], layout.sigma_hz_m[:, 1]
+    clock = clock_cells(layout)
+    if clock is not None:
+        cols["clock"] = clock
     write_csv(path, cols, comments)

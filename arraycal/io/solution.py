@@ -72,6 +72,7 @@ def write_solution(solution, out, inputs, *, site=None, before_json=None):
         "settings": dataclasses.asdict(solution.settings),
         "inputs": inputs,
         "shared": shared_doc(solution),
+        "clocks": clocks_doc(solution),
         "navigation_noise": {
             p.pass_name: _navigation_doc(p.navigation_noise)
             for p in solution.passes
@@ -115,7 +116,7 @@ def parameter_doc(p):
     if p.note:
         doc["note"] = p.note
     if p.applied_by_reinterpolation is not None:
-        doc["applied_by_reinterpolation_s"] = p.applied_by_reinterpolation
+        doc[f"applied_by_reinterpolation_{p.unit}"] = p.applied_by_reinterpolation
     return doc
 
 
@@ -131,6 +132,20 @@ def shared_doc(solution):
             "pitch_bias_deg": parameter_doc(p.pitch_bias),
             "roll_bias_deg": parameter_doc(p.roll_bias),
             "time_offset_s": parameter_doc(p.time_offset),
+        }
+    return out
+
+
+def clocks_doc(solution):
+    """solution.json's ``clocks``: per own clock (a sensor on its own clock, or a clock group),
+    its sensors and, per pass, its offset and drift at its reference time."""
+    out = {}
+    for c in solution.clocks:
+        entry = out.setdefault(c.clock, {"sensors": list(c.sensors), "passes": {}})
+        entry["passes"][c.pass_name] = {
+            "reference_time_s": c.reference_time_s,
+            "offset_s": parameter_doc(c.offset),
+            "drift_ppm": parameter_doc(c.drift),
         }
     return out
 
