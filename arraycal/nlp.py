@@ -23,13 +23,19 @@ The residual of sample i, whitened by the 3x3 matrix W_i, is::
                        + C_g^s dB_mon,i) + delta - b_i)
 
 with tau_i = tau for a sensor on the navigation's clock, tau_c + d_c (t_i - t_ref) on an own
-clock.
+clock. On an own clock the monitor's fluctuation is subtracted outside ``distort``:
+distort(B_coil,s) + C_g^s dB_mon,i (its scale and non-orthogonality errors on a fluctuation of
+nanotesla are far below the noise). An own clock is found from its sensors' data alone, to a
+few milliseconds, and its monitor fluctuation, interpolated at times that far off, would be
+seen attenuated: inside ``distort`` it would pass for a scale-factor error of the sensor, which
+the coil moment, shared by every sensor, would take up.
 
 A block's unknowns z (``Block.z_index``) are 20: the sensor's 12, dk, the pass's three biases,
 the clock offset (the pass's tau or the block's own clock's), the background error (3). Where a
-problem has own clocks whose drift is estimated, every block has 21 (``N_BLOCK_DRIFT``): the
-drift after the clock offset (a fixed zero for blocks on the navigation's clock), and the
-kernels take each sample's t_i - t_ref (0 on the navigation's clock) as a further input.
+problem has own clocks, every block has 21 (``N_BLOCK_CLOCK``): the drift after the clock offset
+(a fixed zero for blocks on the navigation's clock), and the kernels take each sample's
+t_i - t_ref and whether it is on an own clock (0 and 0 on the navigation's clock) as further
+inputs.
 """
 
 import functools
@@ -39,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .kernels import Kernels
-from .model import coil_field_world, measurement
+from .model import coil_field_world, measurement, world2sensor
 
 SENSOR_NAMES = (
     "x_m",
@@ -61,9 +67,9 @@ N_OFFSET = 3  # the block's background error delta (nT, sensor axes)
 N_BLOCK_SHARED = 1 + len(PASS_NAMES)  # moment scale + the pass's four
 N_KEPT = N_SENSOR + N_BLOCK_SHARED  # a block's unknowns other than its background error
 N_BLOCK = N_KEPT + N_OFFSET  # a block's unknowns: z (20,)
-N_BLOCK_DRIFT = N_BLOCK + 1  # ... with an own clock's drift after the clock offset: z (21,)
+N_BLOCK_CLOCK = N_BLOCK + 1  # ... with an own clock's drift after the clock offset: z (21,)
 TAU = N_SENSOR + 4  # z's clock offset (the pass's, or the block's own clock's)
-DRIFT = TAU + 1  # z's clock drift, where z has N_BLOCK_DRIFT entries
+DRIFT = TAU + 1  # z's clock drift, where z has N_BLOCK_CLOCK entries
 SENSOR_SCALE = np.array([10.0, 10.0, 10.0, 1.0, 1.0, 1.0] + [0.01] * 6)
 PASS_SCALE = np.array([0.01, 0.01, 0.01, 0.1])
 MOMENT_SCALE = 0.01
@@ -99,8 +105,9 @@ def kept(width):
 def kernels(coil, width=N_BLOCK):
     """The per-sample kernels of ``coil`` (``arraycal.kernels``), of the block unknowns z (20,),
     navigation cp (6,), its rate cpr (6,), ampere-turns, monitor dm (3,), reading b (3,) (with
-    ``width`` N_BLOCK_DRIFT: z (21,), and the sample's clock time from the reference, dt (s),
-    after b) and, for the first two, the whitening matrix w (9, row by row):
+    ``width`` N_BLOCK_CLOCK: z (21,), and after b the sample's clock time from the reference dt
+    (s) and whether it is on an own clock, own (1 or 0)) and, for the first two, the whitening
+    matrix w (9, row by row):
 
     - ``residual``: the whitened residual r (3,);
     - ``linearised``: r and its Jacobian over z (3 x width, row by row);
@@ -111,17 +118,22 @@ def kernels(coil, width=N_BLOCK):
       geographic axes (3,), for the search (``arraycal.search``; the attitude is given as a
       matrix as the search evaluates each sample at thousands of positions).
     """
-    if width not in (N_BLOCK, N_BLOCK_DRIFT):
-        raise ValueError(f"a block has {N_BLOCK} or {N_BLOCK_DRIFT} unknowns, not {width}")
+    if width not in (N_BLOCK, N_BLOCK_CLOCK):
+        raise ValueError(f"a block has {N_BLOCK} or {N_BLOCK_CLOCK} unknowns, not {width}")
     z, cp, cpr = ca.SX.sym("z", width), ca.SX.sym("cp", 6), ca.SX.sym("cpr", 6)
     at, dm, b, w = ca.SX.sym("at"), ca.SX.sym("dm", 3), ca.SX.sym("b", 3), ca.SX.sym("w", 9)
     q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[kept(width) :]
     data = [z, cp, cpr, at, dm, b]
-    if width == N_BLOCK_DRIFT:
-        dt = ca.SX.sym("dt")
+    if width == N_BLOCK_CLOCK:
+        dt, own = ca.SX.sym("dt"), ca.SX.sym("own")
         g = ca.vertcat(g[:4], g[4] + z[DRIFT] * dt)
-        data.append(dt)
-    pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
+        data += [dt, own]
+        # on an own clock (own = 1) the fluctuation is subtracted outside distort
+        inside = predicted(q, g, cp, cpr, at=at, dm=dm * (1 - own), coil=coil, delta=delta)
+        outside = world2sensor([q[i] for i in range(6)], [own * dm[i] for i in range(3)])
+        pred = ca.vertcat(*[inside[i] + outside[i] for i in range(3)])
+    else:
+        pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
     pos, cpos, cgb = ca.SX.sym("p", 3), ca.SX.sym("cpos", 3), ca.SX.sym("cgb", 9)
     field = ca.vertcat(*coil_field_world(pos, cpos, coil, at, cgb=ca.reshape(cgb, 3, 3).T)) + dm
@@ -155,7 +167,7 @@ class Block:
 class Unknowns:
     """Layout of the unknown vector x: K sensor blocks of 12, then dk, then 4 per pass, then
     2 per own clock and pass (``clocks``: (clock name, pass index) pairs; offset, drift), then,
-    where ``width`` is N_BLOCK_DRIFT, one unknown held at zero (the drift of the blocks on the
+    where ``width`` is N_BLOCK_CLOCK, one unknown held at zero (the drift of the blocks on the
     navigation's clock), then the background error (3) of each of the ``n_blocks`` blocks."""
 
     def __init__(self, sensor_ids, pass_names, n_blocks=0, clocks=(), width=N_BLOCK):
@@ -165,7 +177,7 @@ class Unknowns:
         self.moment = N_SENSOR * k
         self.clock_start = self.moment + 1 + len(PASS_NAMES) * p
         self.no_drift = self.clock_start + len(CLOCK_NAMES) * c  # width 21 only
-        self.offsets = self.no_drift + (width == N_BLOCK_DRIFT)
+        self.offsets = self.no_drift + (width == N_BLOCK_CLOCK)
         self.n = self.offsets + N_OFFSET * n_blocks
         self.scale = np.concatenate(
             [
@@ -173,7 +185,7 @@ class Unknowns:
                 [MOMENT_SCALE],
                 np.tile(PASS_SCALE, p),
                 np.tile(CLOCK_SCALE, c),
-                [CLOCK_SCALE[1]] * (width == N_BLOCK_DRIFT),
+                [CLOCK_SCALE[1]] * (width == N_BLOCK_CLOCK),
                 np.full(N_OFFSET * n_blocks, OFFSET_SCALE),
             ]
         )
@@ -204,7 +216,7 @@ class Unknowns:
         tau = self.passes(j)
         if clock is not None:
             tau = np.r_[tau[:3], self.clock(clock)[: self.width - N_BLOCK + 1]]
-        elif self.width == N_BLOCK_DRIFT:
+        elif self.width == N_BLOCK_CLOCK:
             tau = np.r_[tau, self.no_drift]
         return np.concatenate([self.sensor(k), [self.moment], tau, self.offset(b)])
 
@@ -241,20 +253,17 @@ class Samples:
         self.n = int(stop[-1])
         self.block = np.repeat(order, n)  # each sample's block
         self.z_index = np.array([b.z_index for b in blocks])
-        self.width = self.z_index.shape[1]  # N_BLOCK, or N_BLOCK_DRIFT with own clocks' drift
+        self.width = self.z_index.shape[1]  # N_BLOCK, or N_BLOCK_CLOCK with own clocks
         obs = [blocks[i].obs for i in order]
         self.data = [
             np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in obs])
             for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")
         ]
-        if self.width == N_BLOCK_DRIFT:  # each sample's time from its clock's reference
-            dt = [
-                blocks[i].obs.time_s - blocks[i].t_ref
-                if blocks[i].clock is not None
-                else np.zeros(blocks[i].n)
-                for i in order
-            ]
-            self.data.append(np.concatenate(dt)[:, None])
+        if self.width == N_BLOCK_CLOCK:  # time from the clock's reference; on an own clock?
+            mine = [blocks[i] for i in order]
+            dt = [b.obs.time_s - b.t_ref if b.clock is not None else np.zeros(b.n) for b in mine]
+            own = [np.full(b.n, float(b.clock is not None)) for b in mine]
+            self.data += [np.concatenate(dt)[:, None], np.concatenate(own)[:, None]]
         self.groups = []  # (kernels, rows) per coil, in row order
         for c in coils:
             mine = [i for i, b in enumerate(blocks) if b.obs.coil == c]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .nlp import DRIFT, N_BLOCK, N_BLOCK_DRIFT, N_SENSOR, TAU, Unknowns, kept, make_blocks
+from .nlp import DRIFT, N_BLOCK, N_BLOCK_CLOCK, N_SENSOR, TAU, Unknowns, kept, make_blocks
 from .noise import ASSUMED_SENSOR_NT
 
 CLOCK_OFFSET_BOUND_S = 20.0  # an own clock's offset within +-20 s of the navigation's
@@ -68,7 +68,8 @@ class Problem:
         under ``settings`` (``SolveSettings``, already ``effective()``); the ``layout``'s
         positions and sigmas are the position prior where ``settings.layout_prior``, and its
         ``clock`` says which sensors log on a clock of their own (where ``settings.time_offset``:
-        each own clock's offset and, with ``drift``, its drift are unknowns per pass).
+        each own clock's offset and, with ``drift``, its drift are unknowns per pass, and its
+        sensors' monitor fluctuation is taken at their corrected times: ``arraycal.nlp``).
         ``clock_reference`` maps (clock name, pass name) to the drift's reference time (s;
         default: the mean time of the clock's samples in the pass). ``sensor_ids`` orders the
         sensors (default: as they first appear)."""
@@ -86,8 +87,7 @@ class Problem:
                 if o.sensor_id in clock_of
             )
         )
-        with_drift = drift and any(pass_noise[j].sensor_clock_drift_ppm > 0 for _, j in keys)
-        width = N_BLOCK_DRIFT if with_drift else N_BLOCK
+        width = N_BLOCK_CLOCK if keys and drift else N_BLOCK
         unk = Unknowns(ids, pass_names, len(observations), keys, width)
         reference = {}
         for c, (name, j) in enumerate(keys):
@@ -192,7 +192,7 @@ def block_prior_sigma(
     position (``sigma_hz_m``: horizontal, vertical; inf where not finite), none on attitude,
     the equipment's (``noise``, a ``NoiseSpec``) on self-calibration, moment scale and the
     pass's biases and clock offset (an ``own_clock``'s offset where the block logs on one),
-    ``background_nT`` on the background error. With ``width`` N_BLOCK_DRIFT (21,): the drift
+    ``background_nT`` on the background error. With ``width`` N_BLOCK_CLOCK (21,): the drift
     after the clock offset, the own clock's prior (none for the zero held on the navigation's
     clock)."""
     sig = np.full(width, np.inf)
@@ -206,7 +206,7 @@ def block_prior_sigma(
     h, a = np.radians(noise.nav_heading_bias_deg), np.radians(noise.nav_attitude_bias_deg)
     sig[N_SENSOR + 1 : TAU] = [h, a, a]
     sig[TAU] = noise.sensor_clock_offset_s if own_clock else noise.time_offset_s
-    if width == N_BLOCK_DRIFT and own_clock:
+    if width == N_BLOCK_CLOCK and own_clock:
         sig[DRIFT] = 1e-6 * noise.sensor_clock_drift_ppm
     sig[kept(width) :] = background_nT
     return sig
@@ -240,8 +240,8 @@ def _free(unk, settings, blocks):
     for c in range(len(unk.clocks)):
         idx = unk.clock(c)
         free[idx[0]] = settings.time_offset
-        free[idx[1]] = settings.time_offset and unk.width == N_BLOCK_DRIFT
-    if unk.width == N_BLOCK_DRIFT:
+        free[idx[1]] = settings.time_offset and unk.width == N_BLOCK_CLOCK  # and a prior > 0
+    if unk.width == N_BLOCK_CLOCK:
         free[unk.no_drift] = False
     return free
 
@@ -267,6 +267,6 @@ def _bounds(unk, by_sensor):
     for c in range(len(unk.clocks)):
         lo[unk.clock(c)] = [-CLOCK_OFFSET_BOUND_S, -CLOCK_DRIFT_BOUND]
         hi[unk.clock(c)] = [CLOCK_OFFSET_BOUND_S, CLOCK_DRIFT_BOUND]
-    if unk.width == N_BLOCK_DRIFT:
+    if unk.width == N_BLOCK_CLOCK:
         lo[unk.no_drift] = hi[unk.no_drift] = 0.0
     return lo, hi
