@@ -45,6 +45,7 @@ _PUBLIC = {
     "SensorResult": "results",
     "SharedParameter": "results",
     "PassParameters": "results",
+    "ClockParameters": "results",
     "Prediction": "results",
     "Plan": "results",
     "InputError": "errors",

@@ -16,9 +16,15 @@
    other than ok, the clocks' errors in sigmas, and the wall time of ``solve_passes``.
 2. The joint NLP of 100 sensors (the grid of ``bench_solve.py``, two passes, H-H(5)): one solve
    with no sensor on its own clock against the same data with every sensor declared ``own``
-   (21 unknowns per block in place of 20, 400 clock unknowns): the cost of the clocks.
+   (21 unknowns per block in place of 20, 200 clock unknowns): the cost of the clocks.
+3. What separates a sensor's own clock from its position along the lines: A009 of the array
+   (seed 1) declared ``own`` under several survey geometries (the array's lines kept or thinned,
+   turned one way, the coil's motion smoothed away, speeds changed): its clock's sigma, its
+   position sigma against the same with its clock known (on the navigation's clock, the pass's
+   offset held at zero), its status.
 
-Run: ``python benchmarks/clocks.py [--seeds 5]`` (about three minutes on the 2-core machine).
+Run: ``python benchmarks/clocks.py [--seeds 5] [--parts 1,2,3]`` (about four minutes on the
+2-core machine).
 """
 
 import argparse
@@ -169,13 +175,102 @@ def part2():
         )
 
 
+def _legs(keep=lambda leg: True, one_way=False, smooth=False, speeds=None):
+    """A leg function for ``_geometry``: coil-on legs kept where ``keep``, turned to run north
+    or east where ``one_way``, without the coil's motion where ``smooth``, and sailed at
+    ``speeds`` (m/s, in turn) where given."""
+    count = [0]
+
+    def modify(leg):
+        if not leg.coil_on:
+            return leg
+        if not keep(leg):
+            return None
+        if smooth:
+            leg = replace(
+                leg,
+                speed_jitter_mps=0.0,
+                offset_sines=(),
+                heading_sines=(),
+                pitch_sines=(),
+                roll_sines=(),
+            )
+        d = np.subtract(leg.end_m, leg.start_m)
+        if one_way and (d[1] < -1e-9 or d[0] < -1e-9):
+            leg = replace(leg, start_m=leg.end_m, end_m=leg.start_m)
+        if speeds:
+            v = speeds[count[0] % len(speeds)]
+            count[0] += 1
+            leg = replace(leg, duration_s=float(np.hypot(d[0], d[1])) / v)
+        return leg
+
+    return modify
+
+
+def _geometry(sc, modify):
+    passes = []
+    for p in sc.passes:
+        legs, out = list(p.legs), []
+        for leg in legs:
+            new = modify(leg)
+            if new is None:
+                if out and not out[-1].coil_on:  # the coil-off leg before it goes too
+                    out.pop()
+                continue
+            out.append(new)
+        passes.append(replace(p, legs=tuple(out)))
+    return replace(sc, passes=passes)
+
+
+def part3():
+    print(
+        f"3. {SID} on its own clock (0.4 s late, 20 ppm) under several geometries, array24 seed 1"
+    )
+
+    def north_south(leg):
+        return abs(leg.end_m[0] - leg.start_m[0]) < 1.0
+
+    cases = {
+        "as sailed: crossing lines, both ways": _legs(),
+        "north-south lines only, both ways": _legs(north_south),
+        "north-south, all northbound": _legs(north_south, one_way=True),
+        "north-south, northbound, smooth coil": _legs(north_south, one_way=True, smooth=True),
+        "crossing, all north- or eastbound, smooth": _legs(one_way=True, smooth=True),
+        "N-S northbound smooth, 1.5 / 2.5 m/s": _legs(
+            north_south, one_way=True, smooth=True, speeds=(1.5, 2.5)
+        ),
+    }
+    sc0 = load_scenario(ROOT / "scenarios" / "array24.toml")
+    print(
+        f"  {'geometry':<42} {'clock sigma':>11} {'position sigma':>14} {'clock known':>11}  status"
+    )
+    for name, modify in cases.items():
+        passes, truth, layout = simulate(_geometry(sc0, modify), None, 1)
+        known = [replace(p, noise=replace(p.noise, time_offset_s=0.0)) for p in passes]
+        base = solve_passes(known, SolveSettings(), layout).by_id()[SID]
+        one = {SID: (0.4, 20e-6)}
+        sol = solve_passes(restamped(passes, one), SolveSettings(), _declared(layout, one))
+        s, (c,) = sol.by_id()[SID], sol.clocks
+        print(
+            f"  {name:<42} {1e3 * c.offset.sigma:8.1f} ms {s.sigma_position_m:12.3f} m "
+            f"{base.sigma_position_m:9.3f} m  {s.status}"
+            + (" (not determined)" if not c.offset.determined else "")
+        )
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--parts", default="1,2,3")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    part1(args.seeds)
-    part2()
+    parts = {int(p) for p in args.parts.split(",")}
+    if 1 in parts:
+        part1(args.seeds)
+    if 2 in parts:
+        part2()
+    if 3 in parts:
+        part3()
 
 
 if __name__ == "__main__":
