@@ -9,6 +9,7 @@ import numpy as np
 
 from . import __version__
 from .arrays import line_pass
+from .clocks import CLOCK_ROUNDS, clock_moves, clock_total, sensor_clocks
 from .data import Layout
 from .errors import InputError
 from .estimate import solve
@@ -200,9 +201,6 @@ def _distinct(pass_dirs):
             seen[k] = d
 
 
-CLOCK_ROUNDS = 5  # solves at most where own clocks are declared (``solve_passes``)
-
-
 def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None):
     """Prepare and solve passes; re-interpolate where a clock offset was found, and solve again.
 
@@ -221,7 +219,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
     for last in range(rounds):
         sol = solve(
             prepare(
-                passes, time_offsets=offsets, sensor_clocks=_sensor_clocks(passes, layout, clocks)
+                passes, time_offsets=offsets, sensor_clocks=sensor_clocks(passes, layout, clocks)
             ),
             settings,
             layout,
@@ -229,7 +227,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
             clock_reference={key: ref + a for key, (a, _, ref) in clocks.items()},
         )
         taus = {p.pass_name: p.time_offset for p in sol.passes}
-        moved_clocks = [c for c in sol.clocks if _clock_moves(c)]
+        moved_clocks = [c for c in sol.clocks if clock_moves(c)]
         if (
             last == rounds - 1
             or not sol.converged
@@ -261,56 +259,8 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
         else p
         for p in sol.passes
     ]
-    sol.clocks = [_clock_total(c, clocks) for c in sol.clocks]
+    sol.clocks = [clock_total(c, clocks) for c in sol.clocks]
     return _with_dead_sensors(sol, passes)
-
-
-def _sensor_clocks(passes, layout, applied):
-    """``prepare``'s sensor_clocks: for every sensor the layout puts on an own clock, in every
-    pass, its clock's (offset, drift, reference) applied so far (``applied``: {(clock, pass):
-    (offset, drift, reference)}; none yet: zeros)."""
-    if layout is None or layout.clock is None:
-        return None
-    return {
-        (p.name, sid): applied.get((clock, p.name), (0.0, 0.0, 0.0))
-        for p in passes
-        for sid, clock in zip(layout.ids, layout.clock)
-        if clock is not None
-    }
-
-
-def _clock_moves(c):
-    """Whether an own clock's estimate (``ClockParameters``) moves its samples by over 10 ms,
-    significantly (its offset or drift beyond 3 sigma: a clock its data leave to the prior is
-    not chased by re-interpolation)."""
-    if not c.offset.estimated:
-        return False
-    parts = [c.offset] + ([c.drift] if c.drift.estimated else [])
-    shift = abs(c.offset.value) + (abs(1e-6 * c.drift.value) * c.span_s if c.drift.estimated else 0)
-    return shift >= 0.01 and any(abs(p.value) > 3 * p.sigma for p in parts)
-
-
-def _clock_total(c, applied):
-    """``ClockParameters`` ``c`` with what re-interpolation applied added: offset and drift in
-    total, at the first round's reference time."""
-    if (c.clock, c.pass_name) not in applied or not c.offset.estimated:
-        return c
-    a, d, ref = applied[(c.clock, c.pass_name)]
-    drift = c.drift
-    if drift.estimated:
-        drift = dataclasses.replace(
-            drift,
-            value=1e6 * d + drift.value * (1 + d),
-            applied_by_reinterpolation=1e6 * d,
-        )
-    return dataclasses.replace(
-        c,
-        reference_time_s=ref,
-        offset=dataclasses.replace(
-            c.offset, value=c.offset.value + a, applied_by_reinterpolation=a
-        ),
-        drift=drift,
-    )
 
 
 def _with_dead_sensors(sol, passes):

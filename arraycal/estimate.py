@@ -23,6 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .clocks import clock_at_bound, clock_notes, clock_parameters
 from .covariance import posterior
 from .errors import InputError
 from .frames import pose_m_deg
@@ -34,7 +35,6 @@ from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
     GOOD_STATUS,
-    ClockParameters,
     Fit,
     NavigationNoise,
     PassParameters,
@@ -61,10 +61,10 @@ def solve(observations, settings=None, layout=None, progress=None, *, clock_refe
     round. Returns a ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
     """
     with blas_single_threaded():
-        return _solve(observations, settings, layout, progress, clock_reference)
+        return _solve(observations, settings, layout, progress, clock_reference=clock_reference)
 
 
-def _solve(observations, settings, layout, progress, clock_reference=None):
+def _solve(observations, settings, layout, progress, *, clock_reference=None):
     settings = settings or SolveSettings()
     if settings.start is None:
         settings = replace(settings, start="search" if layout is None else "layout")
@@ -173,7 +173,7 @@ def _solve(observations, settings, layout, progress, clock_reference=None):
         problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
     )
     if converged:
-        results = _clock_notes(results, clocks, post)
+        results = clock_notes(results, clocks, post)
     results += _no_data(layout, ids)
     return Solution(results, status, iterations, settings, moment, passes, irls, clocks)
 
@@ -342,7 +342,9 @@ def _solve_moved(observations, settings, layout, progress, *, moved, reference=N
                 ids.append(sid if name is None else f"{sid}@{name}")
                 index.append(k)
         layout = layout.subset(index, ids)
-    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress, reference)
+    sol = _solve(
+        split, replace(settings, assume_fixed=True), layout, progress, clock_reference=reference
+    )
     out, parts = [], {}
     for s in sol.sensors:
         sid, _, name = s.sensor_id.partition("@")
@@ -393,15 +395,10 @@ def _gated(results, problem, checks, bounded):
     notes = diagnose(checks, problem.sensor_ids)
     held = {}
     for i in bounded:
-        c = next((c for c in range(len(unk.clocks)) if i in unk.clock(c)), None)
-        if c is not None:
-            clock = problem.clocks[c]
-            what = (
-                f"the {CLOCK_WORDS[list(unk.clock(c)).index(i)]} of clock {clock.name} in pass "
-                f"{unk.pass_names[clock.pass_index]}"
-            )
-            for k in {b.sensor for b in problem.blocks if b.clock == c}:
-                held.setdefault(k, []).append(what)
+        on_clock = clock_at_bound(problem, i)
+        if on_clock is not None:
+            for k in on_clock[1]:
+                held.setdefault(k, []).append(on_clock[0])
             continue
         j = next((j for j in range(len(unk.pass_names)) if i in unk.passes(j)), None)
         what = (
@@ -430,7 +427,6 @@ def _gated(results, problem, checks, bounded):
 
 
 PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
-CLOCK_WORDS = ("offset", "drift")
 
 
 def _shared_report(problem, x, post, nav_factor, *, bounded=()):
@@ -466,22 +462,7 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
             None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
-    clocks = []
-    for c, clock in enumerate(problem.clocks):
-        idx = unk.clock(c)
-        mine = [b for b in problem.blocks if b.clock == c]
-        span = max(float(np.abs(b.obs.time_s - clock.t_ref).max()) for b in mine)
-        clocks.append(
-            ClockParameters(
-                clock.name,
-                unk.pass_names[clock.pass_index],
-                clock.sensors,
-                clock.t_ref,
-                span,
-                entry(idx[0], 1.0, "s"),
-                entry(idx[1], 1e6, "ppm"),
-            )
-        )
+    clocks = clock_parameters(problem, lambda i: entry(i, 1.0, "s"), lambda i: entry(i, 1e6, "ppm"))
     every = [moment] + [q for p in passes for q in p.parameters]
     every += [q for c in clocks for q in (c.offset, c.drift)]
     for p in every:
@@ -500,45 +481,6 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
             stacklevel=3,
         )
     return moment, passes, clocks
-
-
-CONFOUNDED = 2.0  # a position sigma this many times its sigma were the clock known
-
-
-def _clock_notes(results, clocks, post):
-    """Results of sensors on an own clock with a note where the data did not separate the clock
-    from the sensor's position along the lines: its position sigma more than ``CONFOUNDED``
-    times what it would be were the clock known, or the clock's offset left to its prior in some
-    pass (lines over it in one direction only, at one speed, and a smooth coil). The sigma is
-    honest (the clock is marginalised), so the status already says how well it is placed."""
-    loose = {}
-    for c in clocks:
-        if c.offset.estimated and not c.offset.determined:
-            for sid in c.sensors:
-                loose.setdefault(sid, []).append(c)
-    out = []
-    for k, r in enumerate(results):
-        notes = []
-        given = post.given_clock.get(k)
-        if given is not None and np.all(np.isfinite(r.cov)):
-            known = float(np.sqrt(np.trace(given[:3, :3])))
-            if r.sigma_position_m > CONFOUNDED * known:
-                notes.append(
-                    f"its position and its own clock are not separated by the data (sigma "
-                    f"{r.sigma_position_m:.3g} m, {known:.3g} m were its clock known)"
-                )
-        for c in loose.get(r.sensor_id, []):
-            notes.append(
-                f"its own clock ({c.clock}) is not determined in pass {c.pass_name} (sigma "
-                f"{c.offset.sigma:.3g} s, prior {c.offset.prior_sigma:.3g} s)"
-            )
-        if notes:
-            note = "; ".join(notes) + (
-                ": lines over it in both directions, or at changing speed, would separate them"
-            )
-            r = replace(r, note=f"{r.note}; {note}" if r.note else note)
-        out.append(r)
-    return out
 
 
 def _navigation_noise(noise, factor):

@@ -170,7 +170,7 @@ class Unknowns:
     where ``width`` is N_BLOCK_CLOCK, one unknown held at zero (the drift of the blocks on the
     navigation's clock), then the background error (3) of each of the ``n_blocks`` blocks."""
 
-    def __init__(self, sensor_ids, pass_names, n_blocks=0, clocks=(), width=N_BLOCK):
+    def __init__(self, sensor_ids, pass_names, n_blocks=0, *, clocks=(), width=N_BLOCK):
         self.sensor_ids, self.pass_names = list(sensor_ids), list(pass_names)
         self.clocks, self.width = list(clocks), width
         k, p, c = len(self.sensor_ids), len(self.pass_names), len(self.clocks)

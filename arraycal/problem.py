@@ -88,7 +88,7 @@ class Problem:
             )
         )
         width = N_BLOCK_CLOCK if keys and drift else N_BLOCK
-        unk = Unknowns(ids, pass_names, len(observations), keys, width)
+        unk = Unknowns(ids, pass_names, len(observations), clocks=keys, width=width)
         reference = {}
         for c, (name, j) in enumerate(keys):
             given = (clock_reference or {}).get((name, pass_names[j]))
