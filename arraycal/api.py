@@ -9,7 +9,7 @@ import numpy as np
 
 from . import __version__
 from .arrays import line_pass
-from .clocks import CLOCK_ROUNDS, clock_moves, clock_total, sensor_clocks
+from .clocks import CLOCK_ROUNDS, FINE_STEP, clock_moves, clock_total, sensor_clocks
 from .data import Layout
 from .errors import InputError
 from .estimate import solve
@@ -210,10 +210,15 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
     ``Solution.shared`` is the total. The same for each own clock (``Solution.clocks``), where
     its offset and drift move its samples by more than 10 ms, in up to ``CLOCK_ROUNDS`` rounds
     where the layout declares own clocks (to first order, an offset of 0.4 s is found as
-    0.29 s and the rest in three more rounds: ``tests/test_clocks.py``).
+    0.29 s and the rest in three more rounds: ``tests/test_clocks.py``); once they stop moving,
+    the monitor's fluctuation too is fitted at each own clock's time, to first order, and they
+    are applied again where they move their samples by more than 1 ms (a fluctuation that
+    changes from sample to sample, as the simulator's does, misaligned by tens of milliseconds
+    fails the goodness-of-fit gates).
     """
     offsets = {p.name: 0.0 for p in passes}
     clocks = {}  # (clock, pass) -> (offset s, drift, reference s) applied by re-interpolation
+    fine = False  # own clocks: found from the coil's field first, then from the monitor too
     if layout is not None and layout.clock is not None and any(layout.clock):
         rounds = max(rounds, CLOCK_ROUNDS)
     for last in range(rounds):
@@ -225,25 +230,25 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=3, progress=None)
             layout,
             progress,
             clock_reference={key: ref + a for key, (a, _, ref) in clocks.items()},
+            monitor=fine,
         )
         taus = {p.pass_name: p.time_offset for p in sol.passes}
-        moved_clocks = [c for c in sol.clocks if clock_moves(c)]
-        if (
-            last == rounds - 1
-            or not sol.converged
-            or (
-                all(not t.estimated or abs(t.value) < 0.01 for t in taus.values())
-                and not moved_clocks
-            )
-        ):
+        moved_clocks = [c for c in sol.clocks if clock_moves(c, fine)]
+        if last == rounds - 1 or not sol.converged:
             break
+        if all(not t.estimated or abs(t.value) < 0.01 for t in taus.values()) and not moved_clocks:
+            if fine or not sol.clocks or all(p.monitor is None for p in passes):
+                break
+            fine = True
+            continue
         for n, t in taus.items():
             offsets[n] += t.value if t.estimated else 0.0
+        step = FINE_STEP if fine else 1.0
         for c in moved_clocks:
             a, d, ref = clocks.get((c.clock, c.pass_name), (0.0, 0.0, c.reference_time_s))
             clocks[(c.clock, c.pass_name)] = (
-                a + c.offset.value,
-                d + 1e-6 * c.drift.value * (1 + d),
+                a + step * c.offset.value,
+                d + step * 1e-6 * c.drift.value * (1 + d),
                 ref,
             )
     sol.passes = [

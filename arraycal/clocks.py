@@ -13,7 +13,11 @@ import numpy as np
 
 from .results import ClockParameters
 
-CLOCK_ROUNDS = 5  # solves at most where own clocks are declared (``solve_passes``)
+CLOCK_ROUNDS = 12  # solves at most where own clocks are declared (``solve_passes``)
+# the part of an own clock's estimate applied while it is fitted to the monitor too: to first
+# order a fluctuation new every sample interval overstates a misalignment of a third of it by
+# some 40 %, and applied whole the estimates overshoot and swing (realism24: 70, -29, 10 ms)
+FINE_STEP = 0.7
 CLOCK_WORDS = ("offset", "drift")  # an own clock's two unknowns, as notes name them
 
 
@@ -107,15 +111,16 @@ def sensor_clocks(passes, layout, applied):
     }
 
 
-def clock_moves(c):
-    """Whether an own clock's estimate (``ClockParameters``) moves its samples by over 10 ms,
-    significantly (its offset or drift beyond 3 sigma: a clock its data leave to the prior is
-    not chased by re-interpolation)."""
+def clock_moves(c, fine=False):
+    """Whether an own clock's estimate (``ClockParameters``) moves its samples by over 10 ms
+    (1 ms where ``fine``: fitted to the monitor's fluctuation too), significantly (its offset or
+    drift beyond 3 sigma: a clock its data leave to the prior is not chased by
+    re-interpolation)."""
     if not c.offset.estimated:
         return False
     parts = [c.offset] + ([c.drift] if c.drift.estimated else [])
     shift = abs(c.offset.value) + (abs(1e-6 * c.drift.value) * c.span_s if c.drift.estimated else 0)
-    return shift >= 0.01 and any(abs(p.value) > 3 * p.sigma for p in parts)
+    return shift >= (0.001 if fine else 0.01) and any(abs(p.value) > 3 * p.sigma for p in parts)
 
 
 def clock_total(c, applied):

@@ -49,7 +49,9 @@ from .weighting import identity, initial_noise, reweight
 METHODS = ("full", "paper")
 
 
-def solve(observations, settings=None, layout=None, progress=None, *, clock_reference=None):
+def solve(
+    observations, settings=None, layout=None, progress=None, *, clock_reference=None, monitor=False
+):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
@@ -57,9 +59,14 @@ def solve(observations, settings=None, layout=None, progress=None, *, clock_refe
     prior with its sigmas (method ``full``), the sensors on clocks of their own (its
     ``clock``), and lists sensors that have no data (reported unobservable).
     ``clock_reference`` ({(clock, pass name): s}) fixes the reference times of own clocks'
-    drifts (``Problem.build``). ``progress(done, total)`` hears of each iteratively reweighted
-    round. Returns a ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
+    drifts (``Problem.build``); with ``monitor`` an own clock is found from its sensors' monitor
+    fluctuation too (their ``dmon_rate``: to first order, for a clock already within a small
+    part of the monitor's interval; ``arraycal.api.solve_passes`` asks for it last).
+    ``progress(done, total)`` hears of each iteratively reweighted round. Returns a
+    ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
     """
+    if not monitor:
+        observations = [replace(o, dmon_rate=None) for o in observations]
     with blas_single_threaded():
         return _solve(observations, settings, layout, progress, clock_reference=clock_reference)
 

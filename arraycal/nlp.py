@@ -106,8 +106,9 @@ def kernels(coil, width=N_BLOCK):
     """The per-sample kernels of ``coil`` (``arraycal.kernels``), of the block unknowns z (20,),
     navigation cp (6,), its rate cpr (6,), ampere-turns, monitor dm (3,), reading b (3,) (with
     ``width`` N_BLOCK_CLOCK: z (21,), and after b the sample's clock time from the reference dt
-    (s) and whether it is on an own clock, own (1 or 0)) and, for the first two, the whitening
-    matrix w (9, row by row):
+    (s), whether it is on an own clock, own (1 or 0), and the monitor's rate there dmr (3,
+    nT/s; zeros where not used)) and, for the first two, the whitening matrix w (9, row by
+    row):
 
     - ``residual``: the whitened residual r (3,);
     - ``linearised``: r and its Jacobian over z (3 x width, row by row);
@@ -125,12 +126,14 @@ def kernels(coil, width=N_BLOCK):
     q, g, delta = z[:N_SENSOR], z[N_SENSOR : N_SENSOR + 5], z[kept(width) :]
     data = [z, cp, cpr, at, dm, b]
     if width == N_BLOCK_CLOCK:
-        dt, own = ca.SX.sym("dt"), ca.SX.sym("own")
+        dt, own, dmr = ca.SX.sym("dt"), ca.SX.sym("own"), ca.SX.sym("dmr", 3)
         g = ca.vertcat(g[:4], g[4] + z[DRIFT] * dt)
-        data += [dt, own]
-        # on an own clock (own = 1) the fluctuation is subtracted outside distort
+        data += [dt, own, dmr]
+        # on an own clock (own = 1) the fluctuation is subtracted outside distort, at the
+        # corrected time to first order
         inside = predicted(q, g, cp, cpr, at=at, dm=dm * (1 - own), coil=coil, delta=delta)
-        outside = world2sensor([q[i] for i in range(6)], [own * dm[i] for i in range(3)])
+        at_clock = [own * (dm[i] + g[4] * dmr[i]) for i in range(3)]
+        outside = world2sensor([q[i] for i in range(6)], at_clock)
         pred = ca.vertcat(*[inside[i] + outside[i] for i in range(3)])
     else:
         pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
@@ -263,7 +266,14 @@ class Samples:
             mine = [blocks[i] for i in order]
             dt = [b.obs.time_s - b.t_ref if b.clock is not None else np.zeros(b.n) for b in mine]
             own = [np.full(b.n, float(b.clock is not None)) for b in mine]
+            rate = [
+                b.obs.dmon_rate
+                if b.clock is not None and b.obs.dmon_rate is not None
+                else np.zeros((b.n, 3))
+                for b in mine
+            ]
             self.data += [np.concatenate(dt)[:, None], np.concatenate(own)[:, None]]
+            self.data.append(np.concatenate(rate))
         self.groups = []  # (kernels, rows) per coil, in row order
         for c in coils:
             mine = [i for i, b in enumerate(blocks) if b.obs.coil == c]

@@ -28,7 +28,8 @@ class Observations:
     ``ampere_turns`` (n,); ``b_nT`` (n, 3) reading minus mean coil-off reading (sensor axes);
     ``dmon_nT`` (n, 3) monitor fluctuation relative to the coil-off mean (ENU; zeros without a
     monitor); ``background_nT`` (3,) the mean coil-off reading; ``noise`` the pass's
-    ``NoiseSpec``.
+    ``NoiseSpec``; ``dmon_rate`` (n, 3) nT/s the monitor fluctuation's rate over the monitor's
+    interval, for a sensor on its own clock with a monitor (else None).
     """
 
     sensor_id: str
@@ -44,19 +45,16 @@ class Observations:
     n_off: int
     has_monitor: bool
     noise: NoiseSpec = field(default_factory=NoiseSpec)
+    dmon_rate: np.ndarray | None = None
 
     def __len__(self):
         return self.time_s.size
 
     def subset(self, keep):
         """The same observations restricted to the samples where ``keep`` (n,) is true."""
-        return replace(
-            self,
-            **{
-                k: getattr(self, k)[keep]
-                for k in ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
-            },
-        )
+        keys = ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
+        keys += ("dmon_rate",) * (self.dmon_rate is not None)
+        return replace(self, **{k: getattr(self, k)[keep] for k in keys})
 
 
 def prepare(passes, sensor_ids=None, time_offsets=None, sensor_clocks=None):
@@ -161,6 +159,7 @@ class _Timebase:
     pose: np.ndarray = None
     rate: np.ndarray = None
     current: np.ndarray = None
+    rate_half_s: float = 0.0  # the rates' half window (s)
 
 
 def _timebase(p, t, shared, own_clock=False):
@@ -190,6 +189,7 @@ def _timebase(p, t, shared, own_clock=False):
     if own_clock:
         h = max(h, CLOCK_RATE_HALF_WINDOW_S)
     tb.rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
+    tb.rate_half_s = h
     tb.current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
     return tb
 
@@ -246,6 +246,13 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None):
         dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
     else:
         dmon = np.zeros((int(on.sum()), 3))
+    nav_rate, rate = tb.rate, None
+    if clock is not None:  # rates as their noise leaves them (``calibrated_rates``)
+        nav_noise = 2 * p.noise.nav_variance() / (2 * tb.rate_half_s) ** 2
+        nav_rate = calibrated_rates(t[on], tb.rate, nav_noise)
+        if p.monitor is not None and p.monitor.time_s.size > 1:
+            rate, half = _monitor_rate(p.monitor, t[on])
+            rate = calibrated_rates(t[on], rate, np.full(3, 2 * p.noise.monitor_nT**2) / half**2)
     background = series.b_nT[off].mean(axis=0)
     return Observations(
         sid,
@@ -253,7 +260,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None):
         p.coil,
         t[on],
         tb.pose,
-        tb.rate,
+        nav_rate,
         p.coil.turns * tb.current,
         series.b_nT[on] - background,
         dmon,
@@ -261,4 +268,35 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None):
         int(off.sum()),
         p.monitor is not None,
         p.noise,
+        rate,
     )
+
+
+def _monitor_rate(monitor, times):
+    """The monitor's rate of change (n, 3) nT/s at ``times`` over one monitor interval, and
+    that interval (s)."""
+    h = 0.5 * float(np.median(np.diff(monitor.time_s)))
+    b, mt = monitor.b_nT, monitor.time_s
+    ahead = np.column_stack([np.interp(times + h, mt, b[:, i]) for i in range(3)])
+    behind = np.column_stack([np.interp(times - h, mt, b[:, i]) for i in range(3)])
+    return (ahead - behind) / (2 * h), 2 * h
+
+
+def calibrated_rates(times, rate, noise_var, gap_s=5.0):
+    """Rates (n, k) as their noise leaves them: on each line (samples ``times`` closer than
+    ``gap_s``), each column's mean plus its departures from it shrunk by
+    max(0, 1 - noise / their variance), ``noise_var`` (k,) the variance a rate's noise alone
+    would give. The first-order clock term (rate x offset) is a regression on the rates:
+    their noise, taken for motion, would pass for information on the clock (errors in
+    variables), and this expectation of the true rate given the noisy one keeps it out."""
+    out = np.array(rate, float)
+    cut = np.flatnonzero(np.diff(times) > gap_s) + 1
+    for rows in np.split(np.arange(len(times)), cut):
+        if rows.size < 2:
+            continue
+        part = out[rows]
+        mean = part.mean(axis=0)
+        var = part.var(axis=0)
+        keep = np.clip(1.0 - np.asarray(noise_var) / np.where(var > 0, var, np.inf), 0.0, 1.0)
+        out[rows] = mean + keep * (part - mean)
+    return out

@@ -185,7 +185,7 @@ def test_a_clock_group_is_one_clock_for_its_sensors(twin):
 
 def one_way_smooth(leg):
     """North-south lines only, every one sailed north, with a smooth coil: no wobble, no
-    speed jitter (nothing but the along-track shift would tell a clock)."""
+    speed jitter (with a quiet field, nothing but the along-track shift would tell a clock)."""
     if not leg.coil_on:
         return leg
     start, end = np.array(leg.start_m), np.array(leg.end_m)
@@ -204,7 +204,9 @@ def one_way_smooth(leg):
 
 @pytest.mark.parametrize("offset", [0.0, OFFSET_S])
 def test_one_line_direction_cannot_separate_clock_and_position(offset):
-    passes, truth, layout = simulate(array24(one_way_smooth), None, seed=1)
+    # a quiet day: no fluctuation from sample to sample, whose time signature against the
+    # monitor's would tell the clock
+    passes, truth, layout = simulate(replace(array24(one_way_smooth), random_nT=0.0), None, seed=1)
     # with the clock known (held at zero), the lines place the sensor
     known = [replace(p, noise=replace(p.noise, time_offset_s=0.0)) for p in passes]
     base = _solve(known, layout).by_id()[SID]
