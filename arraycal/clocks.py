@@ -58,6 +58,15 @@ def clock_at_bound(problem, i):
     return what, sorted({b.sensor for b in problem.blocks if b.clock == c})
 
 
+def unsplit(clocks):
+    """``ClockParameters`` of a solve with one pose per pass for sensors that moved (their ids
+    ``id@pass``) with their sensors' ids as they are."""
+    return [
+        replace(c, sensors=tuple(dict.fromkeys(s.partition("@")[0] for s in c.sensors)))
+        for c in clocks
+    ]
+
+
 CONFOUNDED = 2.0  # a position sigma this many times its sigma were the clock known
 
 

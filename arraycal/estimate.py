@@ -23,7 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .clocks import clock_at_bound, clock_notes, clock_parameters
+from .clocks import clock_at_bound, clock_notes, clock_parameters, unsplit
 from .covariance import posterior
 from .errors import InputError
 from .frames import pose_m_deg
@@ -58,10 +58,9 @@ def solve(
     ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
     prior with its sigmas (method ``full``), the sensors on clocks of their own (its
     ``clock``), and lists sensors that have no data (reported unobservable).
-    ``clock_reference`` ({(clock, pass name): s}) fixes the reference times of own clocks'
-    drifts (``Problem.build``); with ``monitor`` an own clock is found from its sensors' monitor
-    fluctuation too (their ``dmon_rate``: to first order, for a clock already within a small
-    part of the monitor's interval; ``arraycal.api.solve_passes`` asks for it last).
+    ``clock_reference`` ({(clock, pass name): s}) fixes own clocks' drifts' reference times
+    (``Problem.build``); with ``monitor`` own clocks are fitted to their monitor fluctuation too
+    (their ``dmon_rate``, to first order: ``arraycal.api.solve_passes`` asks for it last).
     ``progress(done, total)`` hears of each iteratively reweighted round. Returns a
     ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
     """
@@ -388,11 +387,7 @@ def _solve_moved(observations, settings, layout, progress, *, moved, reference=N
         )
     order = {sid: i for i, sid in enumerate(dict.fromkeys(o.sensor_id for o in observations))}
     out.sort(key=lambda s: order.get(s.sensor_id, len(order)))
-    clocks = [
-        replace(c, sensors=tuple(dict.fromkeys(s.partition("@")[0] for s in c.sensors)))
-        for c in sol.clocks
-    ]
-    return replace(sol, sensors=out, settings=settings, clocks=clocks)
+    return replace(sol, sensors=out, settings=settings, clocks=unsplit(sol.clocks))
 
 
 def _gated(results, problem, checks, bounded):

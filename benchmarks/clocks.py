@@ -19,9 +19,12 @@
    (21 unknowns per block in place of 20, 200 clock unknowns): the cost of the clocks.
 3. What separates a sensor's own clock from its position along the lines: A009 of the array
    (seed 1) declared ``own`` under several survey geometries (the array's lines kept or thinned,
-   turned one way, the coil's motion smoothed away, speeds changed): its clock's sigma, its
-   position sigma against the same with its clock known (on the navigation's clock, the pass's
-   offset held at zero), its status.
+   turned one way, the coil's motion smoothed away, speeds changed), with the simulator's
+   geomagnetic fluctuation (new every sample interval: its time signature against the
+   monitor's tells the clock too) and on a quiet day (none; real fluctuations change little
+   within a sample interval): its clock's sigma, its position sigma and status, and its
+   position sigma with its clock known (on the navigation's clock, the pass's offset held at
+   zero).
 
 Run: ``python benchmarks/clocks.py [--seeds 5] [--parts 1,2,3]`` (about four minutes on the
 2-core machine).
@@ -242,20 +245,27 @@ def part3():
     }
     sc0 = load_scenario(ROOT / "scenarios" / "array24.toml")
     print(
-        f"  {'geometry':<42} {'clock sigma':>11} {'position sigma':>14} {'clock known':>11}  status"
+        "  the simulator's fluctuation (new every 0.2 s, +-5 nT) | a quiet day (none); "
+        "clock known: on the navigation's clock, the pass's offset held at zero"
+    )
+    print(
+        f"  {'geometry':<42} {'clock':>8} {'position':>9} {'status':<7}| {'clock':>8} "
+        f"{'position':>9} {'status':<7}| {'clock known':>11}"
     )
     for name, modify in cases.items():
-        passes, truth, layout = simulate(_geometry(sc0, modify), None, 1)
-        known = [replace(p, noise=replace(p.noise, time_offset_s=0.0)) for p in passes]
-        base = solve_passes(known, SolveSettings(), layout).by_id()[SID]
-        one = {SID: (0.4, 20e-6)}
-        sol = solve_passes(restamped(passes, one), SolveSettings(), _declared(layout, one))
-        s, (c,) = sol.by_id()[SID], sol.clocks
-        print(
-            f"  {name:<42} {1e3 * c.offset.sigma:8.1f} ms {s.sigma_position_m:12.3f} m "
-            f"{base.sigma_position_m:9.3f} m  {s.status}"
-            + (" (not determined)" if not c.offset.determined else "")
-        )
+        row, known_sigma = [], None
+        for quiet in (False, True):
+            sc = _geometry(sc0, modify)
+            sc = replace(sc, random_nT=0.0) if quiet else sc
+            passes, truth, layout = simulate(sc, None, 1)
+            if quiet:
+                known = [replace(p, noise=replace(p.noise, time_offset_s=0.0)) for p in passes]
+                known_sigma = solve_passes(known, SolveSettings(), layout).by_id()[SID]
+            one = {SID: (0.4, 20e-6)}
+            sol = solve_passes(restamped(passes, one), SolveSettings(), _declared(layout, one))
+            s, (c,) = sol.by_id()[SID], sol.clocks
+            row.append(f"{1e3 * c.offset.sigma:6.1f} ms {s.sigma_position_m:7.3f} m {s.status:<7}")
+        print(f"  {name:<42} {row[0]}| {row[1]}| {known_sigma.sigma_position_m:9.3f} m")
 
 
 def main():

@@ -217,6 +217,10 @@ def test_one_line_direction_cannot_separate_clock_and_position(offset):
     assert s.sigma_position_m > 5 * base.sigma_position_m
     # along the lines (north) the position is the priors'; across them it is still known
     assert s.sigma[1] > 5 * s.sigma[0]
+    # and the sigma is honest: the error along the lines (the clock's 0.8 m, where it is 0.4 s
+    # late, for the most part) within 3 sigma
+    error = s.pose - truth.pose[truth.ids.index(SID)]
+    assert abs(error[1]) < 3 * s.sigma[1]
 
 
 def test_prepare_applies_an_own_clock_to_its_sensor_alone():
@@ -287,3 +291,16 @@ def test_layout_clock_group_named_like_an_own_clock_is_refused(tmp_path):
         read_layout(path)
     assert "line 3" in str(err.value) and "column 'clock'" in str(err.value)
     assert str(path) in str(err.value)
+
+
+def test_a_knocked_sensor_on_its_own_clock_is_moved():
+    """The movement test with an own clock (marginalised per pass with the sensor's other
+    nuisances): the paper's sensor surveyed twice, knocked 0.3 m before the second day."""
+    from .test_moved import two_passes
+
+    passes, _, layout = simulate(two_passes({"dx_m": 0.3}), "L-L(5)", seed=4)
+    sol = _solve(passes, declared(layout, {"S1": "S1"}))
+    (s,) = sol.sensors
+    assert s.status == "moved" and s.movement.moved
+    assert [(c.clock, c.sensors) for c in sol.clocks] == [("S1", ("S1",))] * 2
+    assert [c.pass_name for c in sol.clocks] == ["day1", "day2"]
