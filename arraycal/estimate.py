@@ -2,11 +2,13 @@
 
 Method ``full`` (the default) estimates, with every sensor's pose: its per-axis scale and
 non-orthogonality (self-calibration), the coil moment scale, each pass's navigation attitude
-biases and clock offset (shared by all sensors), each with a prior from the equipment's figures
-(``arraycal.noise``). Samples are weighted by their own covariance, sensor and monitor noise
-plus navigation noise propagated through the model (a sample close under the coil, where the
-gradient is steep, is noisier), with a Huber loss on the whitened residuals; both by
-iteratively reweighted Gauss-Newton on one NLP.
+biases and clock offset (shared by all sensors on the navigation's clock) and, per pass, the
+offset and drift of each own clock (a sensor the layout says logs on its own clock, or a group
+of sensors sharing one), each with a prior from the equipment's figures (``arraycal.noise``).
+Samples are weighted by their own covariance, sensor and monitor noise plus navigation noise
+propagated through the model (a sample close under the coil, where the gradient is steep, is
+noisier), with a Huber loss on the whitened residuals; both by iteratively reweighted
+Gauss-Newton on one NLP.
 
 Method ``paper`` is eqs. 9-10 of the paper: pose only, unit weights, no priors.
 
@@ -21,6 +23,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .clocks import clock_at_bound, clock_notes, clock_parameters, unsplit
 from .covariance import line_trend_consider, posterior
 from .errors import InputError
 from .frames import pose_m_deg
@@ -39,30 +42,51 @@ from .results import (
     SharedParameter,
     Solution,
 )
-from .search import search_minima
 from .settings import SolveSettings
+from .starts import start_poses, window, window_radius_m
 from .weighting import identity, initial_noise, reweight
 
 METHODS = ("full", "paper")
 
 
-def solve(observations, settings=None, layout=None, progress=None, *, starts=None):
+def solve(
+    observations,
+    settings=None,
+    layout=None,
+    progress=None,
+    *,
+    starts=None,
+    clock_reference=None,
+    monitor=False,
+):
     """Estimate every sensor's pose jointly from ``observations`` (see ``arraycal.prepare``).
 
     ``layout`` (optional ``Layout``) gives starting positions (and attitudes where known) when
     ``settings.start`` is 'layout' (or None: the default, 'layout' where a layout is given), a
-    prior with its sigmas (method ``full``), and lists sensors that have no data (reported
-    unobservable). ``progress(done, total)`` hears of each iteratively reweighted round.
-    ``starts`` maps sensor ids to starting poses, best first, with their delta chi-square
-    ([(pose (6,), dchi2), ...]: a previous solution's pose and alternatives): no search.
-    Returns a ``Solution``; check ``Solution.converged`` and each
-    sensor's ``status``.
+    prior with its sigmas (method ``full``), the sensors on clocks of their own (its
+    ``clock``), and lists sensors that have no data (reported unobservable).
+    ``clock_reference`` ({(clock, pass name): s}) fixes own clocks' drifts' reference times
+    (``Problem.build``); with ``monitor`` own clocks are fitted to their monitor fluctuation too
+    (their ``dmon_rate``, to first order: ``arraycal.api.solve_passes`` asks for it last).
+    ``progress(done, total)`` hears of each iteratively reweighted round. ``starts`` maps
+    sensor ids to starting poses, best first, with their delta chi-square ([(pose (6,),
+    dchi2), ...]: a previous solution's pose and alternatives): no search. Returns a
+    ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
     """
+    if not monitor:
+        observations = [replace(o, dmon_rate=None) for o in observations]
     with blas_single_threaded():
-        return _solve(observations, settings, layout, progress, given=starts)
+        return _solve(
+            observations,
+            settings,
+            layout,
+            progress,
+            clock_reference=clock_reference,
+            given=starts,
+        )
 
 
-def _solve(observations, settings, layout, progress, *, given=None):
+def _solve(observations, settings, layout, progress, *, clock_reference=None, given=None):
     given = given or {}
     settings = settings or SolveSettings()
     if settings.start is None:
@@ -75,11 +99,13 @@ def _solve(observations, settings, layout, progress, *, given=None):
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
     searched = {
         sid: given.get(sid)
-        or _start([o for o in observations if o.sensor_id == sid], sid, opt, layout)
+        or start_poses([o for o in observations if o.sensor_id == sid], sid, opt, layout)
         for sid in ids
     }
     starts = {sid: found[0][0] for sid, found in searched.items()}
-    problem = Problem.build(_window(observations, starts, opt), opt, layout=layout)
+    problem = Problem.build(
+        window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference
+    )
     unk, free, mu = problem.unknowns, problem.free, problem.mean
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
@@ -149,7 +175,9 @@ def _solve(observations, settings, layout, progress, *, given=None):
         moves = movement_tests(problem, h, grad, np.maximum(post.chi2 / dof, 1.0))
         moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
         if moved and not opt.assume_fixed:
-            return _solve_moved(observations, settings, layout, progress, moved=moved)
+            return _solve_moved(
+                observations, settings, layout, progress, moved=moved, reference=clock_reference
+            )
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
     results = [
@@ -170,51 +198,13 @@ def _solve(observations, settings, layout, progress, *, given=None):
     if checks is not None:
         results = _gated(results, problem, checks, bounded)
     results = [replace(r, movement=m) for r, m in zip(results, moves)] + results[len(moves) :]
-    results += _no_data(layout, ids)
-    moment, passes = _shared_report(
+    moment, passes, clocks = _shared_report(
         problem, x, post, nav_factor if opt.nav_weighting else None, bounded=bounded
     )
-    return Solution(results, status, iterations, settings, moment, passes, irls)
-
-
-def _window(observations, starts, opt):
-    """Keep each sensor's samples within ``window_depths`` depths (and at least 40 m)
-    horizontally of its starting position: farther, the coil field is under 10 % of its peak and
-    its information (which falls as r^-8) is negligible, while it costs as much to evaluate."""
-    if not opt.window_depths:
-        return observations
-    out = []
-    for o in observations:
-        p = starts[o.sensor_id]
-        radius = window_radius_m(float(np.mean(o.coil_pose[:, 2]) - p[2]), opt)
-        keep = np.hypot(o.coil_pose[:, 0] - p[0], o.coil_pose[:, 1] - p[1]) <= radius
-        if keep.sum() >= 10:
-            out.append(o.subset(keep))
-    kept = {o.sensor_id for o in out}
-    # a sensor whose start lies away from every sample keeps its data: the NLP decides
-    return out + [o for o in observations if o.sensor_id not in kept]
-
-
-def window_radius_m(depth_m, opt):
-    """Horizontal reach (m) of the samples a sensor ``depth_m`` below the coil is fitted to."""
-    return max(40.0, opt.window_depths * depth_m) if opt.window_depths else np.inf
-
-
-def _start(obs_list, sid, settings, layout):
-    """Distinct starting poses, best first, with their delta chi-square: [(pose, dchi2), ...]."""
-    if settings.start == "paper":
-        p = np.array(settings.paper_start, float)
-        return [(np.concatenate([p[:3], np.radians(p[3:])]), 0.0)]
-    near = None
-    if settings.start == "layout" and layout is not None and sid in layout.ids:
-        row = layout.index()[sid]
-        sh, sz = layout.sigma_hz_m[row]
-        near = (
-            *layout.pose[row, :3],
-            3 * sh if np.isfinite(sh) else 10.0,
-            3 * sz if np.isfinite(sz) else 10.0,
-        )
-    return search_minima(obs_list, near=near)
+    if converged:
+        results = clock_notes(results, clocks, post)
+    results += _no_data(layout, ids)
+    return Solution(results, status, iterations, settings, moment, passes, irls, clocks)
 
 
 def _sensor_result(problem, k, x, post, *, opt, converged, noise, down, others, raws):
@@ -321,7 +311,7 @@ def _distinct_minima(obs, pose, others, opt):
     return out
 
 
-def _solve_moved(observations, settings, layout, progress, *, moved):
+def _solve_moved(observations, settings, layout, progress, *, moved, reference=None):
     """Solve again with one pose per pass for each sensor in ``moved`` ({id: Movement}); report
     its latest pass's pose as ``moved``, every pass's in ``pass_poses``."""
     split = [
@@ -337,10 +327,10 @@ def _solve_moved(observations, settings, layout, progress, *, moved):
             for name in names:
                 ids.append(sid if name is None else f"{sid}@{name}")
                 index.append(k)
-        layout = replace(
-            layout, ids=ids, pose=layout.pose[index], sigma_hz_m=layout.sigma_hz_m[index]
-        )
-    sol = _solve(split, replace(settings, assume_fixed=True), layout, progress)
+        layout = layout.subset(index, ids)
+    sol = _solve(
+        split, replace(settings, assume_fixed=True), layout, progress, clock_reference=reference
+    )
     out, parts = [], {}
     for s in sol.sensors:
         sid, _, name = s.sensor_id.partition("@")
@@ -377,7 +367,7 @@ def _solve_moved(observations, settings, layout, progress, *, moved):
         )
     order = {sid: i for i, sid in enumerate(dict.fromkeys(o.sensor_id for o in observations))}
     out.sort(key=lambda s: order.get(s.sensor_id, len(order)))
-    return replace(sol, sensors=out, settings=settings)
+    return replace(sol, sensors=out, settings=settings, clocks=unsplit(sol.clocks))
 
 
 def _gated(results, problem, checks, bounded):
@@ -387,6 +377,11 @@ def _gated(results, problem, checks, bounded):
     notes = diagnose(checks, problem.sensor_ids)
     held = {}
     for i in bounded:
+        on_clock = clock_at_bound(problem, i)
+        if on_clock is not None:
+            for k in on_clock[1]:
+                held.setdefault(k, []).append(on_clock[0])
+            continue
         j = next((j for j in range(len(unk.pass_names)) if i in unk.passes(j)), None)
         what = (
             "the coil moment scale"
@@ -417,8 +412,9 @@ PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the c
 
 
 def _shared_report(problem, x, post, nav_factor, *, bounded=()):
-    """The moment scale's ``SharedParameter`` and each pass's ``PassParameters`` (with the
-    navigation noise its weights used, where ``nav_factor`` (passes, 2) is given)."""
+    """The moment scale's ``SharedParameter``, each pass's ``PassParameters`` (with the
+    navigation noise its weights used, where ``nav_factor`` (passes, 2) is given) and each own
+    clock's ``ClockParameters``."""
     unk, sig, free = problem.unknowns, problem.sigma, problem.free
     shared = unk.shared()
     sd = np.sqrt(np.diag(post.shared_cov))
@@ -448,7 +444,9 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
             None if nav_factor is None else _navigation_noise(problem.pass_noise[j], nav_factor[j])
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
+    clocks = clock_parameters(problem, lambda i: entry(i, 1.0, "s"), lambda i: entry(i, 1e6, "ppm"))
     every = [moment] + [q for p in passes for q in p.parameters]
+    every += [q for c in clocks for q in (c.offset, c.drift)]
     for p in every:
         if p.at_bound:
             warnings.warn(
@@ -456,13 +454,15 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
                 "share it are marked misfit",
                 stacklevel=3,
             )
-    if any(p.estimated and not p.determined for p in every):
+    # an own clock's drift is often left to its prior (its sensors seen for a minute or two):
+    # what it would do to them is in their covariance
+    if any(p.estimated and not p.determined for p in every if p.unit != "ppm"):
         warnings.warn(
             "some shared parameters are not determined by the data (see solution.json"
-            " 'shared'); their estimates are their priors",
+            " 'shared' and 'clocks'); their estimates are their priors",
             stacklevel=3,
         )
-    return moment, passes
+    return moment, passes, clocks
 
 
 def _navigation_noise(noise, factor):

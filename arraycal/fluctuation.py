@@ -116,11 +116,15 @@ class _Grid:
     offs: np.ndarray
 
 
-def _grid(p, tau):
+def _grid(p, tau, clocks=None):
     """The pass on one time base: its sensors with enough coil-off epochs (None: none has;
     the others are left to ``prepare``, which says what is wrong with them)."""
     ids = [s for s in p.sensors if p.sensors[s].time_s.size > 1]
-    times = {s: p.sensors[s].time_s - p.sensor_lag_s + tau for s in ids}
+    times = {}
+    for s in ids:
+        t = p.sensors[s].time_s - p.sensor_lag_s
+        c = (clocks or {}).get(s)  # an own clock: (offset, drift, reference), as prepare's
+        times[s] = t + tau if c is None else t + c[0] + c[1] * (t - c[2])
     t = times[max(ids, key=lambda s: times[s].size)]
     state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
     state[in_gap(t, p.nav.time_s)[0]] = -1
@@ -149,7 +153,7 @@ class _Fluct:
     note: str = ""
 
 
-def estimate(p, *, tau=0.0, poses=None):
+def estimate(p, *, tau=0.0, poses=None, clocks=None):
     """The backgrounds and fluctuation of pass ``p`` (a ``Pass``), its sensors' times shifted by
     the clock offset ``tau`` (s). ``poses`` maps sensor ids to what a solve found (objects with
     ``pose`` (6,) m/rad and ``calibration`` (6,)): their coil field is then taken off every
@@ -157,10 +161,11 @@ def estimate(p, *, tau=0.0, poses=None):
     and their attitudes put it in geographic axes. Without, the monitor's record (through the
     prior transfer, at the lag that fits best) is the fluctuation, or with no monitor the
     sensors' coil-off epochs give it, in each sensor's axes. Fluctuation and backgrounds are
-    estimated in turn, twice."""
+    estimated in turn, twice. ``clocks`` maps a sensor on its own clock to its (offset s,
+    drift, reference time s), applied to its times in place of ``tau`` (as ``prepare``'s)."""
     if not any(s.time_s.size > 1 for s in p.sensors.values()):
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="no sensor data")
-    g = _grid(p, tau)
+    g = _grid(p, tau, clocks)
     if g is None:
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     if p.monitor is not None:  # the backgrounds from the windows the monitor saw

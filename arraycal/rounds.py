@@ -20,6 +20,7 @@ import warnings
 import numpy as np
 
 from . import fluctuation
+from .clocks import CLOCK_ROUNDS, FINE_STEP, clock_moves, clock_total, sensor_clocks
 from .estimate import solve
 from .prepare import by_line, prepare
 from .results import SensorResult
@@ -29,31 +30,63 @@ MAX_ROUNDS = 4
 
 def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progress=None):
     """Prepare and solve ``passes`` (a list of ``Pass``) in rounds (see the module docstring);
-    ``settings`` a ``SolveSettings``, ``layout`` the nominal ``Layout``. Returns the last
-    round's ``Solution``: the clock offset reported in its ``passes`` is the total, each pass
-    carries its ``fluctuation`` and each sensor its ``backgrounds``."""
+    ``settings`` a ``SolveSettings``, ``layout`` the nominal ``Layout`` (with the sensors on
+    clocks of their own). Returns the last round's ``Solution``: the clock offsets reported in
+    its ``passes`` and ``clocks`` are the totals, each pass carries its ``fluctuation`` and
+    each sensor its ``backgrounds``.
+
+    Own clocks (``arraycal.clocks``) are re-interpolated like a pass's offset, in up to
+    ``CLOCK_ROUNDS`` rounds: found from the coil's field until they move their samples by less
+    than 10 ms, then fitted to the monitor's fluctuation too (``fine``) down to 1 ms, applied
+    at ``FINE_STEP`` of their estimate (applied whole they overshot)."""
     use_fl = settings is None or settings.effective().fluctuation
     offsets = {p.name: 0.0 for p in passes}
+    clocks = {}  # (clock, pass) -> (offset s, drift, reference s) applied by re-interpolation
+    fine = False
+    if layout is not None and getattr(layout, "clock", None) is not None and any(layout.clock):
+        rounds = max(rounds, CLOCK_ROUNDS)
     fl, starts, array_rounds, seen = None, None, 0, None
     for last in range(rounds):
+        own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
-            fl = {p.name: fluctuation.estimate(p, tau=offsets[p.name]) for p in passes}
-        observations = prepare(passes, time_offsets=offsets, fluctuations=fl)
+            fl = _fluctuations(passes, offsets, own)
+        observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
         walks = any(o.background_extra_nT > 0 for o in observations)
         if starts is not None:  # warm: cold, the lines' errors make IPOPT crawl a valley
             observations = by_line(observations)
-        sol = solve(observations, settings, layout, progress, starts=starts)
+        sol = solve(
+            observations,
+            settings,
+            layout,
+            progress,
+            starts=starts,
+            clock_reference={key: ref + a for key, (a, _, ref) in clocks.items()},
+            monitor=fine,
+        )
         taus = {p.pass_name: p.time_offset for p in sol.passes}
         clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
+        moved_clocks = [c for c in sol.clocks if clock_moves(c, fine)]
         if last == rounds - 1 or not sol.converged:
             break
-        again = clock or (walks and starts is None)
-        ahead = {
-            n: offsets[n] + (t.value if t.estimated and clock else 0.0) for n, t in taus.items()
-        }
+        again = clock or bool(moved_clocks) or (walks and starts is None)
+        if not clock and not moved_clocks and sol.clocks and not fine:
+            if any(p.monitor is not None for p in passes):
+                fine = again = True  # own clocks: the monitor's fluctuation fits them too
+        ahead = {n: offsets[n] + (t.value if t.estimated and clock else 0) for n, t in taus.items()}
+        ahead_clocks = dict(clocks)
+        step = FINE_STEP if fine else 1.0
+        for c in moved_clocks:
+            a, d, ref = clocks.get((c.clock, c.pass_name), (0.0, 0.0, c.reference_time_s))
+            ahead_clocks[(c.clock, c.pass_name)] = (
+                a + step * c.offset.value,
+                d + step * 1e-6 * c.drift.value * (1 + d),
+                ref,
+            )
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
-            new = {p.name: fluctuation.estimate(p, tau=ahead[p.name], poses=poses) for p in passes}
+            new = _fluctuations(
+                passes, ahead, sensor_clocks(passes, layout, ahead_clocks), poses=poses
+            )
             if any(p.monitor is None for p in passes) and array_rounds < 2:
                 array_rounds += 1
                 again = True
@@ -62,7 +95,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             seen = new
         if not again:
             break
-        offsets = ahead
+        offsets, clocks = ahead, ahead_clocks
         starts = {s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives) for s in sol.sensors}
     sol.passes = [
         dataclasses.replace(
@@ -77,6 +110,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         else p
         for p in sol.passes
     ]
+    sol.clocks = [clock_total(c, clocks) for c in sol.clocks]
     if use_fl:
         # the transfer as the last poses see it, with the backgrounds the last round used
         sol = _with_fluctuation(
@@ -87,6 +121,15 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             },
         )
     return _with_dead_sensors(sol, passes)
+
+
+def _fluctuations(passes, offsets, own, *, poses=None):
+    """Each pass's ``PassFluctuation`` at its clock offset, own clocks at theirs."""
+    out = {}
+    for p in passes:
+        clk = {sid: v for (name, sid), v in (own or {}).items() if name == p.name}
+        out[p.name] = fluctuation.estimate(p, tau=offsets[p.name], poses=poses, clocks=clk)
+    return out
 
 
 def _transfer_departs(pf, p):
