@@ -16,6 +16,7 @@ from .model import CoilGeometry
 from .noise import NoiseSpec
 
 MIN_BACKGROUND_SAMPLES = 5
+CLOCK_RATE_HALF_WINDOW_S = 1.0  # own clocks' navigation rates: over +-1 s (``prepare``)
 
 
 @dataclass
@@ -27,7 +28,8 @@ class Observations:
     ``ampere_turns`` (n,); ``b_nT`` (n, 3) reading minus mean coil-off reading (sensor axes);
     ``dmon_nT`` (n, 3) monitor fluctuation relative to the coil-off mean (ENU; zeros without a
     monitor); ``background_nT`` (3,) the mean coil-off reading; ``noise`` the pass's
-    ``NoiseSpec``.
+    ``NoiseSpec``; ``dmon_rate`` (n, 3) nT/s the monitor fluctuation's rate over the monitor's
+    interval, for a sensor on its own clock with a monitor (else None).
     """
 
     sensor_id: str
@@ -46,23 +48,20 @@ class Observations:
     fluct_nT: np.ndarray | None = None  # the fluctuation subtracted from b_nT (n, 3), sensor axes
     background_extra_nT: float = 0.0  # a line's own background error, 1-sigma (by_line)
     background_trend_nT: float = 0.0  # and its trend over the line, 1-sigma at its ends
+    dmon_rate: np.ndarray | None = None
 
     def __len__(self):
         return self.time_s.size
 
     def subset(self, keep):
         """The same observations restricted to the samples where ``keep`` (n,) is true."""
-        return replace(
-            self,
-            **{
-                k: getattr(self, k)[keep]
-                for k in ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
-            },
-            fluct_nT=None if self.fluct_nT is None else self.fluct_nT[keep],
-        )
+        keys = ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
+        keys += ("dmon_rate",) * (self.dmon_rate is not None)
+        keys += ("fluct_nT",) * (self.fluct_nT is not None)
+        return replace(self, **{k: getattr(self, k)[keep] for k in keys})
 
 
-def prepare(passes, sensor_ids=None, time_offsets=None, fluctuations=None):
+def prepare(passes, sensor_ids=None, time_offsets=None, *, fluctuations=None, sensor_clocks=None):
     """Observations for every sensor of every pass (or only ``sensor_ids``), as a list.
 
     ``time_offsets`` maps a pass name to a clock offset tau (s) of its seabed sensors: their
@@ -70,6 +69,11 @@ def prepare(passes, sensor_ids=None, time_offsets=None, fluctuations=None):
     ``fluctuations`` maps a pass name to its ``fluctuation.PassFluctuation`` (estimated at the
     same offsets): each sensor's background and fluctuation are then that stage's, functions
     of time, instead of its mean coil-off reading and the monitor's record.
+    ``sensor_clocks`` maps (pass name, sensor id) to the (offset s, drift, reference time s) of
+    a sensor on its own clock, which replaces tau for it: lag-corrected time t plus offset plus
+    drift (t - reference). Such a sensor's navigation rate is the mean over
+    +-``CLOCK_RATE_HALF_WINDOW_S``, not over one navigation interval: its clock is estimated from
+    its data alone, and the noise of rates from one interval would pass for information on it.
 
     A sensor with no coil-on sample in a pass contributes nothing for that pass. Raises InputError
     when a pass has coil-on samples for a sensor but too few coil-off samples for its background,
@@ -85,7 +89,8 @@ def prepare(passes, sensor_ids=None, time_offsets=None, fluctuations=None):
                 continue
             tau = (time_offsets or {}).get(p.name, 0.0)
             fl = (fluctuations or {}).get(p.name)
-            obs = _prepare_one(p, sid, series, tau=tau, shared=shared, fl=fl)
+            clock = (sensor_clocks or {}).get((p.name, sid))
+            obs = _prepare_one(p, sid, series, tau=tau, clock=clock, shared=shared, fl=fl)
             if obs is not None:
                 out.append(obs)
     return out
@@ -162,10 +167,11 @@ class _Timebase:
     pose: np.ndarray = None
     rate: np.ndarray = None
     current: np.ndarray = None
+    rate_half_s: float = 0.0  # the rates' half window (s)
 
 
-def _timebase(p, t, shared):
-    key = (t.size, hash(t.tobytes()))
+def _timebase(p, t, shared, own_clock=False):
+    key = (t.size, hash(t.tobytes()), own_clock)
     tb = shared.get(key)
     if tb is not None and np.array_equal(tb.t, t):
         return tb
@@ -188,13 +194,17 @@ def _timebase(p, t, shared):
         tb.mon = np.column_stack([np.interp(t, mt, p.monitor.b_nT[:, i]) for i in range(3)])
     tb.pose = interpolate_nav(p.nav, t[on])
     h = 0.5 * float(np.median(np.diff(p.nav.time_s)))
+    if own_clock:
+        h = max(h, CLOCK_RATE_HALF_WINDOW_S)
     tb.rate = (interpolate_nav(p.nav, t[on] + h) - interpolate_nav(p.nav, t[on] - h)) / (2 * h)
+    tb.rate_half_s = h
     tb.current = np.interp(t[on], p.nav.time_s, p.nav.current_A)
     return tb
 
 
-def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
-    t = series.time_s - p.sensor_lag_s + tau
+def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
+    t = series.time_s - p.sensor_lag_s
+    t = t + tau if clock is None else t + clock[0] + clock[1] * (t - clock[2])
     where = p.path / "sensors.csv" if p.path else f"pass {p.name}"
     if t[-1] < p.nav.time_s[0] or t[0] > p.nav.time_s[-1]:
         nav_file = (p.meta.get("nav") or {}).get("file", "nav.csv")
@@ -204,7 +214,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
             "(clocks or lag wrong?)",
             where,
         )
-    tb = _timebase(p, t, {} if shared is None else shared)
+    tb = _timebase(p, t, {} if shared is None else shared, clock is not None)
     if tb.lost:
         warnings.warn(
             f"pass {p.name}, sensor {sid}: {tb.lost} coil-on samples fall in navigation "
@@ -244,8 +254,15 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
         dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
     else:
         dmon = np.zeros((int(on.sum()), 3))
+    nav_rate, rate = tb.rate, None
+    if clock is not None:  # rates as their noise leaves them (``calibrated_rates``)
+        nav_noise = 2 * p.noise.nav_variance() / (2 * tb.rate_half_s) ** 2
+        nav_rate = calibrated_rates(t[on], tb.rate, nav_noise)
+        if p.monitor is not None and p.monitor.time_s.size > 1:
+            rate, half = _monitor_rate(p.monitor, t[on])
+            rate = calibrated_rates(t[on], rate, np.full(3, 2 * p.noise.monitor_nT**2) / half**2)
     if fl is not None and sid in fl.background:
-        return _corrected(p, sid, series, tb, fl=fl, on=on, off=off)
+        return _corrected(p, sid, series, tb, fl=fl, on=on, off=off, rates=(nav_rate, rate))
     background = series.b_nT[off].mean(axis=0)
     return Observations(
         sid,
@@ -253,7 +270,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
         p.coil,
         t[on],
         tb.pose,
-        tb.rate,
+        nav_rate,
         p.coil.turns * tb.current,
         series.b_nT[on] - background,
         dmon,
@@ -261,10 +278,11 @@ def _prepare_one(p, sid, series, *, tau=0.0, shared=None, fl=None):
         int(off.sum()),
         p.monitor is not None,
         p.noise,
+        rate,
     )
 
 
-def _corrected(p, sid, series, tb, *, fl, on, off):
+def _corrected(p, sid, series, tb, *, fl, on, off, rates):
     """The observations with the background and fluctuation of ``fl`` taken off the readings:
     no monitor term is left to the model; the fluctuation's error counts as a monitor's."""
     b = series.b_nT - fl.background[sid]
@@ -286,7 +304,7 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
         p.coil,
         tb.t[on],
         tb.pose,
-        tb.rate,
+        rates[0],
         p.coil.turns * tb.current,
         b[on],
         fl.enu[sid][on] if sid in fl.enu else np.zeros((n, 3)),
@@ -294,6 +312,7 @@ def _corrected(p, sid, series, tb, *, fl, on, off):
         int(off.sum()),
         fl.source != "none",
         noise,
+        dmon_rate=rates[1],
         fluct_nT=None if local is None else local[on],
         background_extra_nT=float(extra),
         background_trend_nT=trend,
@@ -319,4 +338,34 @@ def by_line(observations):
         line[cuts] = 1
         line = np.cumsum(line)
         out += [o.subset(line == k) for k in range(line[-1] + 1)]
+    return out
+
+
+def _monitor_rate(monitor, times):
+    """The monitor's rate of change (n, 3) nT/s at ``times`` over one monitor interval, and
+    that interval (s)."""
+    h = 0.5 * float(np.median(np.diff(monitor.time_s)))
+    b, mt = monitor.b_nT, monitor.time_s
+    ahead = np.column_stack([np.interp(times + h, mt, b[:, i]) for i in range(3)])
+    behind = np.column_stack([np.interp(times - h, mt, b[:, i]) for i in range(3)])
+    return (ahead - behind) / (2 * h), 2 * h
+
+
+def calibrated_rates(times, rate, noise_var, gap_s=5.0):
+    """Rates (n, k) as their noise leaves them: on each line (samples ``times`` closer than
+    ``gap_s``), each column's mean plus its departures from it shrunk by
+    max(0, 1 - noise / their variance), ``noise_var`` (k,) the variance a rate's noise alone
+    would give. The first-order clock term (rate x offset) is a regression on the rates:
+    their noise, taken for motion, would pass for information on the clock (errors in
+    variables), and this expectation of the true rate given the noisy one keeps it out."""
+    out = np.array(rate, float)
+    cut = np.flatnonzero(np.diff(times) > gap_s) + 1
+    for rows in np.split(np.arange(len(times)), cut):
+        if rows.size < 2:
+            continue
+        part = out[rows]
+        mean = part.mean(axis=0)
+        var = part.var(axis=0)
+        keep = np.clip(1.0 - np.asarray(noise_var) / np.where(var > 0, var, np.inf), 0.0, 1.0)
+        out[rows] = mean + keep * (part - mean)
     return out
