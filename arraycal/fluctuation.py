@@ -64,7 +64,6 @@ class Transfer:
     gain_sigma: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     matrix: np.ndarray | None = None
     misfit_nT: float = np.nan
-    array_map: np.ndarray = field(default_factory=lambda: np.eye(3))  # array over monitor
 
     @property
     def lag_determined(self):
@@ -374,7 +373,6 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
         gain_sd,
         gain_m if full else None,
         float(np.sqrt(misfit2)) if len(g.ids) >= MIN_ARRAY else np.nan,
-        a,
     )
     return t, mon, w_m
 
