@@ -13,12 +13,17 @@ prior of the block's background error.
 """
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
 from .prepare import MIN_BACKGROUND_SAMPLES
 
 CHI2_3_MEDIAN = 2.365974
+# the chance that the array's backgrounds, each a straight line, pass for walking (pooled; a
+# sensor's own walk at this chance over the array's sensors)
+WALK_FALSE_ALARM = 0.01
+WALK_MATERIAL = 0.5  # a walk whose mid-line bridge is under this share of a window's noise is none
 
 
 @dataclass
@@ -42,8 +47,9 @@ def backgrounds(g, r, sigma):
     """Each sensor's background (K, T, 3) from its readings less the fluctuation ``r`` (K, T,
     3): the means of its coil-off windows smoothed as a level that random-walks about a
     straight line (the walk's intensity by restricted maximum likelihood, over the array's
-    sensors together, or the sensor's own where larger: none, the line; a wild one, every
-    window followed), joined by straight lines; its ``Drift``; its noise."""
+    sensors together, or the sensor's own where larger, each only where significant and its
+    bridge material: none, the line; a wild one, every window followed), joined by straight
+    lines; its ``Drift``; its noise."""
     bg = np.empty_like(r)
     drifts, noise, knots = [], sigma.copy(), []
     for k in range(r.shape[0]):
@@ -55,24 +61,38 @@ def backgrounds(g, r, sigma):
     # the walk's intensity of the array, pooled (the sensors share their make and their
     # seabed); a sensor whose own is larger keeps its own
     ll = [likelihoods(tk, vk, noise[k] ** 2 / nk) for k, (tk, vk, nk) in enumerate(knots)]
-    own = [Q_GRID[int(np.argmax(x))] if np.all(np.isfinite(x[1:])) else 0.0 for x in ll]
     usable = [x for x in ll if np.all(np.isfinite(x))]
-    pooled = Q_GRID[int(np.argmax(np.sum(usable, axis=0)))] if usable else 0.0
+    own = [_walk(x, WALK_FALSE_ALARM / max(len(usable), 1)) for x in ll]
+    pooled = _walk(np.sum(usable, axis=0), WALK_FALSE_ALARM) if usable else 0.0
     for k, (tk, vk, nk) in enumerate(knots):
         if tk.size == 0:
             bg[k] = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else 0.0
             drifts.append(Drift(np.zeros(3), 0.0, 0, np.nan, False))
             continue
+        gaps = np.diff(tk)
+        knot = float(noise[k] / np.sqrt(np.median(nk)))
         q = max(own[k], pooled) if tk.size >= 3 else 0.0
+        if np.sqrt(q * np.median(gaps) / 4) <= WALK_MATERIAL * knot:
+            q = 0.0  # significant over many sensors, but lost in a window's noise
         level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q)
         bg[k] = piecewise(g.t, tk, level)
-        gaps = np.diff(tk)
         bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
-        knot = float(noise[k] / np.sqrt(np.median(nk)))
         followed = bool(not bridge > noise[k])
         drifts.append(Drift(rate, departure, int(tk.size), bridge, followed, knot))
     return bg, drifts, noise
+
+
+def _walk(ll, false_alarm):
+    """The intensity of largest likelihood ``ll`` (over Q_GRID) where the walk is significant
+    against none (the straight line), else 0: the likelihood ratio beyond the point that a
+    line's noise passes with probability ``false_alarm`` (the ratio of a variance at the
+    boundary, 0 at q = 0, is half chi-square(0), half chi-square(1))."""
+    if not np.all(np.isfinite(ll)):
+        return 0.0
+    best = int(np.argmax(ll))
+    threshold = NormalDist().inv_cdf(1.0 - false_alarm) ** 2
+    return float(Q_GRID[best]) if 2.0 * (ll[best] - ll[0]) > threshold else 0.0
 
 
 def window_value(labels, keep, v):
@@ -116,10 +136,20 @@ def _rate_significant(t, v, var):
 
 def likelihoods(t, v, var):
     """(len(Q_GRID),) the restricted log-likelihood of each intensity (zero but the first with
-    fewer than three knots: no walk is told from a line by two)."""
+    fewer than three knots: no walk is told from a line by two); all intensities at once, as
+    ``_fit``'s."""
     if t.size < 3:
         return np.r_[0.0, np.full(Q_GRID.size - 1, -np.inf)]
-    return np.array([_fit(t, v, var, q)[0] for q in Q_GRID])
+    tau = t - t[0]
+    h = np.column_stack([np.ones(t.size), tau / 3600.0])
+    c = Q_GRID[:, None, None] * np.minimum(tau[:, None], tau[None, :]) + np.diag(var)
+    ci = np.linalg.inv(c)  # (Q, W, W)
+    cih = ci @ h
+    a = h.T @ cih  # (Q, 2, 2)
+    beta = np.linalg.solve(a, cih.swapaxes(1, 2) @ v)  # (Q, 2, 3)
+    res = v - h @ beta
+    quad = np.einsum("qwi,qwx,qxi->q", res, ci, res)
+    return -0.5 * (quad + 3 * np.linalg.slogdet(c)[1] + 3 * np.linalg.slogdet(a)[1])
 
 
 def _fit(t, v, var, q, *, slope=True):

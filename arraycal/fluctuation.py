@@ -152,7 +152,7 @@ class _Fluct:
     note: str = ""
 
 
-def estimate(p, *, tau=0.0, poses=None, clocks=None):
+def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     """The backgrounds and fluctuation of pass ``p`` (a ``Pass``), its sensors' times shifted by
     the clock offset ``tau`` (s). ``poses`` maps sensor ids to what a solve found (objects with
     ``pose`` (6,) m/rad and ``calibration`` (6,)): their coil field is then taken off every
@@ -161,7 +161,9 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None):
     prior transfer, at the lag that fits best) is the fluctuation, or with no monitor the
     sensors' coil-off epochs give it, in each sensor's axes. Fluctuation and backgrounds are
     estimated in turn, twice. ``clocks`` maps a sensor on its own clock to its (offset s,
-    drift, reference time s), applied to its times in place of ``tau`` (as ``prepare``'s)."""
+    drift, reference time s), applied to its times in place of ``tau`` (as ``prepare``'s).
+    ``lag`` (s, and its sigma) the monitor's lag where already found at these times (it is
+    searched from the coil-off epochs alone: the poses do not change it)."""
     if not any(s.time_s.size > 1 for s in p.sensors.values()):
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="no sensor data")
     g = _grid(p, tau, clocks)
@@ -174,7 +176,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None):
     k_n = len(g.ids)
     bg = np.stack([g.y[k][g.offs[k]].mean(axis=0) for k in range(k_n)])[:, None, :]
     sigma = first_noise(g.y, g.offs)
-    lag = None
+    model = _Model(p, g, poses) if poses else None
     for _ in range(2):
         u = g.y - bg
         if p.monitor is None and k_n < MIN_ARRAY:
@@ -189,7 +191,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None):
                 ),
             )
         elif poses:
-            f, lag = _with_poses(p, g, u, sigma=sigma, poses=poses, lag=lag)
+            f, lag = _with_poses(p, g, u, sigma=sigma, model=model, lag=lag)
         elif p.monitor is not None:
             f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag)
         else:
@@ -246,16 +248,32 @@ def _from_array(g, u, sigma):
     return _Fluct(fit.loo, "array", noise, note=_unmonitored(fit.unmonitored))
 
 
-def _with_poses(p, g, u, *, sigma, poses, lag=None):
+@dataclass
+class _Model:
+    """What the poses say of the pass ``g``: each sensor's attitude ``att`` (K, 3, 3), its
+    modelled coil field ``coil`` (K, T, 3, zero where unknown), its norm, and where it is
+    known (K, T)."""
+
+    att: np.ndarray
+    coil: np.ndarray
+    coil_norm: np.ndarray
+    known: np.ndarray
+
+    def __init__(self, p, g, poses):
+        self.att = _attitudes(g.ids, poses)
+        coil = _coil_model(p, g, poses)
+        self.known = np.isfinite(coil[..., 0]) & g.have & (g.state >= 0)
+        self.coil = np.nan_to_num(coil)
+        self.coil_norm = np.linalg.norm(self.coil, axis=2)
+
+
+def _with_poses(p, g, u, *, sigma, model, lag=None):
     """The fluctuation in geographic axes from every sensor's reading less its modelled coil
-    field, turned by its attitude, each sensor left out of its own; the monitor, through the
-    transfer fitted to the array, one more observation of it."""
-    att = _attitudes(g.ids, poses)
-    coil = _coil_model(p, g, poses)
-    known = np.isfinite(coil[..., 0]) & g.have & (g.state >= 0)
-    v = np.einsum("kji,ktj->kti", att, u - np.nan_to_num(coil))  # C_k^T u_k: ENU
-    coil_norm = np.linalg.norm(np.nan_to_num(coil), axis=2)
-    w0 = known / (sigma[:, None] ** 2 + (COIL_MODEL_REL * coil_norm) ** 2)
+    field (``model``, a ``_Model``), turned by its attitude, each sensor left out of its own;
+    the monitor, through the transfer fitted to the array, one more observation of it."""
+    att = model.att
+    v = np.einsum("kji,ktj->kti", att, u - model.coil)  # C_k^T u_k: ENU
+    w0 = model.known / (sigma[:, None] ** 2 + (COIL_MODEL_REL * model.coil_norm) ** 2)
     w = w0
     for _ in range(2 if len(g.ids) >= 3 else 0):  # Huber's: each departure from the others
         d, var = _mean_leave_one_out(v, w)

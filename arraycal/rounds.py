@@ -45,11 +45,11 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     fine = False
     if layout is not None and getattr(layout, "clock", None) is not None and any(layout.clock):
         rounds = max(rounds, CLOCK_ROUNDS)
-    fl, starts, array_rounds, seen = None, None, 0, None
+    fl, starts, array_rounds, seen, lags = None, None, 0, None, {}
     for last in range(rounds):
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
-            fl = _fluctuations(passes, offsets, own)
+            fl = _fluctuations(passes, offsets, own, lags=lags)
         observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
         walks = any(o.background_extra_nT > 0 for o in observations)
         if starts is not None:  # warm: cold, the lines' errors make IPOPT crawl a valley
@@ -85,7 +85,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
             new = _fluctuations(
-                passes, ahead, sensor_clocks(passes, layout, ahead_clocks), poses=poses
+                passes, ahead, sensor_clocks(passes, layout, ahead_clocks), poses=poses, lags=lags
             )
             if any(p.monitor is None for p in passes) and array_rounds < 2:
                 array_rounds += 1
@@ -123,12 +123,20 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     return _with_dead_sensors(sol, passes)
 
 
-def _fluctuations(passes, offsets, own, *, poses=None):
-    """Each pass's ``PassFluctuation`` at its clock offset, own clocks at theirs."""
+def _fluctuations(passes, offsets, own, *, poses=None, lags=None):
+    """Each pass's ``PassFluctuation`` at its clock offset, own clocks at theirs; ``lags`` a
+    dict of the monitors' lags found so far, by pass and times (read and filled in)."""
     out = {}
+    lags = {} if lags is None else lags
     for p in passes:
         clk = {sid: v for (name, sid), v in (own or {}).items() if name == p.name}
-        out[p.name] = fluctuation.estimate(p, tau=offsets[p.name], poses=poses, clocks=clk)
+        key = (p.name, offsets[p.name], tuple(sorted(clk.items())))
+        pf = fluctuation.estimate(
+            p, tau=offsets[p.name], poses=poses, clocks=clk, lag=lags.get(key)
+        )
+        if pf.transfer is not None:
+            lags[key] = (pf.transfer.lag_s, pf.transfer.lag_sigma_s)
+        out[p.name] = pf
     return out
 
 
