@@ -160,8 +160,10 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     and their attitudes put it in geographic axes. Without, the monitor's record (through the
     prior transfer, at the lag that fits best) is the fluctuation, or with no monitor the
     sensors' coil-off epochs give it, in each sensor's axes. Fluctuation and backgrounds are
-    estimated in turn, twice. ``clocks`` maps a sensor on its own clock to its (offset s,
-    drift, reference time s), applied to its times in place of ``tau`` (as ``prepare``'s).
+    estimated in turn, twice (once where the backgrounds come out constant from the monitor's
+    fluctuation: the second would find the same). ``clocks`` maps a sensor on its own clock
+    to its (offset s, drift, reference time s), applied to its times in place of ``tau`` (as
+    ``prepare``'s).
     ``lag`` (s, and its sigma) the monitor's lag where already found at these times (it is
     searched from the coil-off epochs alone: the poses do not change it)."""
     if not any(s.time_s.size > 1 for s in p.sensors.values()):
@@ -177,7 +179,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     bg = np.stack([g.y[k][g.offs[k]].mean(axis=0) for k in range(k_n)])[:, None, :]
     sigma = first_noise(g.y, g.offs)
     model = _Model(p, g, poses) if poses else None
-    for _ in range(2):
+    for turn in range(2):
         u = g.y - bg
         if p.monitor is None and k_n < MIN_ARRAY:
             f = _Fluct(
@@ -197,6 +199,8 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         else:
             f = _from_array(g, u, sigma)
         bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
+        if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
+            break  # the maps fit departures from the window means: a constant changes none
     return PassFluctuation(
         p.name,
         f.source,
@@ -208,6 +212,10 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         transfer=f.transfer,
         note=f.note,
     )
+
+
+def _constant(d):
+    return not np.any(d.rate_nT_per_h) and not d.bridge_nT > 0
 
 
 def _from_monitor(p, g, u, *, sigma, lag):

@@ -103,7 +103,8 @@ def _coarse(p, g, ok, x, *, a, prior):
     interval = float(np.median(np.diff(g.t)))
     m = monitor_ref(p, g, ok, 0.0)
     m = np.nan_to_num(m - window_value(g.windows, ok, m)) * ok[:, None]
-    nfft = 1 << int(np.ceil(np.log2(2 * g.t.size)))
+    reach = int(np.ceil((abs(prior.lag_s) + min(4 * prior.lag_sigma_s, MAX_LAG_S)) / interval))
+    nfft = _fast_len(g.t.size + reach + 1)  # circular correlation, no wrap within reach
     spec_m = np.conj(np.fft.rfft(m, nfft, axis=0))  # (F, 3)
     a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
     a_inv = np.linalg.inv(a)
@@ -119,3 +120,17 @@ def _coarse(p, g, ok, x, *, a, prior):
         return out + ((lags - prior.lag_s) / prior.lag_sigma_s) ** 2
 
     return costs
+
+
+def _fast_len(n):
+    """The smallest 2^a 3^b 5^c at least ``n`` (a length the FFT takes fast)."""
+    best = 1 << int(np.ceil(np.log2(n)))
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            v = p35 * (1 << max(int(np.ceil(np.log2(n / p35))), 0))
+            best = min(best, v)
+            p35 *= 3
+        p5 *= 5
+    return best

@@ -85,7 +85,11 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
             new = _fluctuations(
-                passes, ahead, sensor_clocks(passes, layout, ahead_clocks), poses=poses, lags=lags
+                passes,
+                ahead,
+                sensor_clocks(passes, layout, ahead_clocks),
+                poses=poses,
+                lags=lags,
             )
             if any(p.monitor is None for p in passes) and array_rounds < 2:
                 array_rounds += 1
@@ -132,7 +136,11 @@ def _fluctuations(passes, offsets, own, *, poses=None, lags=None):
         clk = {sid: v for (name, sid), v in (own or {}).items() if name == p.name}
         key = (p.name, offsets[p.name], tuple(sorted(clk.items())))
         pf = fluctuation.estimate(
-            p, tau=offsets[p.name], poses=poses, clocks=clk, lag=lags.get(key)
+            p,
+            tau=offsets[p.name],
+            poses=poses,
+            clocks=clk,
+            lag=lags.get(key),
         )
         if pf.transfer is not None:
             lags[key] = (pf.transfer.lag_s, pf.transfer.lag_sigma_s)

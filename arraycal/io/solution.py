@@ -1,6 +1,7 @@
 """Outputs of ``arraycal solve``: solution.csv, then solution.json (written last)."""
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -44,7 +45,17 @@ def sensor_rows(solution, site=None):
 
 
 def file_digest(path):
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """The sha256 of the file at ``path`` (hex), read in pieces; computed once per process for
+    a file unchanged since (same size and modification time)."""
+    path = Path(path).resolve()
+    st = path.stat()
+    return _digest(path, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _digest(path, size, mtime_ns):
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def write_solution(solution, out, inputs, *, site=None, before_json=None):
