@@ -49,7 +49,7 @@ def alternate(u, base, sigma):
     for _ in range(ROUNDS):
         d, _ = _leave_one_out(us, bs / sigma[:, None] ** 2, maps)
         maps = _fit_maps(us, bs, d)
-        e2 = np.sum((us - np.einsum("kij,ktj->kti", maps, d)) ** 2, axis=2)
+        e2 = np.sum((us - d @ maps.transpose(0, 2, 1)) ** 2, axis=2)
         for k in range(k_n):
             if (bs[k] > 0).sum() > 10:
                 sigma[k] = max(np.sqrt(np.median(e2[k, bs[k] > 0]) / CHI2_3_MEDIAN), 1e-3)
@@ -57,10 +57,10 @@ def alternate(u, base, sigma):
     w = np.ones((k_n, t_n)) / sigma[:, None] ** 2
     for _ in range(3):
         d, var = _leave_one_out(u, w, maps)
-        z = np.sqrt(np.sum((u - np.einsum("kij,ktj->kti", maps, d)) ** 2, axis=2) / 3)
+        z = np.sqrt(np.sum((u - d @ maps.transpose(0, 2, 1)) ** 2, axis=2) / 3)
         z /= np.sqrt(sigma[:, None] ** 2 + var)
         w = np.minimum(1.0, HUBER / np.maximum(z, 1e-12)) ** 2 / sigma[:, None] ** 2
-    loo = np.einsum("kij,ktj->kti", maps, d)
+    loo = d @ maps.transpose(0, 2, 1)
     unmonitored = int(np.sum(~np.isfinite(var)))
     loo[~np.isfinite(loo)] = 0.0
     return _Fit(maps, loo, var, unmonitored)
@@ -68,8 +68,9 @@ def alternate(u, base, sigma):
 
 def _fit_maps(u, w, d):
     """(K, 3, 3) least-squares maps M_k with u_k(t) = M_k d_k(t), weights ``w`` (K, T)."""
-    a = np.einsum("kt,kti,ktj->kij", w, d, d)
-    b = np.einsum("kt,kti,ktj->kij", w, u, d)
+    wd = w[:, :, None] * d
+    a = d.swapaxes(1, 2) @ wd
+    b = u.swapaxes(1, 2) @ wd
     ridge = (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
     return np.linalg.solve(a + ridge, b.swapaxes(1, 2)).swapaxes(1, 2)
 
@@ -79,8 +80,8 @@ def _leave_one_out(u, w, maps):
     other sensor, and the variance per axis (K, T) of M_k times it (inf where nothing else
     saw it)."""
     mtm = np.einsum("kji,kjl->kil", maps, maps)
-    n = np.einsum("kt,kij->tij", w, mtm)
-    r = np.einsum("kt,kji,ktj->ti", w, maps, u)
+    n = (w.T @ mtm.reshape(-1, 9)).reshape(-1, 3, 3)
+    r = np.einsum("kt,kti->ti", w, u @ maps)
     d = np.empty_like(u)
     var = np.empty(u.shape[:2])
     scale = np.trace(n, axis1=1, axis2=2) / 3
@@ -90,7 +91,7 @@ def _leave_one_out(u, w, maps):
         good = np.trace(nk, axis1=1, axis2=2) / 3 > 1e-6 * np.maximum(scale, 1e-300)
         nk[~good] = np.eye(3)
         inv = np.linalg.inv(nk)
-        d[k] = np.einsum("tij,tj->ti", inv, rk)
+        d[k] = (inv @ rk[:, :, None])[:, :, 0]
         d[k][~good] = 0.0
         var[k] = np.trace(maps[k] @ inv @ maps[k].T, axis1=1, axis2=2) / 3
         var[k][~good] = np.inf

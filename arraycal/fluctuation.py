@@ -229,7 +229,7 @@ def _from_monitor(p, g, u, *, sigma, lag):
         lag = lag_fit(p, g, ok, fast, w=base, prior=prior)
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
-    local = np.einsum("kij,tj->kti", maps_fit(fast, base, ref_fast), ref)
+    local = ref @ maps_fit(fast, base, ref_fast).transpose(0, 2, 1)
     f = _Fluct(
         local,
         "monitor",
@@ -280,12 +280,13 @@ def _with_poses(p, g, u, *, sigma, model, lag=None):
     field (``model``, a ``_Model``), turned by its attitude, each sensor left out of its own;
     the monitor, through the transfer fitted to the array, one more observation of it."""
     att = model.att
-    v = np.einsum("kji,ktj->kti", att, u - model.coil)  # C_k^T u_k: ENU
+    v = (u - model.coil) @ att  # C_k^T u_k: ENU (matmul: einsum is 10x slower)
     w0 = model.known / (sigma[:, None] ** 2 + (COIL_MODEL_REL * model.coil_norm) ** 2)
     w = w0
     for _ in range(2 if len(g.ids) >= 3 else 0):  # Huber's: each departure from the others
         d, var = _mean_leave_one_out(v, w)
-        z = np.sqrt(np.sum((v - d) ** 2, axis=2) / 3 / (sigma[:, None] ** 2 + var))
+        e = v - d
+        z = np.sqrt(np.einsum("kti,kti->kt", e, e) / 3 / (sigma[:, None] ** 2 + var))
         w = w0 * np.minimum(1.0, HUBER / np.maximum(z, 1e-12))
     d_all = np.einsum("kt,kti->ti", w, v) / np.maximum(w.sum(axis=0), 1e-300)[:, None]
     k_n = len(g.ids)
@@ -308,7 +309,7 @@ def _with_poses(p, g, u, *, sigma, model, lag=None):
     noise = float(np.sqrt(np.mean(var[on]))) if on.any() else 0.0
     lost = int(np.sum(~np.isfinite(var) & (g.state == 1)[None, :] & g.have))
     d[~np.isfinite(d)] = 0.0
-    local = np.einsum("kij,ktj->kti", att, d)
+    local = d @ att.transpose(0, 2, 1)
     fl = _Fluct(local, source, noise, enu=d, transfer=transfer, note=_unmonitored(lost))
     return fl, lag
 
