@@ -21,8 +21,8 @@ from .prepare import MIN_BACKGROUND_SAMPLES
 
 CHI2_3_MEDIAN = 2.365974
 # the chance that the array's backgrounds, each a straight line, pass for walking (pooled; a
-# sensor's own walk at this chance over the array's sensors)
-WALK_FALSE_ALARM = 0.01
+# sensor's own walk, and a constant's rate, at this chance over the array's sensors)
+FALSE_ALARM = 0.01
 WALK_MATERIAL = 0.5  # a walk whose mid-line bridge is under this share of a window's noise is none
 
 
@@ -62,8 +62,9 @@ def backgrounds(g, r, sigma):
     # seabed); a sensor whose own is larger keeps its own
     ll = [likelihoods(tk, vk, noise[k] ** 2 / nk) for k, (tk, vk, nk) in enumerate(knots)]
     usable = [x for x in ll if np.all(np.isfinite(x))]
-    own = [_walk(x, WALK_FALSE_ALARM / max(len(usable), 1)) for x in ll]
-    pooled = _walk(np.sum(usable, axis=0), WALK_FALSE_ALARM) if usable else 0.0
+    each = FALSE_ALARM / max(len(usable), 1)
+    own = [_walk(x, each) for x in ll]
+    pooled = _walk(np.sum(usable, axis=0), FALSE_ALARM) if usable else 0.0
     for k, (tk, vk, nk) in enumerate(knots):
         if tk.size == 0:
             bg[k] = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else 0.0
@@ -74,7 +75,7 @@ def backgrounds(g, r, sigma):
         q = max(own[k], pooled) if tk.size >= 3 else 0.0
         if np.sqrt(q * np.median(gaps) / 4) <= WALK_MATERIAL * knot:
             q = 0.0  # significant over many sensors, but lost in a window's noise
-        level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q)
+        level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q, false_alarm=each)
         bg[k] = piecewise(g.t, tk, level)
         bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
@@ -110,28 +111,40 @@ def window_value(labels, keep, v):
 Q_GRID = np.r_[0.0, np.logspace(-8, 0, 17)]  # random-walk intensities tried, nT^2/s
 
 
-def smooth(t, v, var, q=None):
+def smooth(t, v, var, q=None, *, false_alarm=FALSE_ALARM):
     """Smoothed knot values (W, 3) of knots ``v`` (W, 3) at times ``t`` (W,) with noise
     variances ``var`` (W,): level = a + b t + a random walk of intensity q (nT^2/s, the same
     on the three axes; where not given, by restricted maximum likelihood over Q_GRID); the
     rate b (3,) nT/h and q."""
     if q is None:
         q = Q_GRID[int(np.argmax(likelihoods(t, v, var)))]
-    if q == 0 and (t.size < 3 or not _rate_significant(t, v, var)):
+    if q == 0 and (t.size < 3 or not _rate_significant(t, v, var, false_alarm)):
         # a constant, the paper's mean: with two windows a rate would rest on the noise the
         # windows' scatter cannot check (the paper's passes: spurious rates of 5 nT/h)
         return _fit(t, v, var, 0.0, slope=False)[1:] + (q,)
     return _fit(t, v, var, q)[1:] + (q,)
 
 
-def _rate_significant(t, v, var):
+def _rate_significant(t, v, var, false_alarm):
     """Whether the knots' straight line has a rate the noise does not explain: its chi-square
-    over the three axes beyond chi-square(3)'s 99 % point (11.34)."""
+    over the three axes beyond the point chi-square(3) passes with ``false_alarm`` (11.34 at
+    1 %)."""
     h = np.column_stack([np.ones(t.size), (t - t[0]) / 3600.0])
     a = h.T @ (h / var[:, None])
     beta = np.linalg.solve(a, h.T @ (v / var[:, None]))
     var_rate = np.linalg.inv(a)[1, 1]
-    return float(np.sum(beta[1] ** 2) / var_rate) > 11.34
+    return float(np.sum(beta[1] ** 2) / var_rate) > _chi2_3_point(false_alarm)
+
+
+def _chi2_3_point(p):
+    """The point chi-square(3) exceeds with probability ``p``: its survival function,
+    2 (1 - Phi(sqrt x)) + sqrt(2 x / pi) exp(-x / 2), inverted by bisection."""
+    lo, hi = 0.0, 200.0
+    for _ in range(60):
+        x = 0.5 * (lo + hi)
+        tail = 2 * (1 - NormalDist().cdf(np.sqrt(x))) + np.sqrt(2 * x / np.pi) * np.exp(-x / 2)
+        lo, hi = (x, hi) if tail > p else (lo, x)
+    return 0.5 * (lo + hi)
 
 
 def likelihoods(t, v, var):

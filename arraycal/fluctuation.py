@@ -342,10 +342,12 @@ def _mean_leave_one_out(v, w, mon=None, w_m=None):
         total = total + w_m
         r = r + w_m[:, None] * mon
     rest = total[None, :] - w
-    d = (r[None] - w[..., None] * v) / np.where(rest > 0, rest, 1.0)[..., None]
     good = rest > 1e-12 * np.maximum(total.max(), 1e-300)
-    var = np.where(good, 1.0 / np.where(good, rest, 1.0), np.inf)
-    d[~good] = 0.0
+    inv = np.divide(1.0, rest, out=np.zeros_like(rest), where=good)
+    d = w[..., None] * v  # in place from here: (K, T, 3) temporaries cost more than the sums
+    np.subtract(r[None], d, out=d)
+    d *= inv[..., None]
+    var = np.where(good, inv, np.inf)
     return d, var
 
 
