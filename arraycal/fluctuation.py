@@ -26,6 +26,7 @@ known, by its residuals. The fluctuation subtracted from sensor k leaves sensor 
 noise is then independent of it); its variance is carried into the weights as a monitor's noise.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,6 +98,7 @@ class PassFluctuation:
     fluctuation: dict = field(default_factory=dict)
     transfer: Transfer | None = None
     note: str = ""
+    maps: dict = field(default_factory=dict)  # per sensor id, (3, 3): the monitor in its axes
 
 
 @dataclass
@@ -150,6 +152,7 @@ class _Fluct:
     enu: np.ndarray | None = None  # (K, T, 3) geographic, for the model to turn
     transfer: Transfer | None = None
     note: str = ""
+    maps: np.ndarray | None = None  # (K, 3, 3) the monitor's record in each sensor's axes
 
 
 def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
@@ -211,6 +214,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         fluctuation={} if f.enu is not None or f.source == "none" else _each(g, f.local),
         transfer=f.transfer,
         note=f.note,
+        maps={} if f.maps is None else dict(zip(g.ids, f.maps)),
     )
 
 
@@ -229,15 +233,60 @@ def _from_monitor(p, g, u, *, sigma, lag):
         lag = lag_fit(p, g, ok, fast, w=base, prior=prior)
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
-    local = ref @ maps_fit(fast, base, ref_fast).transpose(0, 2, 1)
+    maps = maps_fit(fast, base, ref_fast)
+    local = ref @ maps.transpose(0, 2, 1)
+    misfit = _maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan
     f = _Fluct(
         local,
         "monitor",
         float(p.noise.monitor_nT / prior.gain),
         enu=np.broadcast_to(ref / prior.gain, u.shape),
-        transfer=Transfer(lag[0], lag[1], prior),
+        transfer=Transfer(lag[0], lag[1], prior, misfit_nT=misfit),
+        maps=maps,
     )
     return f, lag
+
+
+def _maps_misfit(fast, base, ref_fast, maps):
+    """What the monitor records that the array does not see (nT rms per axis, beyond the
+    noise), from the coil-off epochs: each sensor's departures from its map of the monitor
+    (``maps`` (K, 3, 3) fitted to ``fast`` (K, T, 3) weighted ``base`` (K, T)), taken back
+    to the monitor's axes and averaged over the array, against their noise (as ``_transfer``
+    does with every epoch)."""
+    e = (fast - ref_fast @ maps.transpose(0, 2, 1)) @ np.linalg.inv(maps).transpose(0, 2, 1)
+    total = base.sum(axis=0)
+    use = total > 0
+    mean = np.einsum("kt,kti->ti", base, e)[use] / total[use, None]
+    resid = np.sum(mean**2, axis=1) / 3
+    return float(
+        np.sqrt(max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1 / total[use]), 0))
+    )
+
+
+def with_attitudes(pf, poses):
+    """``pf`` (a ``PassFluctuation`` from the monitor, before any pose) with its monitor's
+    ``Transfer`` read off each sensor's map of the monitor and its solved attitude: a map is
+    the attitude times the array's fluctuation over the monitor's, so C_k^T M_k is that
+    transfer, one per sensor, averaged (its sigma their scatter over the root of their
+    number), the gain its inverse. None where fewer than MIN_ARRAY sensors have both."""
+    ids = [s for s in pf.maps if s in poses and np.all(np.isfinite(poses[s].pose))]
+    t = pf.transfer
+    if t is None or len(ids) < MIN_ARRAY:
+        return None
+    att = _attitudes(ids, poses)
+    each = att.transpose(0, 2, 1) @ np.stack([pf.maps[s] for s in ids])  # (K, 3, 3)
+    a = each.mean(axis=0)
+    a_sd = np.diag(each.std(axis=0, ddof=1)) / np.sqrt(len(ids))
+    gain_m = np.linalg.inv(a)
+    gain = np.diag(gain_m)
+    gain_sd = a_sd * gain**2
+    if t.prior.gain_sigma > 0:
+        gain_sd = 1.0 / np.sqrt(
+            1.0 / np.maximum(gain_sd, 1e-300) ** 2 + 1.0 / t.prior.gain_sigma**2
+        )
+    return dataclasses.replace(
+        pf, transfer=dataclasses.replace(t, gain=gain, gain_sigma=gain_sd, matrix=gain_m)
+    )
 
 
 def _coil_off(g, u, sigma, ok):

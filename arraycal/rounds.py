@@ -11,7 +11,10 @@ data the solver fits:
   fluctuation; with poses, every sensor away from the coil watches it all the time (two more
   rounds);
 - the monitor's transfer, fitted to the array once the attitudes are known, departs from its
-  prior (a gain away from 1, a monitor that records what the array does not see).
+  prior (a gain away from 1, a monitor that records what the array does not see): first read
+  off the sensors' maps of the monitor and their attitudes (``fluctuation.with_attitudes``,
+  cheap); only where that departs, or it cannot be read so, from every sensor at every epoch
+  with the coil model taken off.
 """
 
 import dataclasses
@@ -84,6 +87,11 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             )
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
+            quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in fl.items()}
+            if not again and all(quick.values()):
+                seen = quick  # the transfer from the maps and the attitudes: another round?
+                if not any(_transfer_departs(quick[p.name], p) for p in passes):
+                    break
             new = _fluctuations(
                 passes,
                 ahead,
