@@ -31,17 +31,22 @@ def _monitor_at(p, t):
 
 def maps_fit(u, w, m):
     """(K, 3, 3) least-squares maps with u_k(t) = M_k m(t), weights ``w`` (K, T)."""
-    return _normal_maps(*_normals(u, w, m))[0]
+    return _normal_maps(*_normals(_weighted(u, w), w, m))[0]
 
 
-def _normals(u, w, m):
+def _weighted(u, w):
+    """(3K, T) the weighted data w_k(t) u_k(t) of ``_normals``, one row per sensor and axis."""
+    k_n, t_n = w.shape
+    return (w[:, :, None] * u).transpose(0, 2, 1).reshape(3 * k_n, t_n)
+
+
+def _normals(wu, w, m):
     """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3), B_k = sum_t w u m^T
-    (K, 3, 3), by matrix products (einsum's loops are many times slower here)."""
+    (K, 3, 3), ``wu`` from ``_weighted``, by matrix products (einsum's loops are many times
+    slower here); B None without ``wu``."""
     k_n, t_n = w.shape
     a = (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
-    wu = (w[:, :, None] * u).transpose(0, 2, 1).reshape(3 * k_n, t_n)
-    b = (wu @ m).reshape(k_n, 3, 3)
-    return a, b
+    return a, None if wu is None else (wu @ m).reshape(k_n, 3, 3)
 
 
 def _normal_maps(a, b):
@@ -58,16 +63,17 @@ def lag_fit(p, g, ok, u, *, w, prior):
     sub = subsample(g.t.size)
     us, ws = u[:, sub], w[:, sub]
     total = float(np.sum(ws[:, :, None] * us**2))
+    wus = _weighted(us, ws)
 
     def cost(lag):
         m = monitor_ref(p, g, ok, lag)
         m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
-        chi2 = total - _normal_maps(*_normals(us, ws, m))[1]
+        chi2 = total - _normal_maps(*_normals(wus, ws, m))[1]
         return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
 
     m0 = monitor_ref(p, g, ok, 0.0)
     m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
-    a0 = _normals(u, w, m0)[0]
+    a0 = _normals(None, w, m0)[0]
     return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a=a0, prior=prior))
 
 
