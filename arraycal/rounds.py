@@ -8,8 +8,10 @@ data the solver fits:
 - a pass's clock offset is over 10 ms: the NLP applies it to first order (navigation rates times
   tau), so navigation and monitor are interpolated anew at the corrected times;
 - a pass has no monitor: the first round has only the sensors' coil-off epochs to watch the
-  fluctuation; with poses, every sensor away from the coil watches it all the time (two more
-  rounds);
+  fluctuation; with poses, every sensor away from the coil watches it all the time: two more
+  rounds at least, then more until no pose moves between two by a NEES of SETTLED, at most
+  ARRAY_ROUNDS in all (a fixed point that a clustered array approaches slowly); a sensor still
+  moving then is ``weak``, saying so;
 - the monitor's transfer, fitted to the array once the attitudes are known, departs from its
   prior (a gain away from 1, a monitor that records what the array does not see): first read
   off the sensors' maps of the monitor and their attitudes (``fluctuation.with_attitudes``,
@@ -29,6 +31,10 @@ from .prepare import by_line, prepare
 from .results import SensorResult
 
 MAX_ROUNDS = 4
+# with a pass that has no monitor: rounds at most, and the largest change of a pose between two
+# rounds (its NEES against the last covariance) at which the array's fluctuation has settled
+ARRAY_ROUNDS = 8
+SETTLED = 0.1
 
 
 def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progress=None):
@@ -48,7 +54,11 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     fine = False
     if layout is not None and getattr(layout, "clock", None) is not None and any(layout.clock):
         rounds = max(rounds, CLOCK_ROUNDS)
-    fl, starts, array_rounds, seen, lags = None, None, 0, None, {}
+    unmonitored = use_fl and any(p.monitor is None for p in passes)
+    if unmonitored:
+        rounds = max(rounds, ARRAY_ROUNDS)
+    fl, starts, array_rounds, seen, lags, before = None, None, 0, None, {}, None
+    moving = []
     for last in range(rounds):
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
@@ -70,6 +80,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         clock = any(t.estimated and abs(t.value) >= 0.01 for t in taus.values())
         moved_clocks = [c for c in sol.clocks if clock_moves(c, fine)]
         if last == rounds - 1 or not sol.converged:
+            moving = _unsettled(sol, before) if unmonitored and sol.converged else []
             break
         again = clock or bool(moved_clocks) or (walks and starts is None)
         if not clock and not moved_clocks and sol.clocks and not fine:
@@ -99,9 +110,11 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
                 poses=poses,
                 lags=lags,
             )
-            if any(p.monitor is None for p in passes) and array_rounds < 2:
+            moving = _unsettled(sol, before) if unmonitored else []
+            if unmonitored and (array_rounds < 2 or moving):
                 array_rounds += 1
                 again = True
+            before = sol
             again |= any(_transfer_departs(new[p.name], p) for p in passes if fl is not None)
             fl = new if again else fl
             seen = new
@@ -132,7 +145,36 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
                 for n, pf in fl.items()
             },
         )
+        _unsettled_weak(moving, rounds)
     return _with_dead_sensors(sol, passes)
+
+
+def _unsettled_weak(moving, rounds):
+    """Sensors whose pose still moved in the last round without a monitor are ``weak``, saying
+    why: the array's own fluctuation, estimated from the poses, had not settled."""
+    for s in moving:
+        if s.status == "ok":
+            s.status = "weak"
+            s.note = (
+                f"no monitor: the array's own fluctuation had not settled after {rounds} rounds "
+                "(this sensor's pose still moved): its sigma may be too small"
+            )
+
+
+def _unsettled(sol, before):
+    """The sensors (results of ``sol``) whose pose moved from the round that found ``before``
+    by more than SETTLED (its NEES against its covariance); all where there was none."""
+    if before is None:
+        return list(sol.sensors)
+    was = {s.sensor_id: s.pose for s in before.sensors}
+    out = []
+    for s in sol.sensors:
+        if s.sensor_id in was and np.all(np.isfinite(s.cov)) and np.all(np.isfinite(s.pose)):
+            d = s.pose - was[s.sensor_id]
+            d[3:] = (d[3:] + np.pi) % (2 * np.pi) - np.pi
+            if float(d @ np.linalg.lstsq(s.cov, d, rcond=None)[0]) > SETTLED:
+                out.append(s)
+    return out
 
 
 def _fluctuations(passes, offsets, own, *, poses=None, lags=None):
