@@ -40,7 +40,7 @@ from .backgrounds import (
     window_value,
 )
 from .frames import world2body
-from .lag import lag_fit, maps_fit, monitor_ref
+from .lag import lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
 from .noise import TransferPrior
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
@@ -235,7 +235,7 @@ def _from_monitor(p, g, u, *, sigma, lag):
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
     maps = maps_fit(fast, base, ref_fast)
     local = ref @ maps.transpose(0, 2, 1)
-    misfit = _maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan
+    misfit = maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan
     f = _Fluct(
         local,
         "monitor",
@@ -245,22 +245,6 @@ def _from_monitor(p, g, u, *, sigma, lag):
         maps=maps,
     )
     return f, lag
-
-
-def _maps_misfit(fast, base, ref_fast, maps):
-    """What the monitor records that the array does not see (nT rms per axis, beyond the
-    noise), from the coil-off epochs: each sensor's departures from its map of the monitor
-    (``maps`` (K, 3, 3) fitted to ``fast`` (K, T, 3) weighted ``base`` (K, T)), taken back
-    to the monitor's axes and averaged over the array, against their noise (as ``_transfer``
-    does with every epoch)."""
-    e = (fast - ref_fast @ maps.transpose(0, 2, 1)) @ np.linalg.inv(maps).transpose(0, 2, 1)
-    total = base.sum(axis=0)
-    use = total > 0
-    mean = np.einsum("kt,kti->ti", base, e)[use] / total[use, None]
-    resid = np.sum(mean**2, axis=1) / 3
-    return float(
-        np.sqrt(max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1 / total[use]), 0))
-    )
 
 
 def with_attitudes(pf, poses):
@@ -414,7 +398,7 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
         m = monitor_ref(p, g, ok, lag)
         ws = wa[sub]
         for _ in range(3):  # Huber's weights on the regression's residuals
-            a = _regress(d_all[sub], m[sub], ws, full=full, prior=prior)
+            a = regress(d_all[sub], m[sub], ws, full=full, prior=prior)
             e = np.sqrt(np.sum((d_all[sub] - m[sub] @ a.T) ** 2, axis=1) / 3)
             z = e * np.sqrt(wa[sub])
             scale = max(np.median(z[wa[sub] > 0]) / 0.87 if (wa[sub] > 0).any() else 1.0, 1.0)
@@ -453,22 +437,6 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
         float(np.sqrt(misfit2)) if len(g.ids) >= MIN_ARRAY else np.nan,
     )
     return t, mon, w_m
-
-
-def _regress(d, m, w, *, full, prior):
-    """A (3, 3) with d = A m, weights ``w`` (T,); the prior gain's inverse where the data are
-    silent (diagonal without ``full``)."""
-    a0 = np.eye(3) / prior.gain
-    lam = 0.0 if prior.gain_sigma <= 0 else 1.0 / (prior.gain_sigma / prior.gain**2) ** 2
-    if prior.gain_sigma <= 0:
-        return a0
-    if full:
-        mm = np.einsum("t,ti,tj->ij", w, m, m) + lam * np.eye(3)
-        dm = np.einsum("t,ti,tj->ij", w, d, m) + lam * a0
-        return np.linalg.solve(mm.T, dm.T).T
-    num = np.einsum("t,ti,ti->i", w, d, m) + lam / prior.gain
-    den = np.einsum("t,ti->i", w, m * m) + lam
-    return np.diag(num / den)
 
 
 def _on_grid(t, b, grid):

@@ -1,4 +1,5 @@
-"""Where a monitor is: the lag at which its record fits the sensors' readings best.
+"""Where a monitor is: the lag at which its record fits the sensors' readings best, and the
+regressions of its transfer.
 
 Before any pose is known, the sensors' coil-off epochs (their departures from their window
 means: free of drift and coil) are fitted by the monitor at a trial lag, each sensor through its
@@ -11,7 +12,7 @@ sigma read off a parabola through the last (the cost a chi-square, its prior's t
 import numpy as np
 
 from .array_monitor import subsample
-from .backgrounds import window_value
+from .backgrounds import CHI2_3_MEDIAN, window_value
 
 MAX_LAG_S = 120.0
 
@@ -140,3 +141,35 @@ def _fast_len(n):
             p35 *= 3
         p5 *= 5
     return best
+
+
+def maps_misfit(fast, base, ref_fast, maps):
+    """What the monitor records that the array does not see (nT rms per axis, beyond the
+    noise), from the coil-off epochs: each sensor's departures from its map of the monitor
+    (``maps`` (K, 3, 3) fitted to ``fast`` (K, T, 3) weighted ``base`` (K, T)), taken back
+    to the monitor's axes and averaged over the array, against their noise (as
+    ``fluctuation._transfer`` does with every epoch)."""
+    e = (fast - ref_fast @ maps.transpose(0, 2, 1)) @ np.linalg.inv(maps).transpose(0, 2, 1)
+    total = base.sum(axis=0)
+    use = total > 0
+    mean = np.einsum("kt,kti->ti", base, e)[use] / total[use, None]
+    resid = np.sum(mean**2, axis=1) / 3
+    return float(
+        np.sqrt(max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1 / total[use]), 0))
+    )
+
+
+def regress(d, m, w, *, full, prior):
+    """A (3, 3) with d = A m, weights ``w`` (T,); the prior gain's inverse where the data are
+    silent (diagonal without ``full``)."""
+    a0 = np.eye(3) / prior.gain
+    lam = 0.0 if prior.gain_sigma <= 0 else 1.0 / (prior.gain_sigma / prior.gain**2) ** 2
+    if prior.gain_sigma <= 0:
+        return a0
+    if full:
+        mm = np.einsum("t,ti,tj->ij", w, m, m) + lam * np.eye(3)
+        dm = np.einsum("t,ti,tj->ij", w, d, m) + lam * a0
+        return np.linalg.solve(mm.T, dm.T).T
+    num = np.einsum("t,ti,ti->i", w, d, m) + lam / prior.gain
+    den = np.einsum("t,ti->i", w, m * m) + lam
+    return np.diag(num / den)

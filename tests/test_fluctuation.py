@@ -10,7 +10,17 @@ import numpy as np
 import pytest
 
 from arraycal import fluctuation
-from arraycal.backgrounds import piecewise, smooth, window_labels
+from arraycal.backgrounds import (
+    Q_GRID,
+    _chi2_3_point,
+    _fit,
+    _walk,
+    likelihoods,
+    piecewise,
+    smooth,
+    window_labels,
+)
+from arraycal.data import Layout
 from arraycal.rounds import solve_passes
 from arraycal.scenario import load_scenario
 from arraycal.settings import SolveSettings
@@ -100,6 +110,45 @@ def test_with_no_monitor_the_array_is_its_own(tmp_path, clean):
     assert {s.status for s in sol.sensors} <= {"ok", "weak"}
 
 
+def test_six_sensors_side_by_side_without_a_monitor_settle_honestly(tmp_path):
+    """Six neighbours in one row: the array's fluctuation and the poses are a fixed point it
+    approaches slowly (two rounds left it 3.6 times the monitored error, sigmas too small):
+    rounds until the poses stop moving."""
+    passes, truth, layout = simulate(array24(tmp_path), seed=SEED, noise_seed=1)
+    ids = list(layout.ids)[:6]
+    keep = [layout.ids.index(s) for s in ids]
+    lay = Layout(ids, layout.pose[keep], layout.sigma_hz_m[keep])
+    row = [dataclasses.replace(p, sensors={s: p.sensors[s] for s in ids}) for p in passes]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        monitored = errors(solve_passes(row, None, lay), truth)
+        alone = solve_passes([dataclasses.replace(p, monitor=None) for p in row], None, lay)
+    err, nees, outside = errors(alone, truth)
+    assert {p.fluctuation.source for p in alone.passes} == {"array"}
+    assert err < 2.0 * monitored[0], (err, monitored)
+    assert honest(nees, outside, monitored), (nees, outside, monitored)
+
+
+def test_a_clean_monitor_s_transfer_is_read_off_the_maps(tmp_path, monkeypatch):
+    """With a monitor that agrees with its prior, the transfer comes from the sensors' maps of
+    the monitor and their attitudes: no second look at every epoch (the 100-sensor solve's
+    time), and the gain is still the truth's (1) within its sigma's reach."""
+    with_poses = []
+    real = fluctuation.estimate
+
+    def spy(p, **kw):
+        with_poses.append(kw.get("poses") is not None)
+        return real(p, **kw)
+
+    monkeypatch.setattr(fluctuation, "estimate", spy)
+    sol, _ = run(array24(tmp_path))
+    t = sol.passes[0].fluctuation.transfer
+    assert not any(with_poses), with_poses
+    assert t.matrix is not None and t.gain_determined
+    reach = np.maximum(5 * t.gain_sigma, 0.005)
+    assert np.all(np.abs(t.gain - 1.0) < reach), (t.gain, t.gain_sigma)
+
+
 def test_one_sensor_without_a_monitor_is_said_to_be_too_few():
     passes, _, _ = simulate(scenario(), "H-H(5)", seed=2)
     p = dataclasses.replace(passes[0], monitor=None)
@@ -139,3 +188,25 @@ def test_the_background_joins_its_knots_by_straight_lines():
     knots_v = np.array([[0.0, 0, 0], [10, 0, 0], [10, 20, 0]], float)
     got = piecewise(np.array([-5.0, 5.0, 20.0, 40.0]), knots_t, knots_v)
     np.testing.assert_allclose(got, [[0, 0, 0], [5, 0, 0], [10, 10, 0], [10, 20, 0]])
+
+
+def test_a_walk_is_seen_at_its_false_alarm_rate_and_a_real_one_always():
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 3600.0, 16)
+    var = np.full(t.size, 1e-4)
+    lines = [np.outer(t, rng.normal(size=3)) * 1e-3 + 1e-2 * rng.standard_normal((16, 3))]
+    lines += [1e-2 * rng.standard_normal((16, 3)) for _ in range(1999)]
+    seen = np.mean([_walk(likelihoods(t, v, var), 0.01) > 0 for v in lines])
+    assert 0.003 < seen < 0.025, seen
+    walks = [np.cumsum(0.05 * rng.standard_normal((16, 3)), axis=0) for _ in range(20)]
+    assert all(_walk(likelihoods(t, w, var), 0.01 / 100) > 0 for w in walks)
+
+
+def test_the_likelihoods_of_every_intensity_at_once_are_each_fit_s():
+    rng = np.random.default_rng(2)
+    t = np.sort(rng.uniform(0, 7200, 9))
+    v, var = rng.normal(size=(9, 3)), rng.uniform(0.01, 1.0, 9)
+    np.testing.assert_allclose(
+        likelihoods(t, v, var), [_fit(t, v, var, q)[0] for q in Q_GRID], rtol=1e-12, atol=1e-9
+    )
+    assert abs(_chi2_3_point(0.01) - 11.3449) < 1e-3 and abs(_chi2_3_point(0.05) - 7.8147) < 1e-3
