@@ -259,8 +259,10 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
         nav_noise = 2 * p.noise.nav_variance() / (2 * tb.rate_half_s) ** 2
         nav_rate = calibrated_rates(t[on], tb.rate, nav_noise)
         if p.monitor is not None and p.monitor.time_s.size > 1:
-            rate, half = _monitor_rate(p.monitor, t[on])
+            lag, gain = _transfer_of(fl)
+            rate, half = _monitor_rate(p.monitor, t[on] - lag)
             rate = calibrated_rates(t[on], rate, np.full(3, 2 * p.noise.monitor_nT**2) / half**2)
+            rate = rate / gain  # the fluctuation's rate as the array sees it
     if fl is not None and sid in fl.background:
         return _corrected(p, sid, series, tb, fl=fl, on=on, off=off, rates=(nav_rate, rate))
     background = series.b_nT[off].mean(axis=0)
@@ -339,6 +341,16 @@ def by_line(observations):
         line = np.cumsum(line)
         out += [o.subset(line == k) for k in range(line[-1] + 1)]
     return out
+
+
+def _transfer_of(fl):
+    """The monitor's lag (s) and gain (3,) as the fluctuation stage ``fl`` found them (0 and 1
+    without)."""
+    t = None if fl is None else fl.transfer
+    if t is None:
+        return 0.0, np.ones(3)
+    gain = np.where(np.isfinite(t.gain), t.gain, t.prior.gain)
+    return float(t.lag_s), gain
 
 
 def _monitor_rate(monitor, times):

@@ -102,6 +102,21 @@ def test_a_distant_monitor_s_gain_and_lag_are_estimated(tmp_path, clean):
     assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
 
 
+def test_own_clocks_with_a_distant_monitor_keep_the_transfer_s_time(tmp_path, clean):
+    """Every sensor on its own clock and a monitor 3 s early: the monitor's rate in each own
+    clock's first-order term is taken at the monitor's lag and gain (at its own time every
+    sensor misfit alike)."""
+    sc = array24(
+        tmp_path,
+        '[monitor]\ngain = 1.1\nlag_s = 3.0\n[sensor_clocks]\nown = "all"\noffset_s = 0.4\n'
+        "drift_ppm = 20.0\n",
+    )
+    sol, truth = run(sc)
+    assert {s.status for s in sol.sensors} <= {"ok", "weak"}, [s.note for s in sol.sensors]
+    err, nees, outside = errors(sol, truth)
+    assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
+
+
 def test_with_no_monitor_the_array_is_its_own(tmp_path, clean):
     sol, truth = run(array24(tmp_path), monitor=False)
     assert {p.fluctuation.source for p in sol.passes} == {"array"}
