@@ -337,13 +337,14 @@ def _inv_or_nan(info):
     return np.linalg.inv(info)
 
 
-def sailing_order(lines):
+def sailing_order(lines, start=None):
     """The lines (``PlanLine``) in the order to sail them: nearest neighbour from the line whose
-    end is farthest west-south, each line sailed in whichever direction starts nearer (new
-    ``PlanLine`` objects; ``lines`` are not changed)."""
+    end is farthest west-south (from ``start``, (x, y) m, where given: the boat's position),
+    each line sailed in whichever direction starts nearer (new ``PlanLine`` objects; ``lines``
+    are not changed)."""
     left = list(lines)
     out = []
-    here = None
+    here = None if start is None else np.asarray(start, float)
     while left:
         if here is None:
             line = min(left, key=lambda ln: min(ln.start[0] + ln.start[1], ln.end[0] + ln.end[1]))

@@ -28,10 +28,14 @@ from .results import SensorResult
 MAX_ROUNDS = 4
 
 
-def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progress=None):
+def solve_passes(
+    passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progress=None, starts=None
+):
     """Prepare and solve ``passes`` (a list of ``Pass``) in rounds (see the module docstring);
     ``settings`` a ``SolveSettings``, ``layout`` the nominal ``Layout`` (with the sensors on
-    clocks of their own). Returns the last round's ``Solution``: the clock offsets reported in
+    clocks of their own). ``starts`` (as ``estimate.solve`` takes them: {sensor id: [(pose,
+    dchi2), ...]}, a previous solution's) warm-starts the first round: no search, the sensors
+    it lacks searched as usual. Returns the last round's ``Solution``: the clock offsets reported in
     its ``passes`` and ``clocks`` are the totals, each pass carries its ``fluctuation`` and
     each sensor its ``backgrounds``.
 
@@ -45,14 +49,14 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
     fine = False
     if layout is not None and getattr(layout, "clock", None) is not None and any(layout.clock):
         rounds = max(rounds, CLOCK_ROUNDS)
-    fl, starts, array_rounds, seen = None, None, 0, None
+    fl, array_rounds, seen, warm = None, 0, None, False
     for last in range(rounds):
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
             fl = _fluctuations(passes, offsets, own)
         observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
         walks = any(o.background_extra_nT > 0 for o in observations)
-        if starts is not None:  # warm: cold, the lines' errors make IPOPT crawl a valley
+        if warm:  # a later round: cold, the lines' errors make IPOPT crawl a valley
             observations = by_line(observations)
         sol = solve(
             observations,
@@ -68,7 +72,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
         moved_clocks = [c for c in sol.clocks if clock_moves(c, fine)]
         if last == rounds - 1 or not sol.converged:
             break
-        again = clock or bool(moved_clocks) or (walks and starts is None)
+        again = clock or bool(moved_clocks) or (walks and not warm)
         if not clock and not moved_clocks and sol.clocks and not fine:
             if any(p.monitor is not None for p in passes):
                 fine = again = True  # own clocks: the monitor's fluctuation fits them too
@@ -97,6 +101,7 @@ def solve_passes(passes, settings=None, layout=None, *, rounds=MAX_ROUNDS, progr
             break
         offsets, clocks = ahead, ahead_clocks
         starts = {s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives) for s in sol.sensors}
+        warm = True
     sol.passes = [
         dataclasses.replace(
             p,

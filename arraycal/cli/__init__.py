@@ -18,7 +18,7 @@ def _return_large_frees():
 
 _return_large_frees()
 
-from . import jobs, study  # noqa: E402, F401  (register their commands on main)
+from . import jobs, study, watch  # noqa: E402, F401  (register their commands on main)
 from .main import main  # noqa: E402
 
 __all__ = ["main"]

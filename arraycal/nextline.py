@@ -1,0 +1,186 @@
+"""Line by line: after each survey line, solve again and say which line to sail next.
+
+``update`` re-solves the passes so far (``rounds.solve_passes``), warm-started from the previous
+update's poses (no search), and hands the solution to ``plan_next``: the follow-up planner
+(``plan.followup_plan``) with the current covariance as every sensor's prior, within the area
+and what is left of the budget, plans the lines that remain; the next line is the first of
+them in sailing order from the boat's position. Done is every sensor ``ok`` and inside the
+target. The planner treats the remaining lines as a new pass (their own navigation biases and
+clock offset), so its prediction is on the safe side of what sailing them in the same pass
+gives.
+
+Units: metres, site ENU (x east, y north); headings and bearings in degrees clockwise from
+north; times in seconds.
+"""
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .plan import followup_plan, sailing_order
+from .rounds import solve_passes
+
+
+@dataclass(frozen=True)
+class NextLine:
+    """The line to sail next: ``start`` and ``end`` (x, y) m, its ``heading_deg`` and
+    ``length_m``, the sensors it is for (``serves``), ``why`` (a sentence), and from the boat's
+    last position the ``bearing_deg`` and ``distance_m`` to its start (None: position unknown);
+    ``remaining_lines`` and ``remaining_s`` (coil-on, turns and transits) of the plan it
+    starts, and the sensors that plan is predicted to leave short (``predicted_short``)."""
+
+    start: tuple
+    end: tuple
+    heading_deg: float
+    length_m: float
+    serves: list
+    why: str
+    bearing_deg: float | None
+    distance_m: float | None
+    remaining_lines: int
+    remaining_s: float
+    predicted_short: list
+
+
+@dataclass
+class Update:
+    """One update: the ``solution`` (a ``Solution``; None before any line), the sensors still
+    short of the target (``short``: ids), ``done`` when none is, the ``next_line`` (or None,
+    with ``why_none``), the ``plan`` of the remaining lines, and the seconds the solve and the
+    planner took."""
+
+    solution: object
+    short: list
+    done: bool
+    next_line: NextLine | None
+    why_none: str
+    plan: object = None
+    solve_s: float = 0.0
+    plan_s: float = 0.0
+
+
+def bearing_deg(a, b):
+    """Bearing (deg clockwise from north, [0, 360)) from point a to point b, (x, y) m."""
+    return float(np.degrees(np.arctan2(b[0] - a[0], b[1] - a[1])) % 360.0)
+
+
+def warm_starts(solution):
+    """``solve_passes``'s ``starts`` from a previous ``Solution``: every sensor it solved, with
+    its alternatives (None: no solution)."""
+    if solution is None:
+        return None
+    return {
+        s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives)
+        for s in solution.sensors
+        if np.all(np.isfinite(s.pose))
+    }
+
+
+def update(
+    passes,
+    layout,
+    *,
+    settings,
+    survey,
+    area,
+    plan_settings,
+    previous=None,
+    boat=None,
+    spent_s=0.0,
+):
+    """Solve ``passes`` (``Pass`` list; the last one growing) warm from ``previous`` (a
+    ``Solution`` or None) with ``settings`` (``SolveSettings``), then plan the next line
+    (``plan_next``). Returns an ``Update``."""
+    t0 = time.perf_counter()
+    solution = solve_passes(passes, settings, layout, starts=warm_starts(previous))
+    solve_s = time.perf_counter() - t0
+    out = plan_next(
+        layout,
+        solution,
+        survey=survey,
+        area=area,
+        plan_settings=plan_settings,
+        boat=boat,
+        spent_s=spent_s,
+    )
+    out.solve_s = solve_s
+    return out
+
+
+def short_of_target(layout, solution, target):
+    """Ids of the layout's sensors not ``ok`` and inside ``target`` (a ``Target``)."""
+    by_id = {} if solution is None else solution.by_id()
+    short = []
+    for sid in layout.ids:
+        s = by_id.get(sid)
+        if s is None or s.status != "ok":
+            short.append(sid)
+        elif not target.meets(s.sigma_position_m, s.sigma_attitude_deg):
+            short.append(sid)
+    return short
+
+
+def plan_next(layout, solution, *, survey, area, plan_settings, boat=None, spent_s=0.0):
+    """The next line after ``solution`` (None: before any line, from the layout alone).
+
+    ``plan_settings`` (``PlanSettings``) carries the target and the budget: with a
+    ``budget_s``, the lines left may take ``budget_s - spent_s`` (s). ``boat`` (x, y) m: where
+    the boat is (the next line is the first of the remaining lines in sailing order from
+    there). Returns an ``Update``."""
+    t0 = time.perf_counter()
+    short = short_of_target(layout, solution, plan_settings.target)
+    if not short:
+        return Update(solution, [], True, None, "every sensor is inside the target")
+    settings = plan_settings
+    if settings.budget_s:
+        left = settings.budget_s - spent_s
+        if left <= settings.turn_s:
+            why = f"the budget of {settings.budget_s:.0f} s is spent ({spent_s:.0f} s sailed)"
+            return Update(solution, short, False, None, why)
+        settings = dataclasses.replace(settings, budget_s=left)
+    solved = {}
+    if solution is not None:
+        solved = {s.sensor_id: (s.pose, s.cov, s.status) for s in solution.sensors}
+    plan = followup_plan(layout, solved, survey, area, settings=settings)
+    plan_s = time.perf_counter() - t0
+    if not plan.lines:
+        why = "no line inside the area helps the sensors short of the target"
+        return Update(solution, short, False, None, why, plan, plan_s=plan_s)
+    order = sailing_order(plan.lines, start=boat)
+    first = order[0]
+    serves = first.purpose.split()
+    predicted_short = plan.missing
+    by_id = {} if solution is None else solution.by_id()
+
+    def state(sid):
+        s = by_id.get(sid)
+        if s is None or not np.isfinite(s.sigma_position_m):
+            return f"{sid} (no sigma yet)"
+        return f"{sid} ({s.sigma_position_m:.3f} m, {s.sigma_attitude_deg:.2f} deg)"
+
+    why = (
+        f"for {', '.join(state(sid) for sid in serves) or 'the sensors short of the target'}; "
+        f"the first of {len(order)} line(s) planned for the {len(short)} sensor(s) short of "
+        f"{plan_settings.target.position_m} m / {plan_settings.target.attitude_deg} deg, "
+        + (
+            "predicted to bring every one inside"
+            if not predicted_short
+            else f"predicted to leave {len(predicted_short)} short"
+        )
+    )
+    line = NextLine(
+        start=tuple(map(float, first.start)),
+        end=tuple(map(float, first.end)),
+        heading_deg=bearing_deg(first.start, first.end),
+        length_m=first.length_m,
+        serves=serves,
+        why=why,
+        bearing_deg=None if boat is None else bearing_deg(boat, first.start),
+        distance_m=None if boat is None else float(np.hypot(*np.subtract(first.start, boat))),
+        remaining_lines=len(order),
+        remaining_s=plan.sailing_time_s,
+        predicted_short=predicted_short,
+    )
+    return Update(solution, short, False, line, "", plan, plan_s=plan_s)
