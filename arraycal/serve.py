@@ -197,8 +197,12 @@ function drawMap(doc) {
   });
   const n = doc.next_line;
   if (n) {
+    const m = el("marker", {id: "arrow", viewBox: "0 0 10 10", refX: 5, refY: 5,
+      markerWidth: 3, markerHeight: 3, orient: "auto"}, el("defs", {}, svg));
+    el("path", {d: "M 0 0 L 10 5 L 0 10 z", fill: "#1a56db"}, m);
     el("line", {x1: n.start_m[0], y1: n.start_m[1], x2: n.end_m[0], y2: n.end_m[1],
-      stroke: "#1a56db", "stroke-width": 5 * u, id: "next-line"}, g);
+      stroke: "#1a56db", "stroke-width": 5 * u, id: "next-line", "marker-end": "url(#arrow)"},
+      g);
     el("circle", {cx: n.start_m[0], cy: n.start_m[1], r: 6 * u, fill: "#1a56db"}, g);
     if (doc.boat) {
       el("line", {x1: doc.boat.x_m, y1: doc.boat.y_m, x2: n.start_m[0], y2: n.start_m[1],
