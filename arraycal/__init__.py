@@ -16,6 +16,7 @@ _PUBLIC = {
     "plan_to_dir": "api",
     "closed_loop": "loop",
     "study_to_dir": "study",
+    "watch_pass": "watch",
     # the computation, on the domain types
     "simulate": "simulate",
     "prepare": "prepare",

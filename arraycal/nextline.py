@@ -1,13 +1,16 @@
 """Line by line: after each survey line, solve again and say which line to sail next.
 
 ``update`` re-solves the passes so far (``rounds.solve_passes``), warm-started from the previous
-update's poses (no search), and hands the solution to ``plan_next``: the follow-up planner
-(``plan.followup_plan``) with the current covariance as every sensor's prior, within the area
-and what is left of the budget, plans the lines that remain; the next line is the first of
-them in sailing order from the boat's position. Done is every sensor ``ok`` and inside the
-target. The planner treats the remaining lines as a new pass (their own navigation biases and
-clock offset), so its prediction is on the safe side of what sailing them in the same pass
-gives.
+update's poses (no search), and hands the solution to ``plan_next``, a rolling plan. Before any
+line the plan is the initial design from the layout (``plan.initial_plan``). After each line,
+with the current covariance as every sensor's prior: the lines of the last plan not sailed yet,
+less those no longer needed (``plan.remaining_plan``), and where they leave a sensor short a new
+follow-up (``plan.followup_plan``) within the area and what is left of the budget; the cheaper
+of the two (fewest sensors predicted short, then least sailing) is the plan, and its first line
+in sailing order from the boat's position is the next line. Done is every sensor ``ok`` and
+inside the target. The planner treats the remaining lines as a new pass (their own navigation
+biases and clock offset), so its prediction is on the safe side of what sailing them in the
+same pass gives.
 
 Units: metres, site ENU (x east, y north); headings and bearings in degrees clockwise from
 north; times in seconds.
@@ -15,11 +18,12 @@ north; times in seconds.
 
 import dataclasses
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .plan import followup_plan, sailing_order
+from .greedy import sensors_served
+from .plan import followup_plan, initial_plan, remaining_plan, sailing_order
 from .rounds import solve_passes
 
 
@@ -59,6 +63,7 @@ class Update:
     plan: object = None
     solve_s: float = 0.0
     plan_s: float = 0.0
+    intended: list = field(default_factory=list)  # the plan's lines (PlanLine), next first
 
 
 def bearing_deg(a, b):
@@ -89,10 +94,12 @@ def update(
     previous=None,
     boat=None,
     spent_s=0.0,
+    intended=None,
 ):
     """Solve ``passes`` (``Pass`` list; the last one growing) warm from ``previous`` (a
     ``Solution`` or None) with ``settings`` (``SolveSettings``), then plan the next line
-    (``plan_next``). Returns an ``Update``."""
+    (``plan_next``: ``intended`` the lines of the last plan not sailed yet). Returns an
+    ``Update``."""
     t0 = time.perf_counter()
     solution = solve_passes(passes, settings, layout, starts=warm_starts(previous))
     solve_s = time.perf_counter() - t0
@@ -104,6 +111,7 @@ def update(
         plan_settings=plan_settings,
         boat=boat,
         spent_s=spent_s,
+        intended=intended,
     )
     out.solve_s = solve_s
     return out
@@ -122,13 +130,45 @@ def short_of_target(layout, solution, target):
     return short
 
 
-def plan_next(layout, solution, *, survey, area, plan_settings, boat=None, spent_s=0.0):
+def unsailed(intended, sailed, *, tolerance_m=10.0):
+    """The lines of ``intended`` (``PlanLine``) that none of ``sailed`` (``PlanLine`` or
+    ((x0, y0), (x1, y1))) matches: a line matches where both its ends lie within
+    ``tolerance_m`` (or a tenth of its length, the larger) of the sailed line's, either way."""
+    left = list(intended)
+    for s in sailed:
+        a, b = (np.asarray(p, float) for p in (s.xy if hasattr(s, "xy") else s))
+        for ln in left:
+            tol = max(tolerance_m, 0.1 * ln.length_m)
+            p, q = np.asarray(ln.start, float), np.asarray(ln.end, float)
+            same = max(np.hypot(*(p - a)), np.hypot(*(q - b))) <= tol
+            flipped = max(np.hypot(*(p - b)), np.hypot(*(q - a))) <= tol
+            if same or flipped:
+                left.remove(ln)
+                break
+    return left
+
+
+def plan_next(
+    layout,
+    solution,
+    *,
+    survey,
+    area,
+    plan_settings,
+    boat=None,
+    spent_s=0.0,
+    intended=None,
+):
     """The next line after ``solution`` (None: before any line, from the layout alone).
 
-    ``plan_settings`` (``PlanSettings``) carries the target and the budget: with a
-    ``budget_s``, the lines left may take ``budget_s - spent_s`` (s). ``boat`` (x, y) m: where
-    the boat is (the next line is the first of the remaining lines in sailing order from
-    there). Returns an ``Update``."""
+    Before any line the plan is the initial design (``plan.initial_plan``). After, it is the
+    cheaper (fewest sensors predicted short, then least sailing) of two, both predicted from
+    the solution's covariance: the lines of the last plan not sailed yet (``intended``, pruned
+    of lines no longer needed: ``plan.remaining_plan``), and, where those leave a sensor short,
+    a new follow-up (``plan.followup_plan``). ``plan_settings`` (``PlanSettings``) carries the
+    target and the budget: with a ``budget_s``, the lines left may take ``budget_s -
+    spent_s`` (s). ``boat`` (x, y) m: where the boat is; the next line is the first of the
+    plan in sailing order from there. Returns an ``Update`` (its ``plan`` the plan chosen)."""
     t0 = time.perf_counter()
     short = short_of_target(layout, solution, plan_settings.target)
     if not short:
@@ -140,17 +180,39 @@ def plan_next(layout, solution, *, survey, area, plan_settings, boat=None, spent
             why = f"the budget of {settings.budget_s:.0f} s is spent ({spent_s:.0f} s sailed)"
             return Update(solution, short, False, None, why)
         settings = dataclasses.replace(settings, budget_s=left)
-    solved = {}
-    if solution is not None:
+    if solution is None:
+        plan = initial_plan(layout, survey, area, settings=settings)
+        source = "the initial design from the layout"
+    else:
         solved = {s.sensor_id: (s.pose, s.cov, s.status) for s in solution.sensors}
-    plan = followup_plan(layout, solved, survey, area, settings=settings)
+        plans = []
+        if intended:
+            plans.append(
+                (
+                    remaining_plan(layout, solved, intended, survey, area, settings=settings),
+                    "the lines left of the last plan",
+                )
+            )
+        if not plans or plans[0][0].missing or not plans[0][0].lines:
+            plans.append(
+                (
+                    followup_plan(layout, solved, survey, area, settings=settings),
+                    "a follow-up from this solution",
+                )
+            )
+        plans = [(p, why) for p, why in plans if p.lines] or plans[-1:]
+        plan, source = min(plans, key=lambda pw: (len(pw[0].missing), pw[0].sailing_time_s))
     plan_s = time.perf_counter() - t0
     if not plan.lines:
         why = "no line inside the area helps the sensors short of the target"
         return Update(solution, short, False, None, why, plan, plan_s=plan_s)
     order = sailing_order(plan.lines, start=boat)
     first = order[0]
-    serves = first.purpose.split()
+    need = [layout.ids.index(sid) for sid in short]
+    depth = survey.coil_z_m - plan.poses[:, 2]
+    serves = [
+        layout.ids[k] for k in sensors_served(first, need, plan.poses, depth, settings=settings)
+    ]
     predicted_short = plan.missing
     by_id = {} if solution is None else solution.by_id()
 
@@ -162,7 +224,7 @@ def plan_next(layout, solution, *, survey, area, plan_settings, boat=None, spent
 
     why = (
         f"for {', '.join(state(sid) for sid in serves) or 'the sensors short of the target'}; "
-        f"the first of {len(order)} line(s) planned for the {len(short)} sensor(s) short of "
+        f"the first of {len(order)} line(s) ({source}) for the {len(short)} sensor(s) short of "
         f"{plan_settings.target.position_m} m / {plan_settings.target.attitude_deg} deg, "
         + (
             "predicted to bring every one inside"
@@ -183,4 +245,4 @@ def plan_next(layout, solution, *, survey, area, plan_settings, boat=None, spent
         remaining_s=plan.sailing_time_s,
         predicted_short=predicted_short,
     )
-    return Update(solution, short, False, line, "", plan, plan_s=plan_s)
+    return Update(solution, short, False, line, "", plan, plan_s=plan_s, intended=order)

@@ -273,21 +273,9 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     """
     settings = settings or PlanSettings()
     area = area or SurveyArea()
-    ids = list(layout.ids)
-    poses = nominal_pose(layout.pose)
-    prior_info = np.zeros((len(ids), 6, 6))
-    sigma_hz = layout.sigma_hz_m.copy()
-    for k, sid in enumerate(ids):
-        pose, cov, status = solved.get(sid, (None, None, "missing"))
-        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
-            poses[k] = pose
-        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
-            prior_info[k] = np.linalg.inv(cov)
-            sigma_hz[k] = np.nan  # the solve already holds the layout's prior
-    plan_layout = Layout(ids, poses, sigma_hz, clock=layout.clock)
-    priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
-    before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
-    status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
+    ids, poses, prior_info, plan_layout, priors, before, status = _solved_priors(
+        layout, solved, survey
+    )
     depth = survey.coil_z_m - poses[:, 2]
     meets = before.meets(settings.target)
     # a misfit sensor needs its data or metadata fixed, not more lines
@@ -328,6 +316,59 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
         for sid in ids
         if status[sid] == "misfit"
     }
+    return plan
+
+
+def _solved_priors(layout, solved, survey):
+    """What a solve's result gives the planner: ids, the planning poses (the solve's where it
+    determined them, else the layout's), each pose's prior information (6, 6), the layout to
+    predict with, each sensor's block prior (``sensor_prior_information``), the ``Prediction``
+    before any new line, and each sensor's status."""
+    ids = list(layout.ids)
+    poses = nominal_pose(layout.pose)
+    prior_info = np.zeros((len(ids), 6, 6))
+    sigma_hz = layout.sigma_hz_m.copy()
+    for k, sid in enumerate(ids):
+        pose, cov, status = solved.get(sid, (None, None, "missing"))
+        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
+            poses[k] = pose
+        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
+            prior_info[k] = np.linalg.inv(cov)
+            sigma_hz[k] = np.nan  # the solve already holds the layout's prior
+    plan_layout = Layout(ids, poses, sigma_hz, clock=layout.clock)
+    priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
+    before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
+    status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
+    return ids, poses, prior_info, plan_layout, priors, before, status
+
+
+def remaining_plan(layout, solved, lines, survey, area=None, *, settings=None):
+    """The lines of an earlier plan not sailed yet (``lines``, ``PlanLine`` in their order),
+    judged from a solve's covariance (``solved`` as ``followup_plan`` takes it): a line is
+    dropped where the others still leave no more sensors short of the target (the longest
+    tried first, by each sensor's own bound, ``quick_cov``), and the lines kept are predicted
+    as ``followup_plan`` predicts its own. Returns a ``Plan`` of kind 'remaining'."""
+    settings = settings or PlanSettings()
+    area = area or SurveyArea()
+    ids, poses, prior_info, plan_layout, priors, before, _ = _solved_priors(layout, solved, survey)
+    infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
+
+    def short(keep):
+        cov = quick_cov(np.array(sensor_information([infos[i] for i in keep], priors)))
+        return int(np.sum(target_deficit(cov, settings) > 0))
+
+    keep = list(range(len(lines)))
+    least = short(keep)
+    for j in sorted(keep, key=lambda j: -lines[j].length_m):
+        trial = [i for i in keep if i != j]
+        if short(trial) <= least:
+            keep = trial
+    kept = [lines[i] for i in keep]
+    prediction = predict([infos[i] for i in keep], plan_layout, pose_prior_info=prior_info)
+    plan = Plan(
+        "remaining", kept, _transits(kept, area), prediction, survey, settings, poses, before
+    )
+    plan.notes = _missing_notes(plan, layout, area)
     return plan
 
 

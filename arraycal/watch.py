@@ -27,7 +27,7 @@ from .io.livefile import live_doc, utc_now, write_live
 from .io.passdir import read_layout
 from .io.planfile import read_plan_config
 from .live import SETTLE_S, PassFollower, check_watchable, snapshot
-from .nextline import bearing_deg, plan_next, update
+from .nextline import bearing_deg, plan_next, unsailed, update
 from .settings import SolveSettings
 
 POLL_S = 0.5
@@ -141,6 +141,7 @@ class _Watch:
                 return False
             self.error = None
             self.result.lines = [_line_doc(k + 1, r, p) for k, r in enumerate(ended)]
+            sailed = [(ln["start_m"], ln["end_m"]) for ln in self.result.lines[self.solved_runs :]]
             self.boat = _boat(p)
             spent = float(p.nav.time_s[-1] - p.nav.time_s[0])
             u = update(
@@ -150,6 +151,7 @@ class _Watch:
                 previous=self.last.solution,
                 boat=None if self.boat is None else (self.boat["x_m"], self.boat["y_m"]),
                 spent_s=spent,
+                intended=unsailed(self.last.intended, sailed),
                 **self.plan_args(),
             )
         for message in dict.fromkeys(str(c.message) for c in caught):
@@ -184,13 +186,14 @@ class _Watch:
             self.layout,
             sol,
             boat=None if self.boat is None else (self.boat["x_m"], self.boat["y_m"]),
+            intended=self.last.intended,
             **self.plan_args(),
         )
         self.say("final", "the whole pass solved as `solve` does: " + _said(self.last))
         self.write("final", final=True)
 
 
-def watch(
+def watch_pass(
     pass_dir,
     out,
     layout_path,

@@ -21,7 +21,7 @@ from arraycal.io.planfile import read_plan_config, read_solution_poses
 from arraycal.live import Tail, coil_runs
 from arraycal.serve import parse_address, serve_directory
 from arraycal.settings import SolveSettings
-from arraycal.watch import watch
+from arraycal.watch import watch_pass
 
 from .conftest import ROOT
 from .replay import LINES, Replay, ends_of_lines, small_pass
@@ -102,7 +102,7 @@ class _Running:
 
         def run():
             try:
-                self.result = watch(
+                self.result = watch_pass(
                     live,
                     tmp / "out",
                     tmp / "layout.csv",
@@ -326,3 +326,14 @@ def test_page_shows_sensors_and_next_line_in_headless_chromium(page):
     shot.unlink(missing_ok=True)
     subprocess.run(common + [f"--screenshot={shot}", server.url], capture_output=True, timeout=120)
     assert shot.is_file() and shot.stat().st_size > 10_000
+
+
+def test_watch_help_has_an_example_and_the_exit_codes():
+    r = subprocess.run(
+        [sys.executable, "-m", "arraycal", "watch", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "Exit codes" in r.stdout and "Example" in r.stdout
+    assert "--idle-exit" in r.stdout and "--serve" in r.stdout

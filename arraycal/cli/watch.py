@@ -67,7 +67,7 @@ def watch(*, pass_dir, layout, out, config_path, idle_exit_s, serve, settle_s):
     """Follow PASS_DIR while its loggers write it: after each line, re-solve every sensor,
     plan the next line, and write OUT/live.json (pose, sigma and status of every sensor, the
     next line or done)."""
-    from ..watch import watch as run
+    from ..watch import watch_pass as run
 
     seen = [0]
 

@@ -1,0 +1,222 @@
+"""Line by line against two passes (issue 19), printed, not asserted.
+
+1. The demo's array (scenarios/array24.toml in its harbour, scenarios/array24-site.toml), for
+   each seed:
+   - **two passes**, today's loop (``arraycal.closed_loop``, as ``arraycal demo`` runs it): the
+     first pass planned from the layout within the 20-minute window, sailed, solved; the
+     follow-up planned from that solution, sailed, both solved together;
+   - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
+     that of the initial design from the layout alone, then after every line the pass so far
+     is solved (warm from the last update) and the rest re-planned from the current
+     covariance (the lines left, pruned, or a new follow-up), the next line the first of them
+     from where the boat is, until every sensor is ``ok`` inside the target (or no line
+     helps). The simulator
+     sails the lines chosen so far as one pass (the same array, ``--seed``, and noise seed 1;
+     it draws a pass at once, so each step's pass redraws the noise of the lines before it:
+     the same distribution, not the same draw). One outing with no time budget: the plan
+     file's 20-minute window is left out (it would split the sailing over days), and whether
+     the sailing fits it is printed.
+   Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
+   lines at the survey speed, a turn and settle per line, transits routed around the keep-out
+   zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
+   and total sailing time, the sensors inside the target, the mean NEES of the final solve (6
+   for honest sigmas) and the true errors within 3 sigma; the ratio line by line / two passes.
+2. The re-solve and re-plan after one line (``nextline.update``, warm-started), timed: every
+   update of part 1 (24 sensors), and for a 100-sensor array (10 x 10 grid at 25 m, depths
+   20-40 m) under 10 north-south lines: the update after line 6 warm from the solve after line
+   5.
+
+Run: ``python benchmarks/adaptive.py --seeds 3`` (about two minutes a seed, plus two for the
+100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out.
+"""
+
+import argparse
+import dataclasses
+import tempfile
+import time
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from arraycal.arrays import grid_array, grid_lines, line_pass
+from arraycal.data import Layout
+from arraycal.geometry import PlanLine
+from arraycal.io.planfile import read_plan_config
+from arraycal.live import cut_pass
+from arraycal.loop import check, closed_loop
+from arraycal.nextline import plan_next, unsailed, update
+from arraycal.results import path_length_m, sailing_time_s
+from arraycal.scenario import _merge, load_scenario, pass_plan, scenario_from_dict
+from arraycal.settings import SolveSettings
+from arraycal.simulate import nominal_layout, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "array24.toml"
+SITE = ROOT / "scenarios" / "array24-site.toml"
+MAX_LINES = 40
+
+
+def sail(scenario, lines, survey, *, seed):
+    """The pass the boat sails over ``lines`` (PlanLine list), simulated; and the truth."""
+    table = line_pass("pass1", [ln.xy for ln in lines], survey.speed_mps, off_s=20.0)
+    s = dataclasses.replace(scenario, passes=[pass_plan(table)])
+    passes, truth, _ = simulate(s, None, seed, 1)
+    return passes[0], truth
+
+
+def sailing(lines, area, survey, settings):
+    """(coil-on s, total sailing s) of ``lines`` sailed in order, transits routed."""
+    transits = [area.route(a.end, b.start) for a, b in zip(lines[:-1], lines[1:])]
+    total = sailing_time_s(lines, path_length_m(transits), survey, settings)
+    return sum(ln.length_m for ln in lines) / survey.speed_mps, total
+
+
+def line_by_line(seed):
+    """The closed loop line by line on the demo's array; returns a dict of its figures."""
+    scenario = load_scenario(SCENARIO)
+    config = read_plan_config(SITE)
+    survey, area = config.survey, config.area
+    plan_settings = dataclasses.replace(config.settings, budget_s=None)
+    target = plan_settings.target
+    settings = SolveSettings(
+        target_position_m=target.position_m, target_attitude_deg=target.attitude_deg
+    )
+    layout = nominal_layout(scenario, None, seed)
+    kwargs = {"survey": survey, "area": area, "plan_settings": plan_settings}
+    u = plan_next(layout, None, **kwargs)
+    lines, times, truth = [], [], None
+    while u.next_line is not None and len(lines) < MAX_LINES:
+        n = u.next_line
+        lines.append(PlanLine(f"W{len(lines) + 1:02d}", n.start, n.end, " ".join(n.serves)))
+        p, truth = sail(scenario, lines, survey, seed=seed)
+        spent = sailing(lines, area, survey, plan_settings)[1]
+        u = update(
+            [p],
+            layout,
+            settings=settings,
+            previous=u.solution,
+            boat=lines[-1].end,
+            spent_s=spent,
+            intended=unsailed(u.intended, lines[-1:]),
+            **kwargs,
+        )
+        times.append((u.solve_s, u.plan_s))
+    on, total = sailing(lines, area, survey, plan_settings)
+    truth_layout = Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan))
+    final = check(u.solution, truth_layout, target)
+    return {
+        "lines": len(lines),
+        "coil_on_s": on,
+        "total_s": total,
+        "done": u.done,
+        "meets": sum(r.meets for r in final),
+        "within_3_sigma": sum(r.within_3_sigma for r in final),
+        "nees": float(np.nanmean([r.nees for r in final])),
+        "sensors": len(final),
+        "update_s": times,
+        "why": u.why_none,
+    }
+
+
+def two_passes(seed, out):
+    """Today's loop (``closed_loop``) on the same array; returns a dict of its figures."""
+    r = closed_loop(SCENARIO, SITE, out, seed=seed)
+    survey = read_plan_config(SITE).survey
+    on = (r.first_plan.coil_on_length_m + r.followup_plan.coil_on_length_m) / survey.speed_mps
+    return {
+        "lines": r.first_plan.lines + r.followup_plan.lines,
+        "coil_on_s": on,
+        "total_s": r.first_plan.sailing_time_s + r.followup_plan.sailing_time_s,
+        "done": r.meet_target == len(r.final),
+        "meets": r.meet_target,
+        "within_3_sigma": r.within_3_sigma,
+        "nees": r.mean_nees,
+        "sensors": len(r.final),
+    }
+
+
+def row(name, f):
+    return (
+        f"  {name:<13} {f['lines']:>3} lines  coil-on {f['coil_on_s'] / 60:5.1f} min  total "
+        f"{f['total_s'] / 60:5.1f} min  inside target {f['meets']:>2}/{f['sensors']}  "
+        f"within 3 sigma {f['within_3_sigma']:>2}/{f['sensors']}  mean NEES {f['nees']:4.1f}"
+    )
+
+
+def large_array_update():
+    """Seconds of one update (solve warm + plan) for 100 sensors, after line 6 of 10."""
+    base = tomllib.loads((ROOT / "scenarios" / "paper.toml").read_text())
+    table = line_pass("pass1", grid_lines(10, 10, along="y"))
+    data = _merge(base, {"sensors": grid_array(10, 10, seed=7), "passes": [table]})
+    scenario = scenario_from_dict(data, ROOT / "scenarios" / "paper.toml")
+    passes, _, layout = simulate(scenario, None, 3, 1)
+    config = read_plan_config(SITE)
+    plan_settings = dataclasses.replace(config.settings, budget_s=None)
+    kwargs = {"survey": config.survey, "area": None, "plan_settings": plan_settings}
+    settings = SolveSettings(target_position_m=0.05, target_attitude_deg=0.2)
+    p = passes[0]
+    on = p.nav.current_A != 0
+    ends = p.nav.time_s[np.flatnonzero(on[:-1] & ~on[1:])]
+    t0 = time.perf_counter()
+    before = update([cut_pass(p, ends[4] + 5.0)], layout, settings=settings, **kwargs)
+    cold = time.perf_counter() - t0
+    after = update(
+        [cut_pass(p, ends[5] + 5.0)], layout, settings=settings, previous=before.solution, **kwargs
+    )
+    return cold, after.solve_s, after.plan_s
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3, help="seeds 3, 4, ... (3 is the demo's)")
+    ap.add_argument("--skip-100", action="store_true", help="leave the 100-sensor timing out")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    window = read_plan_config(SITE).settings.budget_s
+    ratios, updates = [], []
+    print("1. the demo's array: line by line (watch's planner) against two passes")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(3, 3 + args.seeds):
+            t0 = time.perf_counter()
+            a = line_by_line(seed)
+            b = two_passes(seed, Path(tmp) / f"loop{seed}")
+            ratios.append(a["total_s"] / b["total_s"])
+            updates += a["update_s"]
+            print(f"seed {seed} ({time.perf_counter() - t0:.0f} s)")
+            print(row("two passes", b) + ("" if b["done"] else "  (not every sensor inside)"))
+            print(
+                row("line by line", a)
+                + ("" if a["done"] else f"  (stopped: {a['why']})")
+                + f"  ({'fits' if a['total_s'] <= window else 'over'} the "
+                f"{window / 60:.0f}-min window)"
+            )
+            print(
+                f"  line by line / two passes: total {ratios[-1]:.2f}, coil-on "
+                f"{a['coil_on_s'] / b['coil_on_s']:.2f}"
+            )
+    print(
+        f"total sailing, line by line over two passes: mean {np.mean(ratios):.2f}, "
+        f"worst {np.max(ratios):.2f} over {len(ratios)} seeds (target: at most 0.85)"
+    )
+    print("2. re-solve and re-plan after a line (nextline.update, warm-started)")
+    t = np.array(updates)
+    total = t.sum(axis=1)
+    print(
+        f"  24 sensors, over {len(t)} updates: solve median {np.median(t[:, 0]):.2f} s (max "
+        f"{t[:, 0].max():.2f}), plan median {np.median(t[:, 1]):.2f} s (max {t[:, 1].max():.2f}),"
+        f" both median {np.median(total):.2f} s (max {total.max():.2f}; the first, cold: "
+        f"{total[0]:.2f}); target: at most 2 s"
+    )
+    if not args.skip_100:
+        cold, solve_s, plan_s = large_array_update()
+        print(
+            f"  100 sensors, after line 6 of 10: solve {solve_s:.1f} s + plan {plan_s:.1f} s = "
+            f"{solve_s + plan_s:.1f} s (target: at most 10 s); the update after line 5, cold "
+            f"(with the search): {cold:.1f} s"
+        )
+
+
+if __name__ == "__main__":
+    main()
