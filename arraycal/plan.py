@@ -345,26 +345,57 @@ def _solved_priors(layout, solved, survey):
 def remaining_plan(layout, solved, lines, survey, area=None, *, settings=None):
     """The lines of an earlier plan not sailed yet (``lines``, ``PlanLine`` in their order),
     judged from a solve's covariance (``solved`` as ``followup_plan`` takes it): a line is
-    dropped where the others still leave no more sensors short of the target (the longest
-    tried first, by each sensor's own bound, ``quick_cov``), and the lines kept are predicted
-    as ``followup_plan`` predicts its own. Returns a ``Plan`` of kind 'remaining'."""
+    dropped where the others leave the summed target deficit as it is (it serves no sensor
+    still short; the longest tried first, by each sensor's own bound, ``quick_cov``), and where
+    the lines kept leave sensors short, greedy follow-up lines over those are added (as
+    ``followup_plan`` takes them, within what the budget leaves). Predicted as
+    ``followup_plan`` predicts its own. Returns a ``Plan`` of kind 'remaining': the lines kept
+    in their order, then those added."""
     settings = settings or PlanSettings()
     area = area or SurveyArea()
-    ids, poses, prior_info, plan_layout, priors, before, _ = _solved_priors(layout, solved, survey)
+    ids, poses, prior_info, plan_layout, priors, before, status = _solved_priors(
+        layout, solved, survey
+    )
     infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
 
-    def short(keep):
+    def deficit(keep):
         cov = quick_cov(np.array(sensor_information([infos[i] for i in keep], priors)))
-        return int(np.sum(target_deficit(cov, settings) > 0))
+        return target_deficit(cov, settings)
 
     keep = list(range(len(lines)))
-    least = short(keep)
+    least = deficit(keep).sum()
     for j in sorted(keep, key=lambda j: -lines[j].length_m):
         trial = [i for i in keep if i != j]
-        if short(trial) <= least:
+        if deficit(trial).sum() <= least + 1e-9:
             keep = trial
     kept = [lines[i] for i in keep]
-    prediction = predict([infos[i] for i in keep], plan_layout, pose_prior_info=prior_info)
+    infos = [infos[i] for i in keep]
+    state = sensor_information(infos, priors)
+    short = np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0)
+    need = [int(k) for k in short if status[ids[k]] != "misfit"]
+    if need:
+        spent = sailing_time_s(kept, path_length_m(_transits(kept, area)), survey, settings)
+        left = replace(settings, budget_s=settings.budget_s and max(settings.budget_s - spent, 0))
+        extra = top_up(
+            need,
+            set(),
+            state,
+            ids,
+            poses=poses,
+            survey=survey,
+            area=area,
+            settings=left,
+            pass_name="follow-up",
+        )
+        depth = survey.coil_z_m - poses[:, 2]
+        for line in extra:
+            served = sensors_served(line, need, poses, depth, settings=settings)
+            line.purpose = " ".join(ids[k] for k in served)
+        kept += extra
+        infos += line_information(
+            [ln.xy for ln in extra], ids, poses, survey, pass_name="follow-up"
+        )
+    prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
     plan = Plan(
         "remaining", kept, _transits(kept, area), prediction, survey, settings, poses, before
     )
