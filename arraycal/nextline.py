@@ -189,7 +189,7 @@ def plan_next(
         if intended:
             plans.append(
                 (
-                    remaining_plan(layout, solved, intended, survey, area, settings=settings),
+                    remaining_plan(layout, solved, intended, survey, area=area, settings=settings),
                     "the lines left of the last plan",
                 )
             )

@@ -342,7 +342,7 @@ def _solved_priors(layout, solved, survey):
     return ids, poses, prior_info, plan_layout, priors, before, status
 
 
-def remaining_plan(layout, solved, lines, survey, area=None, *, settings=None):
+def remaining_plan(layout, solved, lines, survey, *, area=None, settings=None):
     """The lines of an earlier plan not sailed yet (``lines``, ``PlanLine`` in their order),
     judged from a solve's covariance (``solved`` as ``followup_plan`` takes it): a line is
     dropped where the others leave the summed target deficit as it is (it serves no sensor
