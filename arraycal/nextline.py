@@ -1,16 +1,17 @@
 """Line by line: after each survey line, solve again and say which line to sail next.
 
 ``update`` re-solves the passes so far (``rounds.solve_passes``), warm-started from the previous
-update's poses (no search), and hands the solution to ``plan_next``, a rolling plan. Before any
-line the plan is the initial design from the layout (``plan.initial_plan``). After each line,
-with the current covariance as every sensor's prior: the lines of the last plan not sailed yet,
-less those no longer needed (``plan.remaining_plan``), and where they leave a sensor short a new
-follow-up (``plan.followup_plan``) within the area and what is left of the budget; the cheaper
-of the two (fewest sensors predicted short, then least sailing) is the plan, and its first line
-in sailing order from the boat's position is the next line. Done is every sensor ``ok`` and
-inside the target. The planner treats the remaining lines as a new pass (their own navigation
-biases and clock offset), so its prediction is on the safe side of what sailing them in the
-same pass gives.
+update's poses (no search), every sensor the coil has passed within a depth of (``reached``: the
+others wait for a line that comes close), and hands the solution to ``plan_next``, a rolling
+plan. Before any line the plan is the initial design from the layout (``plan.initial_plan``).
+After each line, with the current covariance as every sensor's prior: the lines of the last
+plan not sailed yet, less those that serve no sensor still short and topped up with follow-up
+lines where they leave one short (``plan.remaining_plan``), or where none is left a new
+follow-up (``plan.followup_plan``), within the area and what is left of the budget; the
+first line of that plan in sailing order from the boat's position is the next line. Done is
+every sensor ``ok`` and inside the target. The planner treats the remaining lines as a new pass
+(their own navigation biases and clock offset), so its prediction is on the safe side of what
+sailing them in the same pass gives.
 
 Units: metres, site ENU (x east, y north); headings and bearings in degrees clockwise from
 north; times in seconds.
@@ -25,6 +26,8 @@ import numpy as np
 from .greedy import sensors_served
 from .plan import followup_plan, initial_plan, remaining_plan, sailing_order
 from .rounds import solve_passes
+
+REACH_DEPTHS = 1.0  # an update solves the sensors the coil has passed this close to (depths)
 
 
 @dataclass(frozen=True)
@@ -72,15 +75,37 @@ def bearing_deg(a, b):
 
 
 def warm_starts(solution):
-    """``solve_passes``'s ``starts`` from a previous ``Solution``: every sensor it solved, with
-    its alternatives (None: no solution)."""
+    """``solve_passes``'s ``starts`` from a previous ``Solution``: every sensor it determined
+    (``ok`` or ``weak``, with a covariance), with its alternatives (None: no solution). The
+    others (no data yet, unobservable, failed) are searched again: a pose the data did not
+    determine is a poor place to start from."""
     if solution is None:
         return None
     return {
         s.sensor_id: [(s.pose, 0.0)] + list(s.alternatives)
         for s in solution.sensors
-        if np.all(np.isfinite(s.pose))
+        if s.status in ("ok", "weak") and np.all(np.isfinite(s.pose)) and np.all(np.isfinite(s.cov))
     }
+
+
+def reached(passes, layout, *, reach_depths=REACH_DEPTHS):
+    """Indices of the layout's sensors that the coil has passed within ``reach_depths`` of
+    their depth (horizontally, at a coil-on epoch of any of ``passes``): those an update
+    solves. The coil farther away says little about a sensor (its solve is slow and its sigma
+    near its prior): it waits for a line that comes close (``pending`` in live.json), and the
+    final solve takes every sensor."""
+    xy = [p.nav.pose[p.nav.current_A != 0] for p in passes]
+    xy = np.concatenate(xy) if xy else np.zeros((0, 6))
+    if not len(xy):
+        return []
+    coil_z = float(np.median(xy[:, 2]))
+    out = []
+    for k, pose in enumerate(layout.pose):
+        reach = reach_depths * max(coil_z - pose[2], 1.0)
+        d2 = np.square(xy[:, 0] - pose[0]) + np.square(xy[:, 1] - pose[1])
+        if d2.min() <= reach * reach:
+            out.append(k)
+    return out
 
 
 def update(
@@ -101,7 +126,13 @@ def update(
     (``plan_next``: ``intended`` the lines of the last plan not sailed yet). Returns an
     ``Update``."""
     t0 = time.perf_counter()
-    solution = solve_passes(passes, settings, layout, starts=warm_starts(previous))
+    near = reached(passes, layout)
+    sub = layout.subset(near)
+    passes = [
+        dataclasses.replace(p, sensors={k: v for k, v in p.sensors.items() if k in sub.ids})
+        for p in passes
+    ]
+    solution = solve_passes(passes, settings, sub, starts=warm_starts(previous))
     solve_s = time.perf_counter() - t0
     out = plan_next(
         layout,

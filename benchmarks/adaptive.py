@@ -6,16 +6,18 @@
      first pass planned from the layout within the 20-minute window, sailed, solved; the
      follow-up planned from that solution, sailed, both solved together;
    - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
-     that of the initial design from the layout alone, then after every line the pass so far
-     is solved (warm from the last update) and the rest re-planned from the current
-     covariance (the lines left, pruned, or a new follow-up), the next line the first of them
-     from where the boat is, until every sensor is ``ok`` inside the target (or no line
-     helps). The simulator
-     sails the lines chosen so far as one pass (the same array, ``--seed``, and noise seed 1;
-     it draws a pass at once, so each step's pass redraws the noise of the lines before it:
-     the same distribution, not the same draw). One outing with no time budget: the plan
-     file's 20-minute window is left out (it would split the sailing over days), and whether
-     the sailing fits it is printed.
+     that of the initial design from the layout (within the window, as the two passes'
+     first), then after every line the passes so far solved (warm from the last update) and
+     the rest re-planned from the current covariance (the lines left, less those no longer
+     needed, topped up with follow-up lines where they fall short), the next line the first
+     of them from where the boat is, until every sensor is ``ok`` inside the target. Each day
+     keeps to the plan file's 20-minute window, as the two passes do: when the window is
+     spent with sensors short, the next day goes on line by line, its pass solved with the
+     day before (``--one-outing``: one outing with no budget, and whether it fits the window
+     is printed). The simulator sails a day's lines chosen so far as one pass (the same array,
+     ``--seed``, and the day's noise seed, as ``closed_loop``'s days; it draws a pass at once,
+     so each step's pass redraws the noise of that day's lines before it: the same
+     distribution, not the same draw).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -36,6 +38,7 @@ import tempfile
 import time
 import tomllib
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -56,29 +59,37 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "array24.toml"
 SITE = ROOT / "scenarios" / "array24-site.toml"
 MAX_LINES = 40
+MAX_DAYS = 3
 
 
-def sail(scenario, lines, survey, *, seed):
-    """The pass the boat sails over ``lines`` (PlanLine list), simulated; and the truth."""
-    table = line_pass("pass1", [ln.xy for ln in lines], survey.speed_mps, off_s=20.0)
+def sail(scenario, lines, survey, *, seed, day):
+    """The pass the boat sails on ``day`` over ``lines`` (PlanLine list), simulated (the same
+    array every day, that day's noise: as ``closed_loop`` sails its days); and the truth."""
+    table = line_pass(f"pass{day}", [ln.xy for ln in lines], survey.speed_mps, off_s=20.0)
     s = dataclasses.replace(scenario, passes=[pass_plan(table)])
-    passes, truth, _ = simulate(s, None, seed, 1)
+    passes, truth, _ = simulate(s, None, seed, day)
     return passes[0], truth
 
 
 def sailing(lines, area, survey, settings):
     """(coil-on s, total sailing s) of ``lines`` sailed in order, transits routed."""
+    if not lines:
+        return 0.0, 0.0
     transits = [area.route(a.end, b.start) for a, b in zip(lines[:-1], lines[1:])]
     total = sailing_time_s(lines, path_length_m(transits), survey, settings)
     return sum(ln.length_m for ln in lines) / survey.speed_mps, total
 
 
-def line_by_line(seed):
-    """The closed loop line by line on the demo's array; returns a dict of its figures."""
+def line_by_line(seed, *, window=True):
+    """The closed loop line by line on the demo's array; returns a dict of its figures.
+
+    With ``window`` each day's sailing keeps to the plan file's budget (the 20-minute window,
+    as the two passes do): when it is spent with sensors short, the next day goes on line by
+    line (its pass solved with the days before). Without, one outing, no budget."""
     scenario = load_scenario(SCENARIO)
     config = read_plan_config(SITE)
     survey, area = config.survey, config.area
-    plan_settings = dataclasses.replace(config.settings, budget_s=None)
+    plan_settings = config.settings if window else replace(config.settings, budget_s=None)
     target = plan_settings.target
     settings = SolveSettings(
         target_position_m=target.position_m, target_attitude_deg=target.attitude_deg
@@ -86,28 +97,36 @@ def line_by_line(seed):
     layout = nominal_layout(scenario, None, seed)
     kwargs = {"survey": survey, "area": area, "plan_settings": plan_settings}
     u = plan_next(layout, None, **kwargs)
-    lines, times, truth = [], [], None
-    while u.next_line is not None and len(lines) < MAX_LINES:
+    days, lines, times, truth, before, p = [], [], [], None, [], None
+    while sum(len(d) for d in days) + len(lines) < MAX_LINES:
+        if u.next_line is None:
+            if u.done or not lines or len(days) == MAX_DAYS - 1:
+                break
+            days.append(lines)  # the window is spent: the next day, from this solution
+            before, lines = before + [p], []
+            u = plan_next(layout, u.solution, **kwargs)
+            continue
         n = u.next_line
         lines.append(PlanLine(f"W{len(lines) + 1:02d}", n.start, n.end, " ".join(n.serves)))
-        p, truth = sail(scenario, lines, survey, seed=seed)
-        spent = sailing(lines, area, survey, plan_settings)[1]
+        p, truth = sail(scenario, lines, survey, seed=seed, day=len(days) + 1)
         u = update(
-            [p],
+            before + [p],
             layout,
             settings=settings,
             previous=u.solution,
             boat=lines[-1].end,
-            spent_s=spent,
+            spent_s=sailing(lines, area, survey, plan_settings)[1],
             intended=unsailed(u.intended, lines[-1:]),
             **kwargs,
         )
         times.append((u.solve_s, u.plan_s))
-    on, total = sailing(lines, area, survey, plan_settings)
+    days.append(lines)
+    on, total = (sum(x) for x in zip(*(sailing(d, area, survey, plan_settings) for d in days)))
     truth_layout = Layout(truth.ids, truth.pose, np.full((len(truth.ids), 2), np.nan))
     final = check(u.solution, truth_layout, target)
     return {
-        "lines": len(lines),
+        "lines": sum(len(d) for d in days),
+        "days": len(days),
         "coil_on_s": on,
         "total_s": total,
         "done": u.done,
@@ -127,6 +146,7 @@ def two_passes(seed, out):
     on = (r.first_plan.coil_on_length_m + r.followup_plan.coil_on_length_m) / survey.speed_mps
     return {
         "lines": r.first_plan.lines + r.followup_plan.lines,
+        "days": 1 + bool(r.followup_plan.lines),
         "coil_on_s": on,
         "total_s": r.first_plan.sailing_time_s + r.followup_plan.sailing_time_s,
         "done": r.meet_target == len(r.final),
@@ -139,8 +159,9 @@ def two_passes(seed, out):
 
 def row(name, f):
     return (
-        f"  {name:<13} {f['lines']:>3} lines  coil-on {f['coil_on_s'] / 60:5.1f} min  total "
-        f"{f['total_s'] / 60:5.1f} min  inside target {f['meets']:>2}/{f['sensors']}  "
+        f"  {name:<13} {f['days']} day(s) {f['lines']:>3} lines  coil-on "
+        f"{f['coil_on_s'] / 60:5.1f} min  total {f['total_s'] / 60:5.1f} min  inside target "
+        f"{f['meets']:>2}/{f['sensors']}  "
         f"within 3 sigma {f['within_3_sigma']:>2}/{f['sensors']}  mean NEES {f['nees']:4.1f}"
     )
 
@@ -172,6 +193,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3, help="seeds 3, 4, ... (3 is the demo's)")
     ap.add_argument("--skip-100", action="store_true", help="leave the 100-sensor timing out")
+    ap.add_argument(
+        "--one-outing",
+        action="store_true",
+        help="line by line in one outing with no budget (default: the plan file's window a day)",
+    )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     window = read_plan_config(SITE).settings.budget_s
@@ -180,7 +206,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(3, 3 + args.seeds):
             t0 = time.perf_counter()
-            a = line_by_line(seed)
+            a = line_by_line(seed, window=not args.one_outing)
             b = two_passes(seed, Path(tmp) / f"loop{seed}")
             ratios.append(a["total_s"] / b["total_s"])
             updates += a["update_s"]
@@ -189,8 +215,12 @@ def main():
             print(
                 row("line by line", a)
                 + ("" if a["done"] else f"  (stopped: {a['why']})")
-                + f"  ({'fits' if a['total_s'] <= window else 'over'} the "
-                f"{window / 60:.0f}-min window)"
+                + (
+                    f"  ({'fits' if a['total_s'] <= window else 'over'} the "
+                    f"{window / 60:.0f}-min window)"
+                    if args.one_outing
+                    else ""
+                )
             )
             print(
                 f"  line by line / two passes: total {ratios[-1]:.2f}, coil-on "

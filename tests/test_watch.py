@@ -337,3 +337,56 @@ def test_watch_help_has_an_example_and_the_exit_codes():
     )
     assert r.returncode == 0 and "Exit codes" in r.stdout and "Example" in r.stdout
     assert "--idle-exit" in r.stdout and "--serve" in r.stdout
+
+
+# ---- the rolling plan ---------------------------------------------------------------------
+
+
+def test_unsailed_matches_lines_by_their_ends_either_way():
+    from arraycal.geometry import PlanLine
+    from arraycal.nextline import unsailed
+
+    plan = [PlanLine("a", (0.0, 0.0), (0.0, 200.0)), PlanLine("b", (50.0, 0.0), (50.0, 200.0))]
+    # line b sailed the other way, its ends off by 4 m: matched; a line nowhere near: not
+    left = unsailed(plan, [((52.0, 203.0), (49.0, -1.0)), ((500.0, 0.0), (500.0, 90.0))])
+    assert [ln.track_id for ln in left] == ["a"]
+    assert [ln.track_id for ln in unsailed(plan, [])] == ["a", "b"]
+
+
+def test_reached_is_the_sensors_the_coil_came_within_a_depth_of(tmp_path):
+    from arraycal.data import Layout, Nav
+    from arraycal.nextline import reached
+
+    t = np.arange(0.0, 100.0)
+    pose = np.zeros((100, 6))
+    pose[:, 1] = np.linspace(-50, 50, 100)  # a line north along x = 0
+    nav = Nav(t, pose, np.where((t > 10) & (t < 90), 25.0, 0.0))
+
+    class P:
+        pass
+
+    p = P()
+    p.nav = nav
+    layout = Layout(
+        ["near", "edge", "far"],
+        np.array([[10.0, 0, -20, 0, 0, 0], [29.0, 0, -30, 0, 0, 0], [45.0, 0, -30, 0, 0, 0]]),
+        np.full((3, 2), np.nan),
+    )
+    assert reached([p], layout) == [0, 1]
+
+
+def test_remaining_plan_drops_a_line_that_serves_no_sensor_short(tmp_path):
+    from arraycal.geometry import PlanLine
+    from arraycal.io.passdir import read_layout
+    from arraycal.plan import remaining_plan
+
+    small_pass(tmp_path)
+    layout = read_layout(tmp_path / "layout.csv")
+    config = read_plan_config(tmp_path / "plan.toml")
+    over = [PlanLine(f"o{k}", a, b) for k, (a, b) in enumerate(LINES)]
+    away = PlanLine("away", (-110.0, -80.0), (-110.0, 80.0))  # far from every sensor
+    plan = remaining_plan(
+        layout, {}, over + [away], config.survey, area=config.area, settings=config.settings
+    )
+    kept = {ln.track_id for ln in plan.lines}
+    assert "away" not in kept and kept & {"o0", "o1", "o2"}
