@@ -6,15 +6,15 @@
      first pass planned from the layout within the 20-minute window, sailed, solved; the
      follow-up planned from that solution, sailed, both solved together;
    - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
-     that of the initial design from the layout (within the window, as the two passes'
-     first), then after every line the passes so far solved (warm from the last update) and
+     that of the initial design from the layout, then after every line the passes so far solved (warm from the last update) and
      the rest re-planned from the current covariance (the lines left, less those no longer
      needed, topped up with follow-up lines where they fall short), the next line the first
-     of them from where the boat is, until every sensor is ``ok`` inside the target. Each day
-     keeps to the plan file's 20-minute window, as the two passes do: when the window is
-     spent with sensors short, the next day goes on line by line, its pass solved with the
-     day before (``--one-outing``: one outing with no budget, and whether it fits the window
-     is printed). The simulator sails a day's lines chosen so far as one pass (the same array,
+     of them from where the boat is, until every sensor is ``ok`` inside the target. One
+     outing with no budget (the plan file's 20-minute window would split it over days;
+     whether it fits the window is printed). ``--window``: each day keeps to the window, as
+     the two passes do, and when it is spent with sensors short the next day goes on line by
+     line, its pass solved with the day before (see benchmarks/README.md: not measured).
+     The simulator sails a day's lines chosen so far as one pass (the same array,
      ``--seed``, and the day's noise seed, as ``closed_loop``'s days; it draws a pass at once,
      so each step's pass redraws the noise of that day's lines before it: the same
      distribution, not the same draw).
@@ -80,7 +80,7 @@ def sailing(lines, area, survey, settings):
     return sum(ln.length_m for ln in lines) / survey.speed_mps, total
 
 
-def line_by_line(seed, *, window=True):
+def line_by_line(seed, *, window=False):
     """The closed loop line by line on the demo's array; returns a dict of its figures.
 
     With ``window`` each day's sailing keeps to the plan file's budget (the 20-minute window,
@@ -194,9 +194,9 @@ def main():
     ap.add_argument("--seeds", type=int, default=3, help="seeds 3, 4, ... (3 is the demo's)")
     ap.add_argument("--skip-100", action="store_true", help="leave the 100-sensor timing out")
     ap.add_argument(
-        "--one-outing",
+        "--window",
         action="store_true",
-        help="line by line in one outing with no budget (default: the plan file's window a day)",
+        help="line by line within the plan file's window a day (default: one outing, no budget)",
     )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
@@ -206,7 +206,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(3, 3 + args.seeds):
             t0 = time.perf_counter()
-            a = line_by_line(seed, window=not args.one_outing)
+            a = line_by_line(seed, window=args.window)
             b = two_passes(seed, Path(tmp) / f"loop{seed}")
             ratios.append(a["total_s"] / b["total_s"])
             updates += a["update_s"]
@@ -218,7 +218,7 @@ def main():
                 + (
                     f"  ({'fits' if a['total_s'] <= window else 'over'} the "
                     f"{window / 60:.0f}-min window)"
-                    if args.one_outing
+                    if not args.window
                     else ""
                 )
             )
