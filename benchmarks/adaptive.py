@@ -6,18 +6,18 @@
      first pass planned from the layout within the 20-minute window, sailed, solved; the
      follow-up planned from that solution, sailed, both solved together;
    - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
-     that of the initial design from the layout, then after every line the passes so far solved (warm from the last update) and
-     the rest re-planned from the current covariance (the lines left, less those no longer
-     needed, topped up with follow-up lines where they fall short), the next line the first
-     of them from where the boat is, until every sensor is ``ok`` inside the target. One
-     outing with no budget (the plan file's 20-minute window would split it over days;
-     whether it fits the window is printed). ``--window``: each day keeps to the window, as
-     the two passes do, and when it is spent with sensors short the next day goes on line by
-     line, its pass solved with the day before (see benchmarks/README.md: not measured).
-     The simulator sails a day's lines chosen so far as one pass (the same array,
-     ``--seed``, and the day's noise seed, as ``closed_loop``'s days; it draws a pass at once,
-     so each step's pass redraws the noise of that day's lines before it: the same
-     distribution, not the same draw).
+     that of the initial design from the layout, then after every line the passes so far
+     solved (warm from the last update) and the rest re-planned from the current covariance
+     (the lines left, less those no longer needed, topped up with follow-up lines where they
+     fall short), the next line the first of them from where the boat is, until every sensor
+     is ``ok`` inside the target. One outing with no budget (the plan file's 20-minute window
+     would split it over days; whether it fits the window is printed). ``--window``: each day
+     keeps to the window, as the two passes do, and when it is spent with sensors short the
+     next day goes on line by line, its pass solved with the day before (see
+     benchmarks/README.md: not measured). The simulator sails a day's lines chosen so far as
+     one pass (the same array, ``--seed``, and the day's noise seed, as ``closed_loop``'s
+     days; it draws a pass at once, so each step's pass redraws the noise of that day's lines
+     before it: the same distribution, not the same draw).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -25,8 +25,8 @@
    for honest sigmas) and the true errors within 3 sigma; the ratio line by line / two passes.
 2. The re-solve and re-plan after one line (``nextline.update``, warm-started), timed: every
    update of part 1 (24 sensors), and for a 100-sensor array (10 x 10 grid at 25 m, depths
-   20-40 m) under 10 north-south lines: the update after line 6 warm from the solve after line
-   5.
+   20-40 m) under 10 north-south lines: the update after line 6 warm from the update after
+   line 5 (its plan the lines left of line 5's, as ``watch`` carries them).
 
 Run: ``python benchmarks/adaptive.py --seeds 3`` (about two minutes a seed, plus two for the
 100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out.
@@ -184,7 +184,12 @@ def large_array_update():
     before = update([cut_pass(p, ends[4] + 5.0)], layout, settings=settings, **kwargs)
     cold = time.perf_counter() - t0
     after = update(
-        [cut_pass(p, ends[5] + 5.0)], layout, settings=settings, previous=before.solution, **kwargs
+        [cut_pass(p, ends[5] + 5.0)],
+        layout,
+        settings=settings,
+        previous=before.solution,
+        intended=unsailed(before.intended, [grid_lines(10, 10, along="y")[5]]),
+        **kwargs,
     )
     return cold, after.solve_s, after.plan_s
 

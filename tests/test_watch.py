@@ -247,7 +247,7 @@ def test_watch_command_on_a_finished_pass(tmp_path):
     r = subprocess.run(
         [sys.executable, "-m", "arraycal", "watch", str(source), "--array",
          str(tmp_path / "layout.csv"), "--config", str(tmp_path / "plan.toml"), "--out",
-         str(tmp_path / "w"), "--idle-exit", "1", "--json"],
+         str(tmp_path / "w"), "--idle-exit", "1", "--json", "--serve", "127.0.0.1:0"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
