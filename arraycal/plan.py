@@ -273,21 +273,9 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     """
     settings = settings or PlanSettings()
     area = area or SurveyArea()
-    ids = list(layout.ids)
-    poses = nominal_pose(layout.pose)
-    prior_info = np.zeros((len(ids), 6, 6))
-    sigma_hz = layout.sigma_hz_m.copy()
-    for k, sid in enumerate(ids):
-        pose, cov, status = solved.get(sid, (None, None, "missing"))
-        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
-            poses[k] = pose
-        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
-            prior_info[k] = np.linalg.inv(cov)
-            sigma_hz[k] = np.nan  # the solve already holds the layout's prior
-    plan_layout = Layout(ids, poses, sigma_hz, clock=layout.clock)
-    priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
-    before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
-    status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
+    ids, poses, prior_info, plan_layout, priors, before, status = _solved_priors(
+        layout, solved, survey
+    )
     depth = survey.coil_z_m - poses[:, 2]
     meets = before.meets(settings.target)
     # a misfit sensor needs its data or metadata fixed, not more lines
@@ -331,19 +319,104 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     return plan
 
 
+def _solved_priors(layout, solved, survey):
+    """What a solve's result gives the planner: ids, the planning poses (the solve's where it
+    determined them, else the layout's), each pose's prior information (6, 6), the layout to
+    predict with, each sensor's block prior (``sensor_prior_information``), the ``Prediction``
+    before any new line, and each sensor's status."""
+    ids = list(layout.ids)
+    poses = nominal_pose(layout.pose)
+    prior_info = np.zeros((len(ids), 6, 6))
+    sigma_hz = layout.sigma_hz_m.copy()
+    for k, sid in enumerate(ids):
+        pose, cov, status = solved.get(sid, (None, None, "missing"))
+        if pose is not None and np.all(np.isfinite(pose)) and status in ("ok", "weak", "moved"):
+            poses[k] = pose
+        if cov is not None and np.all(np.isfinite(cov)) and status in ("ok", "weak", "moved"):
+            prior_info[k] = np.linalg.inv(cov)
+            sigma_hz[k] = np.nan  # the solve already holds the layout's prior
+    plan_layout = Layout(ids, poses, sigma_hz, clock=layout.clock)
+    priors = [sensor_prior_information(survey, s, p) for s, p in zip(sigma_hz, prior_info)]
+    before = Prediction(ids, np.array([_inv_or_nan(p) for p in prior_info]))
+    status = {sid: solved.get(sid, (None, None, "missing"))[2] for sid in ids}
+    return ids, poses, prior_info, plan_layout, priors, before, status
+
+
+def remaining_plan(layout, solved, lines, survey, *, area=None, settings=None):
+    """The lines of an earlier plan not sailed yet (``lines``, ``PlanLine`` in their order),
+    judged from a solve's covariance (``solved`` as ``followup_plan`` takes it): a line is
+    dropped where the others leave the summed target deficit as it is (it serves no sensor
+    still short; the longest tried first, by each sensor's own bound, ``quick_cov``), and where
+    the lines kept leave sensors short, greedy follow-up lines over those are added (as
+    ``followup_plan`` takes them, within what the budget leaves). Predicted as
+    ``followup_plan`` predicts its own. Returns a ``Plan`` of kind 'remaining': the lines kept
+    in their order, then those added."""
+    settings = settings or PlanSettings()
+    area = area or SurveyArea()
+    ids, poses, prior_info, plan_layout, priors, before, status = _solved_priors(
+        layout, solved, survey
+    )
+    infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
+
+    def deficit(keep):
+        cov = quick_cov(np.array(sensor_information([infos[i] for i in keep], priors)))
+        return target_deficit(cov, settings)
+
+    keep = list(range(len(lines)))
+    least = deficit(keep).sum()
+    for j in sorted(keep, key=lambda j: -lines[j].length_m):
+        trial = [i for i in keep if i != j]
+        if deficit(trial).sum() <= least + 1e-9:
+            keep = trial
+    kept = [lines[i] for i in keep]
+    infos = [infos[i] for i in keep]
+    state = sensor_information(infos, priors)
+    short = np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0)
+    need = [int(k) for k in short if status[ids[k]] != "misfit"]
+    if need:
+        spent = sailing_time_s(kept, path_length_m(_transits(kept, area)), survey, settings)
+        left = replace(settings, budget_s=settings.budget_s and max(settings.budget_s - spent, 0))
+        extra = top_up(
+            need,
+            set(),
+            state,
+            ids,
+            poses=poses,
+            survey=survey,
+            area=area,
+            settings=left,
+            pass_name="follow-up",
+        )
+        depth = survey.coil_z_m - poses[:, 2]
+        for line in extra:
+            served = sensors_served(line, need, poses, depth, settings=settings)
+            line.purpose = " ".join(ids[k] for k in served)
+        kept += extra
+        infos += line_information(
+            [ln.xy for ln in extra], ids, poses, survey, pass_name="follow-up"
+        )
+    prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
+    plan = Plan(
+        "remaining", kept, _transits(kept, area), prediction, survey, settings, poses, before
+    )
+    plan.notes = _missing_notes(plan, layout, area)
+    return plan
+
+
 def _inv_or_nan(info):
     if np.any(np.diag(info) <= 0):
         return np.full((6, 6), np.nan)
     return np.linalg.inv(info)
 
 
-def sailing_order(lines):
+def sailing_order(lines, start=None):
     """The lines (``PlanLine``) in the order to sail them: nearest neighbour from the line whose
-    end is farthest west-south, each line sailed in whichever direction starts nearer (new
-    ``PlanLine`` objects; ``lines`` are not changed)."""
+    end is farthest west-south (from ``start``, (x, y) m, where given: the boat's position),
+    each line sailed in whichever direction starts nearer (new ``PlanLine`` objects; ``lines``
+    are not changed)."""
     left = list(lines)
     out = []
-    here = None
+    here = None if start is None else np.asarray(start, float)
     while left:
         if here is None:
             line = min(left, key=lambda ln: min(ln.start[0] + ln.start[1], ln.end[0] + ln.end[1]))
