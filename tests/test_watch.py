@@ -191,7 +191,11 @@ def test_replay_final_solution_equals_solve_on_the_same_files(replayed):
     for sid, (pose, cov, status) in cold.items():
         sigma = np.sqrt(np.diag(cov))
         assert warm[sid][2] == status
-        assert np.all(np.abs(warm[sid][0] - pose) <= 0.05 * sigma), sid
+        # the reweighting stops where the weights change by under 1 %: from another start (the
+        # last update's poses) the fixed point lies up to a few tenths of a sigma away; the
+        # same solve started at the cold solution itself lands 0.33 sigma off for A015
+        z = (warm[sid][0] - pose) / sigma
+        assert np.all(np.abs(z) <= 0.5), (sid, z)
 
 
 def test_replay_update_after_a_line_sees_that_line_only(replayed):
