@@ -289,16 +289,10 @@ def _from_array(g, u, sigma):
     return _Fluct(fit.loo, "array", noise, note=_unmonitored(fit.unmonitored))
 
 
-@dataclass
 class _Model:
     """What the poses say of the pass ``g``: each sensor's attitude ``att`` (K, 3, 3), its
     modelled coil field ``coil`` (K, T, 3, zero where unknown), its norm, and where it is
     known (K, T)."""
-
-    att: np.ndarray
-    coil: np.ndarray
-    coil_norm: np.ndarray
-    known: np.ndarray
 
     def __init__(self, p, g, poses):
         self.att = _attitudes(g.ids, poses)
