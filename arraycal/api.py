@@ -108,7 +108,6 @@ def solve_dirs(
     area=None,
     progress=None,
     figures=True,
-    starts=None,
 ):
     """Read pass directories (and a layout), solve every sensor jointly, write the solution.
 
@@ -120,7 +119,6 @@ def solve_dirs(
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
     drawn on the survey map; ``progress(done, total)`` hears of each solver round. The numbers
     come first: solution.csv, then (with ``figures``) survey_map.png, then solution.json, last.
-    ``starts`` (``rounds.solve_passes``'s: a previous solution's poses) warm-starts the solve.
     Returns the ``Solution``.
     """
     settings = settings or SolveSettings()
@@ -147,7 +145,7 @@ def solve_dirs(
                         f"sensor '{sid}' is in the data but not in the layout {layout_path}",
                         p.path / "sensors.csv",
                     )
-    solution = solve_passes(passes, settings, layout, progress=progress, starts=starts)
+    solution = solve_passes(passes, settings, layout, progress=progress)
     inputs = {
         "passes": [
             {

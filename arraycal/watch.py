@@ -9,7 +9,7 @@ and plans the next line (``nextline.update``), then writes live.json. A stream t
 reached the line's end is waited for, and the log says where it is; a logger restart (a file
 truncated or replaced) is read again from its start; a bad row is logged and waited on (the
 logger may rewrite it). With ``idle_exit_s``, after that many seconds without a new row it
-solves the whole pass once more, as ``solve`` does (``api.solve_dirs``, warm-started), writes
+solves the whole pass once more, exactly as ``solve`` does (``api.solve_dirs``, cold), writes
 solution.csv and solution.json, and a last live.json (``final``).
 """
 
@@ -171,15 +171,13 @@ class _Watch:
         self.write("watching")
         return True
 
-    def finish(self, starts):
-        """The whole pass solved as ``solve`` does, warm-started; the last live.json."""
+    def finish(self):
+        """The whole pass solved exactly as ``solve`` does (cold: a warm start ends at another
+        point of the reweighting's 1 % tolerance, a few tenths of a sigma away); the last
+        live.json."""
+        cfg = self.config
         sol = solve_dirs(
-            [self.pass_dir],
-            self.out,
-            self.layout_path,
-            settings=self.settings,
-            area=self.config.area,
-            starts=starts,
+            [self.pass_dir], self.out, self.layout_path, settings=self.settings, area=cfg.area
         )
         self.result.final = sol
         self.last = plan_next(
@@ -261,19 +259,13 @@ def watch_pass(
                 last_growth = time.monotonic()
             if idle_exit_s is not None and time.monotonic() - last_growth >= idle_exit_s:
                 w.say("stream", f"no new row for {idle_exit_s:g} s: the pass is over")
-                w.finish(_starts(w.last))
+                w.finish()
                 break
             time.sleep(poll_s)
     finally:
         if server is not None:
             server.close()
     return w.result
-
-
-def _starts(u):
-    from .nextline import warm_starts
-
-    return warm_starts(None if u is None else u.solution)
 
 
 def _said(u):

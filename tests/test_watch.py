@@ -185,17 +185,14 @@ def test_replay_counts_every_line_and_proposes_a_next_line_after_each(replayed):
 
 def test_replay_final_solution_equals_solve_on_the_same_files(replayed):
     tmp, _, _, _ = replayed
-    warm = read_solution_poses(tmp / "out" / "solution.json")
+    watched = read_solution_poses(tmp / "out" / "solution.json")
     cold = read_solution_poses(tmp / "cold" / "solution.json")
-    assert warm.keys() == cold.keys()
+    assert watched.keys() == cold.keys()
     for sid, (pose, cov, status) in cold.items():
         sigma = np.sqrt(np.diag(cov))
-        assert warm[sid][2] == status
-        # the reweighting stops where the weights change by under 1 %: from another start (the
-        # last update's poses) the fixed point lies up to a few tenths of a sigma away; the
-        # same solve started at the cold solution itself lands 0.33 sigma off for A015
-        z = (warm[sid][0] - pose) / sigma
-        assert np.all(np.abs(z) <= 0.5), (sid, z)
+        assert watched[sid][2] == status
+        z = (watched[sid][0] - pose) / sigma
+        assert np.all(np.abs(z) <= 1e-6), (sid, z)  # the final solve is solve's own
 
 
 def test_replay_update_after_a_line_sees_that_line_only(replayed):
