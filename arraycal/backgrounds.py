@@ -73,15 +73,21 @@ def backgrounds(g, r, sigma):
         gaps = np.diff(tk)
         knot = float(noise[k] / np.sqrt(np.median(nk)))
         q = max(own[k], pooled) if tk.size >= 3 else 0.0
-        if np.sqrt(q * np.median(gaps) / 4) <= WALK_MATERIAL * knot:
+        if not _bridge(q, gaps) > WALK_MATERIAL * knot:
             q = 0.0  # significant over many sensors, but lost in a window's noise
         level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q, false_alarm=each)
         bg[k] = piecewise(g.t, tk, level)
-        bridge = float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
+        bridge = _bridge(q, gaps)
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
         followed = bool(not bridge > noise[k])
         drifts.append(Drift(rate, departure, int(tk.size), bridge, followed, knot))
     return bg, drifts, noise
+
+
+def _bridge(q, gaps):
+    """A walk of intensity ``q`` (nT^2/s): its expected departure from the straight line at
+    mid-line, sqrt(q gap / 4) with the median of ``gaps`` (s); NaN without a gap."""
+    return float(np.sqrt(q * np.median(gaps) / 4)) if gaps.size else np.nan
 
 
 def _walk(ll, false_alarm):

@@ -33,14 +33,13 @@ import numpy as np
 
 from .array_monitor import HUBER, alternate, subsample
 from .backgrounds import (
-    CHI2_3_MEDIAN,
     backgrounds,
     first_noise,
     window_labels,
     window_value,
 )
 from .frames import world2body
-from .lag import lag_fit, maps_fit, maps_misfit, monitor_ref, regress
+from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
 from .noise import TransferPrior
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
@@ -262,15 +261,22 @@ def with_attitudes(pf, poses):
     a = each.mean(axis=0)
     a_sd = np.diag(each.std(axis=0, ddof=1)) / np.sqrt(len(ids))
     gain_m = np.linalg.inv(a)
-    gain = np.diag(gain_m)
-    gain_sd = a_sd * gain**2
-    if t.prior.gain_sigma > 0:
-        gain_sd = 1.0 / np.sqrt(
-            1.0 / np.maximum(gain_sd, 1e-300) ** 2 + 1.0 / t.prior.gain_sigma**2
-        )
+    gain, gain_sd = _gain(gain_m, a_sd, t.prior)
     return dataclasses.replace(
         pf, transfer=dataclasses.replace(t, gain=gain, gain_sigma=gain_sd, matrix=gain_m)
     )
+
+
+def _gain(gain_m, a_sd, prior):
+    """The gain per axis (the diagonal of ``gain_m``, monitor over array) and its 1-sigma:
+    that of the transfer's diagonal ``a_sd`` (array over monitor) turned into the gain's, and
+    the prior's weight added."""
+    gain = np.diag(gain_m)
+    gain_sd = a_sd * gain**2
+    if prior.gain_sigma > 0:
+        w1, w0 = 1.0 / np.maximum(gain_sd, 1e-300) ** 2, 1.0 / prior.gain_sigma**2
+        gain_sd = 1.0 / np.sqrt(w1 + w0)
+    return gain, gain_sd
 
 
 def _coil_off(g, u, sigma, ok):
@@ -406,7 +412,7 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
     e = d_all - mon
     use = ok & (wa > 0)
     resid = np.sum(e[use] ** 2, axis=1) / 3
-    misfit2 = max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1.0 / wa[use]), 0.0)
+    misfit2 = excess_variance(resid, 1.0 / wa[use])
     gain_m = np.linalg.inv(a)
     floor = (p.noise.monitor_nT**2) * np.mean(np.diag(a @ a.T))
     w_m = ok / (floor + misfit2)
@@ -415,12 +421,7 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
         "t,ti,tj->ij", 1.0 / (1.0 / np.maximum(wa[use], 1e-300) + misfit2), m[use], m[use]
     )
     a_sd = np.sqrt(np.clip(np.diag(np.linalg.inv(info + 1e-12 * np.eye(3))), 0, None))
-    gain = np.diag(gain_m)
-    gain_sd = a_sd * gain**2
-    s0 = prior.gain_sigma
-    if s0 > 0:
-        w1, w0 = 1.0 / np.maximum(gain_sd, 1e-300) ** 2, 1.0 / s0**2
-        gain_sd = 1.0 / np.sqrt(w1 + w0)
+    gain, gain_sd = _gain(gain_m, a_sd, prior)
     t = Transfer(
         lag,
         lag_sigma,

@@ -42,12 +42,15 @@ def _weighted(u, w):
 
 
 def _normals(wu, w, m):
-    """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3), B_k = sum_t w u m^T
-    (K, 3, 3), ``wu`` from ``_weighted``, by matrix products (einsum's loops are many times
-    slower here); B None without ``wu``."""
+    """The normal equations of ``_maps``: A_k = sum_t w m m^T (K, 3, 3, ``_moments``), B_k =
+    sum_t w u m^T (K, 3, 3), ``wu`` from ``_weighted``, by matrix products (einsum's loops are
+    many times slower here)."""
+    return _moments(w, m), (wu @ m).reshape(w.shape[0], 3, 3)
+
+
+def _moments(w, m):
     k_n, t_n = w.shape
-    a = (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
-    return a, None if wu is None else (wu @ m).reshape(k_n, 3, 3)
+    return (w @ (m[:, :, None] * m[:, None, :]).reshape(t_n, 9)).reshape(k_n, 3, 3)
 
 
 def _normal_maps(a, b):
@@ -74,7 +77,7 @@ def lag_fit(p, g, ok, u, *, w, prior):
 
     m0 = monitor_ref(p, g, ok, 0.0)
     m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
-    a0 = _normals(None, w, m0)[0]
+    a0 = _moments(w, m0)
     return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a=a0, prior=prior))
 
 
@@ -130,7 +133,8 @@ def _coarse(p, g, ok, x, *, a, prior):
 
 
 def _fast_len(n):
-    """The smallest 2^a 3^b 5^c at least ``n`` (a length the FFT takes fast)."""
+    """The smallest 2^a 3^b 5^c at least ``n`` (a length the FFT takes fast: scipy.fft's
+    next_fast_len, without its 0.2 s import in the command)."""
     best = 1 << int(np.ceil(np.log2(n)))
     p5 = 1
     while p5 < best:
@@ -153,19 +157,22 @@ def maps_misfit(fast, base, ref_fast, maps):
     total = base.sum(axis=0)
     use = total > 0
     mean = np.einsum("kt,kti->ti", base, e)[use] / total[use, None]
-    resid = np.sum(mean**2, axis=1) / 3
-    return float(
-        np.sqrt(max(np.median(resid) / (CHI2_3_MEDIAN / 3) - np.median(1 / total[use]), 0))
-    )
+    return float(np.sqrt(excess_variance(np.sum(mean**2, axis=1) / 3, 1 / total[use])))
+
+
+def excess_variance(resid, noise_var):
+    """What residuals hold beyond their noise, per axis (nT^2), by medians: ``resid`` (n,) each
+    epoch's squared residual norm over 3, ``noise_var`` (n,) its noise's variance per axis."""
+    return max(float(np.median(resid)) / (CHI2_3_MEDIAN / 3) - float(np.median(noise_var)), 0.0)
 
 
 def regress(d, m, w, *, full, prior):
     """A (3, 3) with d = A m, weights ``w`` (T,); the prior gain's inverse where the data are
     silent (diagonal without ``full``)."""
     a0 = np.eye(3) / prior.gain
-    lam = 0.0 if prior.gain_sigma <= 0 else 1.0 / (prior.gain_sigma / prior.gain**2) ** 2
     if prior.gain_sigma <= 0:
         return a0
+    lam = 1.0 / (prior.gain_sigma / prior.gain**2) ** 2
     if full:
         mm = np.einsum("t,ti,tj->ij", w, m, m) + lam * np.eye(3)
         dm = np.einsum("t,ti,tj->ij", w, d, m) + lam * a0
