@@ -1,5 +1,6 @@
 """The jobs the command line runs, as library functions: read, compute, write. Nothing prints."""
 
+import contextlib
 import dataclasses
 import json
 from pathlib import Path
@@ -12,6 +13,7 @@ from .data import Layout
 from .errors import InputError
 from .frames import pose_m_deg
 from .geodesy import Site
+from .io.aside import aside
 from .io.atomic import prepare_output_dir, removed_on_failure, write_text
 from .io.fitfile import write_fit_series
 from .io.passdir import read_layout, read_pass, write_layout, write_pass
@@ -118,7 +120,8 @@ def solve_dirs(
     draws ``fits/<id>.png``; with ``report``, also ``report.html`` and those figures. ``monitor``
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
     drawn on the survey map; ``progress(done, total)`` hears of each solver round. The numbers
-    come first: solution.csv, then (with ``figures``) survey_map.png, then solution.json, last.
+    come first: fits.csv.gz and solution.csv while (with ``figures``) survey_map.png is drawn
+    beside them (``io.aside``: on the second core), then solution.json, last.
     Returns the ``Solution``.
     """
     settings = settings or SolveSettings()
@@ -165,8 +168,9 @@ def solve_dirs(
 
         save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
 
-    write_fit_series(solution, out)
-    write_solution(solution, out, inputs, site=site, before_json=draw if figures else None)
+    with aside(draw) if figures else contextlib.nullcontext(lambda: None) as drawn:
+        write_fit_series(solution, out)
+        write_solution(solution, out, inputs, site=site, before_json=drawn)
     if report:
         write_report(out)
     return solution

@@ -122,7 +122,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     weights = identity(samples, sensor_sigma)
     nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
-        weights, _, _, nav_factor = reweight(
+        weights, _, _, nav_factor, plain = reweight(
             problem, samples, x0, sensor_sigma, opt=opt, robust=False, reject=opt.robust
         )
     status, iterations, irls = "unknown", 0, 0
@@ -135,7 +135,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
             progress(irls, None)
         if opt.method == "paper" or status not in GOOD_STATUS:
             break
-        new, sensor_sigma, down, nav_factor = reweight(
+        new, sensor_sigma, down, nav_factor, plain = reweight(
             problem, samples, x, sensor_sigma, opt=opt, robust=opt.robust
         )
         change = max(
@@ -157,10 +157,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
 
     checks, bounded = None, []
     if opt.method == "full" and status in GOOD_STATUS:
-        plain, *_ = reweight(
-            problem, samples, x, sensor_sigma, opt=opt, robust=False, reject=opt.robust
-        )
-        checks = check_fits(problem, samples, x, plain)
+        checks = check_fits(problem, samples, x, plain)  # the last reweighting's, at x
         bounded = at_bound(problem, x, lbx, ubx)
     r, jac = samples.linearised(x, weights)
     h, grad, sq = samples.normals(r, jac)

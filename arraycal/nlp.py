@@ -337,5 +337,26 @@ def navigation_covariance(jn, nav_variance):
 
 
 def whitening(cov):
-    """Whitening matrices (n, 9): W with W cov W^T = I, flattened row by row, for (n, 3, 3)."""
-    return np.linalg.inv(np.linalg.cholesky(cov)).reshape(-1, 9)
+    """Whitening matrices (n, 9): W with W cov W^T = I, flattened row by row, for (n, 3, 3)
+    symmetric positive definite: W = L^-1 of the Cholesky factor L, both lower triangular, in
+    closed form (numpy's batched cholesky and inv took 0.1 s a call on a million samples)."""
+    a = np.asarray(cov, float)
+    if a.ndim != 3 or a.shape[1:] != (3, 3):
+        raise ValueError("whitening takes covariances (n, 3, 3)")
+
+    def root(d):  # a pivot of the factorisation: NaN stays NaN, a non-positive one is refused
+        if np.any(d <= 0):
+            raise np.linalg.LinAlgError("whitening: a covariance is not positive definite")
+        return np.sqrt(d)
+
+    l11 = root(a[:, 0, 0])
+    l21, l31 = a[:, 1, 0] / l11, a[:, 2, 0] / l11
+    l22 = root(a[:, 1, 1] - l21 * l21)
+    l32 = (a[:, 2, 1] - l31 * l21) / l22
+    l33 = root(a[:, 2, 2] - l31 * l31 - l32 * l32)
+    w = np.zeros((len(a), 9))
+    w[:, 0], w[:, 4], w[:, 8] = 1 / l11, 1 / l22, 1 / l33
+    w[:, 3] = -l21 * w[:, 0] * w[:, 4]
+    w[:, 7] = -l32 * w[:, 4] * w[:, 8]
+    w[:, 6] = (l21 * l32 - l22 * l31) * w[:, 0] * w[:, 4] * w[:, 8]
+    return w

@@ -40,7 +40,9 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     (``robust_noise``), and where the navigation noise is not given either, with it, per pass,
     factors on its position and attitude parts (``variance_components``). Returns the whitening
     matrices (N, 9), the sensor noise per sensor, the number of down-weighted samples per
-    sensor, and the navigation noise factors (passes, 2) (1 where given).
+    sensor, the navigation noise factors (passes, 2) (1 where given), and the whitening
+    matrices without Huber's weights (the isolated wild samples still left out where
+    ``reject``), which the goodness of fit is judged by.
     """
     blocks = samples.blocks
     sensor = _sensor_of(samples)
@@ -81,13 +83,14 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     nav_cov = sum(factor[pass_of, i, None, None] * parts[i] for i in range(2))
     w0 = reading_whitening(nav_cov, np.asarray(sigma)[sensor]).reshape(-1, 3, 3)
     e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
-    omega = (
-        np.minimum(1.0, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else np.ones_like(e)
-    )
+    kept = np.ones_like(e)
     if robust if reject is None else reject:
-        omega[isolated_wild(e, sensor, samples.block, len(sigma))] = 0.0
+        kept[isolated_wild(e, sensor, samples.block, len(sigma))] = 0.0
+    omega = np.minimum(kept, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else kept
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
-    return (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9), sigma, down, factor
+    weights = (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9)
+    plain = (kept[:, None, None] * w0).reshape(-1, 9) if robust else weights
+    return weights, sigma, down, factor, plain
 
 
 def isolated_wild(e, sensor, block, n_sensors):

@@ -11,7 +11,7 @@ from arraycal.estimate import solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
 from arraycal.model import CoilGeometry
-from arraycal.nlp import N_BLOCK, Samples, kernels
+from arraycal.nlp import N_BLOCK, Samples, kernels, whitening
 from arraycal.prepare import prepare
 from arraycal.problem import Problem
 from arraycal.settings import SolveSettings
@@ -163,3 +163,19 @@ def test_blocks_of_two_coils_are_evaluated_each_with_its_own_kernels():
     for b, r in zip(mixed, joint):
         np.testing.assert_array_equal(r, Samples([b]).raw_residual(x))
     assert np.abs(joint[1] - joint[0]).max() > 1.0
+
+
+def test_whitening_is_the_inverse_cholesky_factor():
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(500, 3, 3))
+    cov = a @ a.transpose(0, 2, 1) + np.diag([1e-4, 1e2, 1.0])  # badly scaled, still definite
+    w = whitening(cov)
+    ref = np.linalg.inv(np.linalg.cholesky(cov)).reshape(-1, 9)
+    np.testing.assert_allclose(w, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    m = w.reshape(-1, 3, 3)
+    np.testing.assert_allclose(
+        m @ cov @ m.transpose(0, 2, 1), np.broadcast_to(np.eye(3), cov.shape), atol=1e-8
+    )
+    assert np.all(np.triu(m, 1) == 0)
+    with pytest.raises(np.linalg.LinAlgError):
+        whitening(np.array([np.diag([1.0, -1.0, 1.0])]))
