@@ -43,7 +43,7 @@ from .results import (
     Solution,
 )
 from .settings import SolveSettings
-from .starts import start_poses, window, window_radius_m
+from .starts import searched_starts, window, window_radius_m
 from .weighting import identity, initial_noise, reweight
 
 METHODS = ("full", "paper")
@@ -97,11 +97,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     ids = list(dict.fromkeys(o.sensor_id for o in observations))
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
-    searched = {
-        sid: given.get(sid)
-        or start_poses([o for o in observations if o.sensor_id == sid], sid, opt, layout)
-        for sid in ids
-    }
+    searched = searched_starts(observations, ids, opt, layout, given)
     starts = {sid: found[0][0] for sid, found in searched.items()}
     problem = Problem.build(
         window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference

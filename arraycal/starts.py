@@ -2,8 +2,12 @@
 search's minima (``arraycal.search``), from the layout where there is one, and the samples
 near enough to a sensor's start to inform it."""
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
+from .kernels import available_cores
+from .nlp import kernels
 from .search import search_minima
 
 
@@ -45,3 +49,26 @@ def start_poses(obs_list, sid, settings, layout):
             3 * sz if np.isfinite(sz) else 10.0,
         )
     return search_minima(obs_list, near=near)
+
+
+def searched_starts(observations, ids, settings, layout, given=None):
+    """``start_poses`` of each sensor of ``ids`` that ``given`` ({id: [(pose, dchi2), ...]})
+    lacks: {id: [(pose, dchi2), ...]}. The searches run in threads, one per core, where the
+    kernels are compiled (their C loop runs without the GIL, and the sensors' numpy work
+    between calls overlaps it); casadi's virtual machine is left to one thread."""
+    given = given or {}
+    mine = {sid: [] for sid in ids}
+    for o in observations:
+        mine[o.sensor_id].append(o)
+    todo = [sid for sid in ids if not given.get(sid)]
+
+    def one(sid):
+        return start_poses(mine[sid], sid, settings, layout)
+
+    threads = available_cores() if todo and kernels(mine[todo[0]][0].coil).compiled else 1
+    if threads > 1 and len(todo) > 1:
+        with ThreadPoolExecutor(min(threads, len(todo))) as pool:
+            found = dict(zip(todo, pool.map(one, todo)))
+    else:
+        found = {sid: one(sid) for sid in todo}
+    return {sid: given.get(sid) or found[sid] for sid in ids}

@@ -248,8 +248,9 @@ def format_csv(columns, comments=()):
     w = csv.writer(out, lineterminator="\n")
     w.writerow(names)
     cols = [_format_column(columns[k]) for k in names]
-    for i in range(n):
-        w.writerow([c[i] for c in cols])
+    if any(len(c) != n for c in cols):
+        raise ValueError("format_csv: columns of different lengths")
+    w.writerows(zip(*cols))
     return out.getvalue()
 
 
@@ -261,5 +262,5 @@ def write_csv(path, columns, comments=()):
 def _format_column(values):
     arr = np.asarray(values)
     if arr.dtype.kind == "f":
-        return [repr(float(v)) for v in arr]
+        return list(map(repr, arr.astype(float).tolist()))  # Python floats: repr round-trips
     return [str(v) for v in arr]
