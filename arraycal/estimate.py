@@ -118,7 +118,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     weights = identity(samples, sensor_sigma)
     nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
-        weights, _, _, nav_factor, plain = reweight(
+        weights, _, _, nav_factor, unhuber = reweight(
             problem, samples, x0, sensor_sigma, opt=opt, robust=False, reject=opt.robust
         )
     status, iterations, irls = "unknown", 0, 0
@@ -131,7 +131,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
             progress(irls, None)
         if opt.method == "paper" or status not in GOOD_STATUS:
             break
-        new, sensor_sigma, down, nav_factor, plain = reweight(
+        new, sensor_sigma, down, nav_factor, unhuber = reweight(
             problem, samples, x, sensor_sigma, opt=opt, robust=opt.robust
         )
         change = max(
@@ -153,7 +153,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
 
     checks, bounded = None, []
     if opt.method == "full" and status in GOOD_STATUS:
-        checks = check_fits(problem, samples, x, plain)  # the last reweighting's, at x
+        checks = check_fits(problem, samples, x, weights * unhuber[:, None])  # the last, at x
         bounded = at_bound(problem, x, lbx, ubx)
     r, jac = samples.linearised(x, weights)
     h, grad, sq = samples.normals(r, jac)
@@ -162,6 +162,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
         problem, samples, jac, weights, normals=h, sensor_cov=post.sensor_cov
     )
     post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
+    del r, jac  # the solve's largest arrays, not kept through what follows
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)

@@ -40,9 +40,9 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     (``robust_noise``), and where the navigation noise is not given either, with it, per pass,
     factors on its position and attitude parts (``variance_components``). Returns the whitening
     matrices (N, 9), the sensor noise per sensor, the number of down-weighted samples per
-    sensor, the navigation noise factors (passes, 2) (1 where given), and the whitening
-    matrices without Huber's weights (the isolated wild samples still left out where
-    ``reject``), which the goodness of fit is judged by.
+    sensor, the navigation noise factors (passes, 2) (1 where given), and per sample (N,) the
+    factor that takes Huber's weight off the whitening (the isolated wild samples still left
+    out where ``reject``), for the goodness of fit.
     """
     blocks = samples.blocks
     sensor = _sensor_of(samples)
@@ -55,9 +55,10 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
         parts = [
             navigation_covariance(jn[:, :, c], variance[:, c]) for c in (slice(0, 3), slice(3, 6))
         ]
+        del jn
     else:
         raw = samples.raw_residual(x)
-        parts = [np.zeros((samples.n, 3, 3))] * 2
+        parts = [np.zeros((samples.n, 3, 3)) for _ in range(2)]
     r2 = (raw**2).sum(axis=1)
     traces = np.stack([np.trace(p, axis1=1, axis2=2) for p in parts], axis=1)  # (N, 2)
     known = np.array([n.nav_given for n in problem.pass_noise], bool).reshape(-1, 2)
@@ -80,7 +81,11 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
             estimated=estimated,
             known=known,
         )
-    nav_cov = sum(factor[pass_of, i, None, None] * parts[i] for i in range(2))
+    # in place: the largest arrays of a solve (a 100-sensor solve's peak memory)
+    nav_cov = parts[0]
+    nav_cov *= factor[pass_of, 0, None, None]
+    nav_cov += factor[pass_of, 1, None, None] * parts[1]
+    del parts
     w0 = reading_whitening(nav_cov, np.asarray(sigma)[sensor]).reshape(-1, 3, 3)
     e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
     kept = np.ones_like(e)
@@ -89,8 +94,9 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     omega = np.minimum(kept, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else kept
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
     weights = (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9)
-    plain = (kept[:, None, None] * w0).reshape(-1, 9) if robust else weights
-    return weights, sigma, down, factor, plain
+    # weights * unhuber[:, None] are the whitening without Huber's weights (kept is 0 or 1)
+    unhuber = np.where(omega > 0, kept / np.sqrt(np.where(omega > 0, omega, 1.0)), 0.0)
+    return weights, sigma, down, factor, unhuber
 
 
 def isolated_wild(e, sensor, block, n_sensors):

@@ -156,3 +156,24 @@ def test_pass_read_the_same_by_both_readers(tmp_path, monkeypatch):
     for a, b in ((fast.nav, exact.nav), (fast.monitor, exact.monitor)):
         for x, y in zip(vars(a).values(), vars(b).values()):
             assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+
+def test_a_fast_table_is_freed_without_the_garbage_collector(tmp_path):
+    """Its columns (tens of MB for a pass) go when the table does, not at the next collection."""
+    import gc
+    import weakref
+
+    path = tmp_path / "big.csv"
+    rows = np.arange(40_000)
+    path.write_text("time_s,bx_nT\n" + "".join(f"{r},{r * 0.5}\n" for r in rows))
+    gc.disable()
+    try:
+        table = csvfile.read_table(path, ("time_s", "bx_nT"))
+        assert isinstance(table, fastcsv.FastTable)  # the C reader read it
+        np.testing.assert_array_equal(table.number("time_s"), rows)
+        assert table.columns["bx_nT"][1] == "0.5"  # cells still come from the exact reader
+        gone = weakref.ref(table)
+        del table
+        assert gone() is None
+    finally:
+        gc.enable()

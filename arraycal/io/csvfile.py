@@ -6,7 +6,9 @@ whenever a value fails a check there, the row-by-row reader reads the file again
 answer (or its precise error: file, line, column) stands.
 """
 
+import contextlib
 import csv
+import ctypes
 import io
 import math
 import sys
@@ -147,10 +149,16 @@ def complete_size(path):
 
 
 def release_unused():
-    """Give the memory the C parser's pool holds free back to the system (it keeps it for
-    reuse; after the large files nothing reuses it)."""
+    """Give the memory freed after reading a large file back to the system: the C parser's
+    pools and the C library's (glibc keeps freed blocks for reuse: ``malloc_trim``); after the
+    large files nothing reuses it."""
     if "pyarrow" in sys.modules:
-        sys.modules["pyarrow"].default_memory_pool().release_unused()
+        pa = sys.modules["pyarrow"]
+        for pool in (pa.default_memory_pool(), pa.system_memory_pool()):
+            pool.release_unused()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).malloc_trim(0)
 
 
 def _size(path):

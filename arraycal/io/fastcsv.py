@@ -8,6 +8,7 @@ it accepts it reads as the csv module does; what it refuses goes to the row-by-r
 """
 
 import csv
+import weakref
 
 import numpy as np
 import pyarrow as pa
@@ -68,11 +69,12 @@ class _Columns(dict):
 
     def __init__(self, table, names):
         super().__init__(dict.fromkeys(names))
-        self._table = table
+        # weakly: a cycle would keep a file's columns (tens of MB) until the garbage collector
+        self._table = weakref.ref(table)
 
     def __getitem__(self, name):
         dict.__getitem__(self, name)
-        return self._table.exact().columns[name]
+        return self._table().exact().columns[name]
 
     def get(self, name, default=None):
         return self[name] if name in self else default

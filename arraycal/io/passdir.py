@@ -11,7 +11,7 @@ from ..model import CoilGeometry
 from ..noise import NoiseSpec, TransferPrior
 from . import sources
 from .atomic import write_text
-from .csvfile import read_table, write_csv
+from .csvfile import read_table, release_unused, write_csv
 from .projected import enu_positions, true_headings_deg
 from .streams import MONITOR_COLUMNS, NAV_LIMITS, POSE_COLUMNS, read_sensors, within
 from .tomlfile import read_toml
@@ -48,13 +48,15 @@ def read_pass(directory, monitor=None):
     shift = sources.time_offsets(meta, toml)["sensors"]
     if shift:
         sensors = {k: Series(v.time_s + shift, v.b_nT) for k, v in sensors.items()}
+    nav, mon = sources.navigation(d, meta), sources.monitor(d, meta, monitor)
+    release_unused()
     return Pass(
         name=d.name,
         coil=coil,
-        nav=sources.navigation(d, meta),
+        nav=nav,
         sensors=sensors,
         dead=dead,
-        monitor=sources.monitor(d, meta, monitor),
+        monitor=mon,
         sensor_lag_s=float(lag),
         site=meta.get("site"),
         noise=NoiseSpec.from_table(meta.get("noise", {}), d / "pass.toml"),
