@@ -174,7 +174,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     if g is None:
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     if p.monitor is not None:  # the backgrounds from the windows the monitor saw
-        g.offs &= _monitor_ok(p, g)[None, :]
+        g.offs &= _monitor_ok(p, g, lag[0] if lag else 0.0)[None, :]
         if (g.offs.sum(axis=1) < MIN_BACKGROUND_SAMPLES).any():  # left to prepare to say
             return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     k_n = len(g.ids)
@@ -230,6 +230,8 @@ def _from_monitor(p, g, u, *, sigma, lag):
     prior = p.monitor_prior
     if lag is None:
         lag = lag_fit(p, g, ok, fast, w=base, prior=prior)
+    ok = _monitor_ok(p, g, lag[0])
+    base = base * ok[None, :]
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
     maps = maps_fit(fast, base, ref_fast)
@@ -264,6 +266,21 @@ def with_attitudes(pf, poses):
     gain, gain_sd = _gain(gain_m, a_sd, t.prior)
     return dataclasses.replace(
         pf, transfer=dataclasses.replace(t, gain=gain, gain_sigma=gain_sd, matrix=gain_m)
+    )
+
+
+def through(pf, transfer):
+    """``pf`` (from the monitor, before any pose: its geographic fluctuation the monitor's
+    record over the prior gain) with the monitor's record through ``transfer`` (read off the
+    maps, ``with_attitudes``: its 3 x 3 ``matrix``, monitor over array) in place of the prior
+    gain; its backgrounds, fitted through each sensor's own map, are the same."""
+    t, prior = pf.transfer, pf.transfer.prior
+    turn = prior.gain * np.linalg.inv(transfer.matrix).T
+    return dataclasses.replace(
+        pf,
+        noise_nT=pf.noise_nT * prior.gain / float(np.mean(transfer.gain)),
+        enu={s: e @ turn for s, e in pf.enu.items()},
+        transfer=dataclasses.replace(transfer, lag_s=t.lag_s, lag_sigma_s=t.lag_sigma_s),
     )
 
 
@@ -329,6 +346,7 @@ def _with_poses(p, g, u, *, sigma, model, lag=None):
         if lag is None:  # from the coil-off epochs, spikes left out: a wild coil-on sample
             base, fast = _coil_off(g, u, sigma, ok)  # would make the array's fluctuation lie
             lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
+        ok = _monitor_ok(p, g, lag[0])
         transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3, lag=lag)
         lag = (transfer.lag_s, transfer.lag_sigma_s)
     d, var = _mean_leave_one_out(v, w, mon, w_m)
@@ -361,8 +379,12 @@ def _each(g, a):
     return {s: _back(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
 
 
-def _monitor_ok(p, g):
-    return ~in_gap(g.t, p.monitor.time_s)[0] & (g.state >= 0)
+def _monitor_ok(p, g, lag=0.0):
+    """(T,) the epochs of known coil state whose monitor record, ``lag`` s earlier, is there:
+    inside the record and none of its gaps (beyond its ends interpolation would hold its first
+    or last value: a monitor 3 s early, taken so over a pass's first window, read a gain 2.5 %
+    high off the maps)."""
+    return ~in_gap(g.t - lag, p.monitor.time_s)[0] & (g.state >= 0)
 
 
 def _mean_leave_one_out(v, w, mon=None, w_m=None):

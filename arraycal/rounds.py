@@ -66,7 +66,7 @@ def solve_passes(
     for last in range(rounds):
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
-            fl = _fluctuations(passes, offsets, own, lags=lags)
+            fl = plain = _fluctuations(passes, offsets, own, lags=lags)  # plain: with no pose
         observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
         walks = any(o.background_extra_nT > 0 for o in observations)
         if warm:  # a later round: cold, the lines' errors make IPOPT crawl a valley
@@ -102,24 +102,25 @@ def solve_passes(
             )
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
-            quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in fl.items()}
+            quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in plain.items()}
             if not again and all(quick.values()):
                 seen = quick  # the transfer from the maps and the attitudes: another round?
-                if not any(_transfer_departs(quick[p.name], p) for p in passes):
+                if not any(_transfer_departs(quick[p.name], p, fl[p.name]) for p in passes):
                     break
-            new = _fluctuations(
-                passes,
-                ahead,
-                sensor_clocks(passes, layout, ahead_clocks),
-                poses=poses,
-                lags=lags,
-            )
+            times = (ahead, sensor_clocks(passes, layout, ahead_clocks))
+            if clock or moved_clocks:  # the maps anew at the new times
+                plain = _fluctuations(passes, *times, lags=lags)
+                quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in plain.items()}
+            read = [p.name for p in passes if _reads_off_maps(p, quick.get(p.name))]
+            new = {n: fluctuation.through(plain[n], quick[n].transfer) for n in read}
+            rest = [p for p in passes if p.name not in new]
+            new.update(_fluctuations(rest, *times, poses=poses, lags=lags) if rest else {})
             moving = _unsettled(sol, before) if unmonitored else []
             if unmonitored and (array_rounds < 2 or moving):
                 array_rounds += 1
                 again = True
             before = sol
-            again |= any(_transfer_departs(new[p.name], p) for p in passes if fl is not None)
+            again |= any(_transfer_departs(new[p.name], p, fl[p.name]) for p in passes)
             fl = new if again else fl
             seen = new
         if not again:
@@ -203,15 +204,30 @@ def _fluctuations(passes, offsets, own, *, poses=None, lags=None):
     return out
 
 
-def _transfer_departs(pf, p):
-    """Whether the transfer fitted with the poses departs from what the round before applied
-    (the prior's gain): a gain more than 3 sigma and 1 % away, or a monitor misfit over twice
-    its noise."""
+def _reads_off_maps(p, quick):
+    """Whether pass ``p``'s fluctuation can go through the transfer read off the maps
+    (``quick``, from the coil-off departures from the windows' means, ``with_attitudes``): it
+    has a monitor, enough sensors' maps, and the monitor records nothing the array does not see
+    (misfit within twice its noise); else it is estimated from every sensor at every epoch
+    with the poses (whose fit of the transfer took a walking background between the windows
+    for fluctuation: on realism24 a gain 0.9 % off at 17 sigma where the monitor was true)."""
+    if p.monitor is None or quick is None or quick.transfer.matrix is None:
+        return False
+    misfit = quick.transfer.misfit_nT
+    return bool(np.isfinite(misfit) and misfit <= 2 * p.noise.monitor_nT)
+
+
+def _transfer_departs(pf, p, current):
+    """Whether the transfer ``pf`` found departs from the one the fluctuation ``current``
+    applies (its gain, or the prior's where it has none): a gain more than 3 sigma and 1 %
+    away, or a monitor misfit over twice its noise."""
     t = pf.transfer
     if t is None or p.monitor is None:
         return False
-    away = np.abs(t.gain - t.prior.gain)
-    gain = bool(np.any((away > 3 * t.gain_sigma) & (away > 0.01 * t.prior.gain)))
+    was = current.transfer.gain if current.transfer is not None else t.prior.gain
+    was = np.where(np.isfinite(was), was, t.prior.gain)
+    away = np.abs(t.gain - was)
+    gain = bool(np.any((away > 3 * t.gain_sigma) & (away > 0.01 * was)))
     misfit = bool(np.isfinite(t.misfit_nT) and t.misfit_nT > 2 * p.noise.monitor_nT)
     return gain or misfit
 

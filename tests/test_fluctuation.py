@@ -5,6 +5,7 @@ through ``solve_passes``, against the same survey in the paper's world; and the 
 
 import dataclasses
 import warnings
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from arraycal.backgrounds import (
     smooth,
     window_labels,
 )
-from arraycal.data import Layout
+from arraycal.data import Layout, Series
 from arraycal.rounds import solve_passes
 from arraycal.scenario import load_scenario
 from arraycal.settings import SolveSettings
@@ -162,6 +163,40 @@ def test_a_clean_monitor_s_transfer_is_read_off_the_maps(tmp_path, monkeypatch):
     assert t.matrix is not None and t.gain_determined
     reach = np.maximum(5 * t.gain_sigma, 0.005)
     assert np.all(np.abs(t.gain - 1.0) < reach), (t.gain, t.gain_sigma)
+
+
+def test_with_walking_backgrounds_the_transfer_is_read_off_the_maps(tmp_path, clean):
+    """Backgrounds that walk and a distant monitor: the fluctuation goes through the transfer
+    read off the maps (coil-off departures from the windows' means). Fitted to every epoch,
+    the walk between the windows passed for fluctuation: on realism24 a gain 0.9 % off at 17
+    sigma where the monitor was true."""
+    sc = array24(
+        tmp_path,
+        "[sensor_drift]\noffset_rate_nT_per_h = 4.0\nrandom_walk_nT_per_sqrt_h = 1.0\n"
+        "[monitor]\ngain = 1.1\nlag_s = 3.0\n",
+    )
+    sol, truth = run(sc)
+    for p in sol.passes:
+        t = p.fluctuation.transfer
+        assert p.fluctuation.source == "monitor"  # through the maps, not monitor+array
+        assert np.allclose(t.gain, 1.1, rtol=0.03), (t.gain, t.gain_sigma)
+        assert abs(t.lag_s - 3.0) < max(3 * t.lag_sigma_s, 0.01), (t.lag_s, t.lag_sigma_s)
+    err, nees, outside = errors(sol, truth)
+    assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
+
+
+def test_a_monitor_counts_where_its_record_is_at_the_lagged_time():
+    """Beyond its record's ends the interpolated monitor holds its first or last value: an
+    epoch whose lagged time falls there (or in a gap) is not the monitor's."""
+    t = np.arange(0.0, 20.0, 0.5)
+    mon = Series(np.r_[np.arange(0.0, 5.0), np.arange(12.0, 16.0)], np.zeros((9, 3)))  # a gap
+    p, g = SimpleNamespace(monitor=mon), SimpleNamespace(t=t, state=np.zeros(t.size, int))
+
+    def seen(u):
+        return (u >= 0.0) & (u <= 15.0) & ~((u > 4.0) & (u < 12.0))
+
+    np.testing.assert_array_equal(fluctuation._monitor_ok(p, g, 3.0), seen(t - 3.0))
+    np.testing.assert_array_equal(fluctuation._monitor_ok(p, g), seen(t))
 
 
 def test_one_sensor_without_a_monitor_is_said_to_be_too_few():
