@@ -21,27 +21,44 @@ def sensor_information(info, priors):
     return total
 
 
-def target_deficit(cov, settings):
+def target_deficit(cov, settings, scale=None):
     """Target deficit (``Target.deficit``) of a pose covariance (6, 6), or of a stack
-    (N, 6, 6) elementwise, against ``settings.target``."""
+    (N, 6, 6) elementwise, against ``settings.target``; ``scale`` (2,) or (N, 2) multiplies the
+    position and the attitude sigma first (a sensor's solved sigma over its predicted one)."""
     cov = np.asarray(cov, float)
     sp = np.sqrt(np.einsum("...ii->...", cov[..., :3, :3]))
     sa = np.degrees(np.sqrt(np.einsum("...ii->...i", cov[..., 3:, 3:])).max(axis=-1))
+    if scale is not None:
+        sp, sa = sp * scale[..., 0], sa * scale[..., 1]
     return settings.target.deficit(sp, sa, unobservable=UNOBSERVABLE_DEFICIT)
 
 
-def top_up(need, close, state, ids, *, poses, survey, area, settings, pass_name, progress=None):
+def top_up(
+    need,
+    close,
+    state,
+    ids,
+    *,
+    poses,
+    survey,
+    area,
+    settings,
+    pass_name,
+    progress=None,
+    scale=None,
+):
     """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (20 x 20
     each, not changed): candidates over them, taken by the fall of the summed target deficit per
     second, until none is left, no line helps, or the budget or line count runs out. A sensor in
     ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
-    Returns the lines taken."""
+    ``scale`` (K, 2): each sensor's sigmas are scaled so (``target_deficit``). Returns the lines
+    taken."""
     depth = survey.coil_z_m - poses[:, 2]
     cands = _candidates(need, poses, depth, area, settings=settings)
     info = line_information([c.xy for c in cands], ids, poses, survey, pass_name=pass_name)
     served = [set(sensors_served(c, need, poses, depth, settings=settings)) for c in cands]
     state = np.array(state, float)
-    deficit = target_deficit(quick_cov(state), settings)
+    deficit = target_deficit(quick_cov(state), settings, scale)
     deficit[list(close)] = CLOSE_DEFICIT
     cost = np.array([c.length_m / survey.speed_mps + settings.turn_s for c in cands])
     keys = [np.array(list(i), int) for i in info]
@@ -56,7 +73,9 @@ def top_up(need, close, state, ids, *, poses, survey, area, settings, pass_name,
             return [np.zeros(0) for _ in idx]
         flat = np.concatenate(ks)
         d = target_deficit(
-            quick_cov(state[flat] + np.concatenate([normals[i] for i in idx])), settings
+            quick_cov(state[flat] + np.concatenate([normals[i] for i in idx])),
+            settings,
+            None if scale is None else scale[flat],
         )
         pending = np.array([kk in close for kk in flat], bool)
         d = np.where(

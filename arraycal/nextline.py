@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .greedy import sensors_served
+from .liveplan import picture, rolling_plan
 from .plan import followup_plan, initial_plan, remaining_plan, sailing_order
 from .rounds import solve_passes
 
@@ -143,6 +144,7 @@ def update(
         boat=boat,
         spent_s=spent_s,
         intended=intended,
+        passes=passes,
     )
     out.solve_s = solve_s
     return out
@@ -189,6 +191,7 @@ def plan_next(
     boat=None,
     spent_s=0.0,
     intended=None,
+    passes=None,
 ):
     """The next line after ``solution`` (None: before any line, from the layout alone).
 
@@ -214,6 +217,10 @@ def plan_next(
     if solution is None:
         plan = initial_plan(layout, survey, area, settings=settings)
         source = "the initial design from the layout"
+    elif passes:
+        pic = picture(layout, solution, passes, survey, settings, short)
+        plan = rolling_plan(pic, intended or [], survey, area=area, settings=settings, boat=boat)
+        source = "the lines left, judged within the pass"
     else:
         solved = {s.sensor_id: (s.pose, s.cov, s.status) for s in solution.sensors}
         plans = []
@@ -237,7 +244,9 @@ def plan_next(
     if not plan.lines:
         why = "no line inside the area helps the sensors short of the target"
         return Update(solution, short, False, None, why, plan, plan_s=plan_s)
-    order = sailing_order(plan.lines, start=boat)
+    order = (
+        plan.lines if plan.kind == "remaining" and passes else sailing_order(plan.lines, start=boat)
+    )
     first = order[0]
     need = [layout.ids.index(sid) for sid in short]
     depth = survey.coil_z_m - plan.poses[:, 2]

@@ -1,0 +1,266 @@
+"""The rolling plan of line by line: what the lines left should be, judged within the pass.
+
+After a line, the planner needs each sensor's information now and what a further line adds to
+it. Planned as a pass of their own with the solve's pose covariance as the prior (as a
+follow-up on another day is), further lines must determine again everything else of a sensor's
+block: its self-calibration, and the pass's attitude biases and clock offset, which trade with
+the along-track position; that predicts the gain of one more line several times too small. But
+the next line is sailed in the same pass: here every sensor's block information (20 x 20,
+``arraycal.fisher``) is that of the lines sailed so far (the coil-on runs of the passes, each
+taken straight from its first to its last position) at the current poses, and a further line
+adds to the same block. The per-sensor bound (``quick_cov``) is on the safe side of the joint
+one; each solved sensor's sigmas are scaled by the solve's over that bound now (``scale``: the
+data's real noise and the pooling of the shared parameters), so the prediction now is the
+solve's own and a further line's gain is predicted from there (clipped to ``SCALE_LIMITS``).
+
+The plan (``rolling_plan``): the lines left of the last plan, each dropped where the others do
+as well without it (the longest tried first) and cut to the span over the sensors still short
+where that does as well (``trimmed``); then greedy follow-up lines (``greedy.top_up``, the same
+criterion) where those leave a sensor short; then the order to sail them from the boat
+(``tour``): every line and direction tried first, the rest nearest-neighbour, the least time.
+
+Units: metres, site ENU (x east, y north); times in seconds.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .fisher import line_information, nominal_pose, quick_cov, sensor_prior_information
+from .geometry import PlanLine
+from .greedy import CLOSE_DEFICIT, sensor_information, sensors_served, target_deficit, top_up
+from .plan import sailing_order
+from .results import Plan, Prediction, path_length_m, sailing_time_s
+
+SCALE_LIMITS = (0.5, 2.0)  # a solved sensor's sigma over its predicted bound, clipped to these
+DETERMINED = ("ok", "weak", "moved")  # statuses whose pose the plan takes from the solve
+
+
+@dataclass
+class Picture:
+    """What the planner knows after a solve: ``ids``, the planning ``poses`` (K, 6), every
+    sensor's block ``information`` (K, 20, 20: priors plus the lines sailed), the ``scale``
+    (K, 2) of its position and attitude sigma, the sensors short of the target (``need``,
+    indices; a sensor misfit in the solve is not: it needs its data fixed), and of those the
+    ones that need a line within reach whatever their predicted sigma (``close``: not solved
+    yet, or solved but not ``ok``)."""
+
+    ids: list
+    poses: np.ndarray
+    information: np.ndarray
+    scale: np.ndarray
+    need: list
+    close: set
+
+
+def sailed_lines(passes):
+    """The coil-on runs of ``passes`` (``Pass`` list), each as a straight line from the coil's
+    first to its last position: [((x0, y0), (x1, y1))] in time order, pass after pass."""
+    out = []
+    for p in passes:
+        on = np.asarray(p.nav.current_A) != 0
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2] - 1):
+            if b > a:
+                xy = p.nav.pose[[a, b], :2]
+                out.append((tuple(map(float, xy[0])), tuple(map(float, xy[1]))))
+    return out
+
+
+def picture(layout, solution, passes, survey, settings, short):
+    """The ``Picture`` after ``solution`` (a ``Solution``) of ``passes``; ``short`` the ids of
+    the sensors short of the target (``nextline.short_of_target``), ``settings`` the
+    ``PlanSettings``."""
+    ids = list(layout.ids)
+    by_id = solution.by_id()
+    poses = nominal_pose(layout.pose)
+    for k, sid in enumerate(ids):
+        s = by_id.get(sid)
+        if s is not None and s.status in DETERMINED and np.all(np.isfinite(s.pose)):
+            poses[k] = s.pose
+    sailed = sailed_lines(passes)
+    info = line_information(sailed, ids, poses, survey, pass_name="live")
+    priors = [sensor_prior_information(survey, sh) for sh in layout.sigma_hz_m]
+    information = np.array(sensor_information(info, priors))
+    bound = quick_cov(information)
+    sp = np.sqrt(np.einsum("kii->k", bound[:, :3, :3]))
+    sa = np.degrees(np.sqrt(np.einsum("kii->ki", bound[:, 3:, 3:])).max(axis=1))
+    scale = np.ones((len(ids), 2))
+    for k, sid in enumerate(ids):
+        s = by_id.get(sid)
+        if s is not None and s.status == "ok" and np.isfinite(sp[k]) and np.isfinite(sa[k]):
+            ratio = np.array([s.sigma_position_m / sp[k], s.sigma_attitude_deg / sa[k]])
+            scale[k] = np.clip(ratio, *SCALE_LIMITS)
+    need = [
+        k
+        for k, sid in enumerate(ids)
+        if sid in short and getattr(by_id.get(sid), "status", None) != "misfit"
+    ]
+    # short with its sigma inside the target: not solved yet, or ambiguous or failed
+    meets = target_deficit(bound, settings, scale) == 0
+    close = {k for k in need if meets[k]}
+    return Picture(ids, poses, information, scale, need, close)
+
+
+def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
+    """The lines left (see the module docstring) from the ``Picture`` ``pic``: ``intended`` the
+    last plan's lines not sailed yet (``PlanLine``), ``settings`` the ``PlanSettings`` (its
+    budget what is left of it), ``boat`` (x, y) m or None. Returns a ``Plan`` of kind
+    'remaining', its lines in sailing order from the boat, its prediction the sensors' scaled
+    bound after them."""
+    depth = survey.coil_z_m - pic.poses[:, 2]
+    lines = [
+        ln for ln in intended if sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
+    ]
+    lines = _pruned(pic, lines, survey, depth, settings, area)
+    state = _state(pic, lines, survey)
+    left = _short(pic, state, lines, depth, settings)
+    if left:
+        spent = sailing_time_s(lines, 0.0, survey, settings)
+        budget = settings.budget_s and max(settings.budget_s - spent, 1e-9)  # 0: none
+        extra = top_up(
+            left,
+            {k for k in pic.close if k in left},
+            state,
+            pic.ids,
+            poses=pic.poses,
+            survey=survey,
+            area=area,
+            settings=replace(settings, budget_s=budget),
+            pass_name="live",
+            scale=pic.scale,
+        )
+        for line in extra:
+            served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
+            line.purpose = " ".join(pic.ids[k] for k in served)
+        lines += extra
+        state = _state(pic, lines, survey)
+    order = tour(lines, boat, area, survey, settings)
+    transits = [area.route(a.end, b.start) for a, b in zip(order[:-1], order[1:])]
+    cov = quick_cov(state)
+    s = np.concatenate(
+        [np.repeat(pic.scale[:, :1], 3, axis=1), np.repeat(pic.scale[:, 1:], 3, axis=1)], axis=1
+    )
+    cov = cov * s[:, :, None] * s[:, None, :]
+    prediction = Prediction(pic.ids, cov)
+    return Plan("remaining", order, transits, prediction, survey, settings, pic.poses)
+
+
+def _state(pic, lines, survey):
+    """The sensors' block information (K, 20, 20) after ``lines`` too."""
+    info = line_information([ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live")
+    return np.array(sensor_information(info, list(pic.information)))
+
+
+def _deficit(pic, lines, depth, settings, state=None, survey=None):
+    """Per sensor in need: its target deficit after ``lines``; a ``close`` sensor no line
+    passes within reach of counts ``CLOSE_DEFICIT`` at least."""
+    if state is None:
+        state = _state(pic, lines, survey)
+    need = np.array(pic.need, int)
+    d = target_deficit(quick_cov(state[need]), settings, pic.scale[need])
+    served = {
+        k for ln in lines for k in sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
+    }
+    close = np.array([k in pic.close and k not in served for k in need], bool)
+    return np.where(close, np.maximum(d, CLOSE_DEFICIT), d)
+
+
+def _short(pic, state, lines, depth, settings):
+    d = _deficit(pic, lines, depth, settings, state=state)
+    return [k for k, dk in zip(pic.need, d) if dk > 0]
+
+
+def _pruned(pic, lines, survey, depth, settings, area):
+    """``lines`` less those the others do as well without (the longest tried first); then each
+    replaced by the best of its variants (``variants``: cut to the sensors still short, moved
+    across) no longer than it, where that lowers the summed deficit, or keeps it and is
+    shorter."""
+    if not lines or not pic.need:
+        return []
+    infos = line_information([ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live")
+
+    def deficit(items):
+        state = np.array(sensor_information([i for _, i in items], list(pic.information)))
+        return _deficit(pic, [ln for ln, _ in items], depth, settings, state=state).sum()
+
+    cur = list(zip(lines, infos))
+    least = deficit(cur)
+    for item in sorted(cur, key=lambda it: -it[0].length_m):
+        trial = [it for it in cur if it is not item]
+        if deficit(trial) <= least + 1e-9:
+            cur = trial
+    for j in range(len(cur)):
+        line = cur[j][0]
+        vs = [
+            v for v in variants(line, pic, depth, settings, area) if v.length_m <= line.length_m + 1
+        ]
+        if not vs:
+            continue
+        vinfo = line_information([v.xy for v in vs], pic.ids, pic.poses, survey, pass_name="live")
+        best = None
+        for v, info in zip(vs, vinfo):
+            d = deficit(cur[:j] + [(v, info)] + cur[j + 1 :])
+            better = d < least - 1e-6 or (d <= least + 1e-9 and v.length_m < line.length_m - 1.0)
+            if better and (best is None or (d, v.length_m) < best[0]):
+                best = ((d, v.length_m), (v, info))
+        if best is not None:
+            least, cur[j] = best[0][0], best[1]
+    return [ln for ln, _ in cur]
+
+
+def variants(line, pic, depth, settings, area):
+    """Other lines for ``line``: cut to the sensors short it serves (``trimmed``), and moved
+    across by a quarter and a half of their median depth either way (clipped to the area, the
+    longest piece)."""
+    served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
+    if not served:
+        return []
+    out = [trimmed(line, pic.need, pic.poses, depth, settings)]
+    a, b = np.asarray(line.start, float), np.asarray(line.end, float)
+    u = (b - a) / np.hypot(*(b - a))
+    v = np.array([u[1], -u[0]])
+    d = float(np.median(depth[served]))
+    for off in (-0.5, -0.25, 0.25, 0.5):
+        pieces = area.clip((tuple(a + off * d * v), tuple(b + off * d * v)), settings.min_line_m)
+        if pieces:
+            p, q = max(pieces, key=lambda pq: np.hypot(*np.subtract(pq[1], pq[0])))
+            out.append(PlanLine(line.track_id, p, q, line.purpose))
+    return out
+
+
+def trimmed(line, need, poses, depth, settings):
+    """``line`` cut to the span over the sensors of ``need`` it serves, with ``run_in_depths``
+    of their depth either side (at least ``min_line_m``); None where it serves none."""
+    served = sensors_served(line, need, poses, depth, settings=settings)
+    if not served:
+        return None
+    a, b = np.asarray(line.start, float), np.asarray(line.end, float)
+    length = float(np.hypot(*(b - a)))
+    u = (b - a) / length
+    along = (poses[served, :2] - a) @ u
+    run = settings.run_in_depths * depth[served]
+    s0, s1 = max(0.0, float((along - run).min())), min(length, float((along + run).max()))
+    if s1 - s0 < settings.min_line_m:
+        mid = 0.5 * (s0 + s1)
+        s0, s1 = max(0.0, mid - settings.min_line_m / 2), min(length, mid + settings.min_line_m / 2)
+    return PlanLine(line.track_id, tuple(a + s0 * u), tuple(a + s1 * u), line.purpose)
+
+
+def tour(lines, boat, area, survey, settings):
+    """``lines`` in the order to sail them from ``boat`` ((x, y) m or None): each line, each way,
+    tried first and the rest nearest-neighbour from its end (``plan.sailing_order``); the order
+    of least sailing time (transits routed), the transit from the boat included."""
+    if boat is None or len(lines) < 2:
+        return sailing_order(lines, start=boat)
+    best, least = None, np.inf
+    for j, line in enumerate(lines):
+        for a, b in ((line.start, line.end), (line.end, line.start)):
+            first = PlanLine(line.track_id, a, b, line.purpose)
+            order = [first] + sailing_order(lines[:j] + lines[j + 1 :], start=b)
+            legs = [area.route(boat, first.start)]
+            legs += [area.route(p.end, q.start) for p, q in zip(order[:-1], order[1:])]
+            t = sailing_time_s(order, path_length_m(legs), survey, settings)
+            if t < least:
+                best, least = order, t
+    return best
