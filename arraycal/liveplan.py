@@ -27,7 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .fisher import line_information, nominal_pose, quick_cov, sensor_prior_information
-from .geometry import PlanLine
+from .geometry import PlanLine, SurveyArea
 from .greedy import CLOSE_DEFICIT, sensor_information, sensors_served, target_deficit, top_up
 from .plan import sailing_order
 from .results import Plan, Prediction, path_length_m, sailing_time_s
@@ -67,7 +67,7 @@ def sailed_lines(passes):
     return out
 
 
-def picture(layout, solution, passes, survey, settings, short):
+def picture(layout, solution, passes, *, survey, settings, short):
     """The ``Picture`` after ``solution`` (a ``Solution``) of ``passes``; ``short`` the ids of
     the sensors short of the target (``nextline.short_of_target``), ``settings`` the
     ``PlanSettings``."""
@@ -88,7 +88,12 @@ def picture(layout, solution, passes, survey, settings, short):
     scale = np.ones((len(ids), 2))
     for k, sid in enumerate(ids):
         s = by_id.get(sid)
-        if s is not None and s.status == "ok" and np.isfinite(sp[k]) and np.isfinite(sa[k]):
+        if (
+            s is not None
+            and s.status in ("ok", "weak")
+            and np.all(np.isfinite(s.cov))
+            and np.isfinite(sp[k] * sa[k])
+        ):
             ratio = np.array([s.sigma_position_m / sp[k], s.sigma_attitude_deg / sa[k]])
             scale[k] = np.clip(ratio, *SCALE_LIMITS)
     need = [
@@ -106,15 +111,16 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     """The lines left (see the module docstring) from the ``Picture`` ``pic``: ``intended`` the
     last plan's lines not sailed yet (``PlanLine``), ``settings`` the ``PlanSettings`` (its
     budget what is left of it), ``boat`` (x, y) m or None. Returns a ``Plan`` of kind
-    'remaining', its lines in sailing order from the boat, its prediction the sensors' scaled
+    'rolling', its lines in sailing order from the boat, its prediction the sensors' scaled
     bound after them."""
+    area = area or SurveyArea()
     depth = survey.coil_z_m - pic.poses[:, 2]
     lines = [
         ln for ln in intended if sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
     ]
-    lines = _pruned(pic, lines, survey, depth, settings, area)
+    lines = _pruned(pic, lines, survey=survey, depth=depth, settings=settings, area=area)
     state = _state(pic, lines, survey)
-    left = _short(pic, state, lines, depth, settings)
+    left = _short(pic, state, lines, depth=depth, settings=settings)
     if left:
         spent = sailing_time_s(lines, 0.0, survey, settings)
         budget = settings.budget_s and max(settings.budget_s - spent, 1e-9)  # 0: none
@@ -135,7 +141,7 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
             line.purpose = " ".join(pic.ids[k] for k in served)
         lines += extra
         state = _state(pic, lines, survey)
-    order = tour(lines, boat, area, survey, settings)
+    order = tour(lines, boat, area=area, survey=survey, settings=settings)
     transits = [area.route(a.end, b.start) for a, b in zip(order[:-1], order[1:])]
     cov = quick_cov(state)
     s = np.concatenate(
@@ -143,7 +149,7 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     )
     cov = cov * s[:, :, None] * s[:, None, :]
     prediction = Prediction(pic.ids, cov)
-    return Plan("remaining", order, transits, prediction, survey, settings, pic.poses)
+    return Plan("rolling", order, transits, prediction, survey, settings, pic.poses)
 
 
 def _state(pic, lines, survey):
@@ -152,11 +158,9 @@ def _state(pic, lines, survey):
     return np.array(sensor_information(info, list(pic.information)))
 
 
-def _deficit(pic, lines, depth, settings, state=None, survey=None):
+def _deficit(pic, lines, *, depth, settings, state):
     """Per sensor in need: its target deficit after ``lines``; a ``close`` sensor no line
     passes within reach of counts ``CLOSE_DEFICIT`` at least."""
-    if state is None:
-        state = _state(pic, lines, survey)
     need = np.array(pic.need, int)
     d = target_deficit(quick_cov(state[need]), settings, pic.scale[need])
     served = {
@@ -166,12 +170,12 @@ def _deficit(pic, lines, depth, settings, state=None, survey=None):
     return np.where(close, np.maximum(d, CLOSE_DEFICIT), d)
 
 
-def _short(pic, state, lines, depth, settings):
-    d = _deficit(pic, lines, depth, settings, state=state)
+def _short(pic, state, lines, *, depth, settings):
+    d = _deficit(pic, lines, depth=depth, settings=settings, state=state)
     return [k for k, dk in zip(pic.need, d) if dk > 0]
 
 
-def _pruned(pic, lines, survey, depth, settings, area):
+def _pruned(pic, lines, *, survey, depth, settings, area):
     """``lines`` less those the others do as well without (the longest tried first); then each
     replaced by the best of its variants (``variants``: cut to the sensors still short, moved
     across) no longer than it, where that lowers the summed deficit, or keeps it and is
@@ -182,7 +186,9 @@ def _pruned(pic, lines, survey, depth, settings, area):
 
     def deficit(items):
         state = np.array(sensor_information([i for _, i in items], list(pic.information)))
-        return _deficit(pic, [ln for ln, _ in items], depth, settings, state=state).sum()
+        return _deficit(
+            pic, [ln for ln, _ in items], depth=depth, settings=settings, state=state
+        ).sum()
 
     cur = list(zip(lines, infos))
     least = deficit(cur)
@@ -193,7 +199,9 @@ def _pruned(pic, lines, survey, depth, settings, area):
     for j in range(len(cur)):
         line = cur[j][0]
         vs = [
-            v for v in variants(line, pic, depth, settings, area) if v.length_m <= line.length_m + 1
+            v
+            for v in variants(line, pic, depth=depth, settings=settings, area=area)
+            if v.length_m <= line.length_m + 1
         ]
         if not vs:
             continue
@@ -209,14 +217,14 @@ def _pruned(pic, lines, survey, depth, settings, area):
     return [ln for ln, _ in cur]
 
 
-def variants(line, pic, depth, settings, area):
+def variants(line, pic, *, depth, settings, area):
     """Other lines for ``line``: cut to the sensors short it serves (``trimmed``), and moved
     across by a quarter and a half of their median depth either way (clipped to the area, the
     longest piece)."""
     served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
     if not served:
         return []
-    out = [trimmed(line, pic.need, pic.poses, depth, settings)]
+    out = [trimmed(line, pic.need, poses=pic.poses, depth=depth, settings=settings)]
     a, b = np.asarray(line.start, float), np.asarray(line.end, float)
     u = (b - a) / np.hypot(*(b - a))
     v = np.array([u[1], -u[0]])
@@ -229,7 +237,7 @@ def variants(line, pic, depth, settings, area):
     return out
 
 
-def trimmed(line, need, poses, depth, settings):
+def trimmed(line, need, *, poses, depth, settings):
     """``line`` cut to the span over the sensors of ``need`` it serves, with ``run_in_depths``
     of their depth either side (at least ``min_line_m``); None where it serves none."""
     served = sensors_served(line, need, poses, depth, settings=settings)
@@ -247,7 +255,7 @@ def trimmed(line, need, poses, depth, settings):
     return PlanLine(line.track_id, tuple(a + s0 * u), tuple(a + s1 * u), line.purpose)
 
 
-def tour(lines, boat, area, survey, settings):
+def tour(lines, boat, *, area, survey, settings):
     """``lines`` in the order to sail them from ``boat`` ((x, y) m or None): each line, each way,
     tried first and the rest nearest-neighbour from its end (``plan.sailing_order``); the order
     of least sailing time (transits routed), the transit from the boat included."""

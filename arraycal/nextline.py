@@ -4,14 +4,15 @@
 update's poses (no search), every sensor the coil has passed within a depth of (``reached``: the
 others wait for a line that comes close), and hands the solution to ``plan_next``, a rolling
 plan. Before any line the plan is the initial design from the layout (``plan.initial_plan``).
-After each line, with the current covariance as every sensor's prior: the lines of the last
-plan not sailed yet, less those that serve no sensor still short and topped up with follow-up
-lines where they leave one short (``plan.remaining_plan``), or where none is left a new
-follow-up (``plan.followup_plan``), within the area and what is left of the budget; the
-first line of that plan in sailing order from the boat's position is the next line. Done is
-every sensor ``ok`` and inside the target. The planner treats the remaining lines as a new pass
-(their own navigation biases and clock offset), so its prediction is on the safe side of what
-sailing them in the same pass gives.
+After each line, judged within the pass being sailed (``arraycal.liveplan``: every sensor's
+information that of the lines sailed, scaled to the solve's sigma; a further line adds to it
+in the same pass): the lines of the last plan not sailed yet, less those no longer needed,
+moved or cut where that does as well, and topped up with follow-up lines where they leave a
+sensor short, within the area and what is left of the budget; the next line is the first of
+the order of least sailing from the boat's position. Done is every sensor ``ok`` and inside the
+target: the stop is the solve's, not the prediction's. Without the passes (a plan from a
+solution alone) the planner treats the remaining lines as a new pass with the covariance as
+every sensor's prior (``plan.remaining_plan``, ``plan.followup_plan``), on the safe side.
 
 Units: metres, site ENU (x east, y north); headings and bearings in degrees clockwise from
 north; times in seconds.
@@ -195,7 +196,10 @@ def plan_next(
 ):
     """The next line after ``solution`` (None: before any line, from the layout alone).
 
-    Before any line the plan is the initial design (``plan.initial_plan``). After, it is the
+    Before any line the plan is the initial design (``plan.initial_plan``). After, with the
+    ``passes`` solved (``Pass`` list), the rolling plan judged within the pass
+    (``liveplan.rolling_plan``: ``intended`` the lines of the last plan not sailed yet).
+    Without them it is the
     cheaper (fewest sensors predicted short, then least sailing) of two, both predicted from
     the solution's covariance: the lines of the last plan not sailed yet (``intended``, pruned
     of lines no longer needed: ``plan.remaining_plan``), and, where those leave a sensor short,
@@ -218,7 +222,7 @@ def plan_next(
         plan = initial_plan(layout, survey, area, settings=settings)
         source = "the initial design from the layout"
     elif passes:
-        pic = picture(layout, solution, passes, survey, settings, short)
+        pic = picture(layout, solution, passes, survey=survey, settings=settings, short=short)
         plan = rolling_plan(pic, intended or [], survey, area=area, settings=settings, boat=boat)
         source = "the lines left, judged within the pass"
     else:
@@ -244,9 +248,7 @@ def plan_next(
     if not plan.lines:
         why = "no line inside the area helps the sensors short of the target"
         return Update(solution, short, False, None, why, plan, plan_s=plan_s)
-    order = (
-        plan.lines if plan.kind == "remaining" and passes else sailing_order(plan.lines, start=boat)
-    )
+    order = plan.lines if plan.kind == "rolling" else sailing_order(plan.lines, start=boat)
     first = order[0]
     need = [layout.ids.index(sid) for sid in short]
     depth = survey.coil_z_m - plan.poses[:, 2]

@@ -58,6 +58,7 @@ class _Watch:
         self.last = None  # the last Update
         self.boat = None
         self.solved_runs = 0  # runs the last solution had
+        self.passes = None  # the pass as the last update solved it
         self.waiting = None  # (line, streams behind) last logged while waiting
         self.error = None  # the last bad input met, waited on
         self.warned = set()  # warnings logged
@@ -143,6 +144,7 @@ class _Watch:
             self.result.lines = [_line_doc(k + 1, r, p) for k, r in enumerate(ended)]
             sailed = [(ln["start_m"], ln["end_m"]) for ln in self.result.lines[self.solved_runs :]]
             self.boat = _boat(p)
+            self.passes = [p]
             spent = float(p.nav.time_s[-1] - p.nav.time_s[0])
             u = update(
                 [p],
@@ -185,6 +187,7 @@ class _Watch:
             sol,
             boat=None if self.boat is None else (self.boat["x_m"], self.boat["y_m"]),
             intended=self.last.intended,
+            passes=self.passes,
             **self.plan_args(),
         )
         self.say("final", "the whole pass solved as `solve` does: " + _said(self.last))

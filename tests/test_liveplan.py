@@ -1,0 +1,153 @@
+"""The rolling plan of line by line (``arraycal.liveplan``): the lines sailed, the information
+judged within the pass against a solve after one more line (a twin experiment on the small
+replay pass), the cut of a line, the pruning and the order from the boat."""
+
+import numpy as np
+import pytest
+
+from arraycal.data import Nav
+from arraycal.fisher import line_information, quick_cov, sensor_prior_information
+from arraycal.geometry import PlanLine, SurveyArea
+from arraycal.greedy import sensor_information
+from arraycal.io.passdir import read_layout, read_pass
+from arraycal.io.planfile import read_plan_config
+from arraycal.live import cut_pass
+from arraycal.liveplan import picture, rolling_plan, sailed_lines, tour, trimmed
+from arraycal.nextline import short_of_target
+from arraycal.plan import sailing_order
+from arraycal.results import path_length_m, sailing_time_s
+from arraycal.rounds import solve_passes
+from arraycal.settings import PlanSettings, SolveSettings
+
+from .replay import LINES, ends_of_lines, small_pass
+
+
+def _sigmas(cov):
+    return np.sqrt(np.trace(cov[:3, :3])), np.degrees(np.sqrt(np.diag(cov)[3:]).max())
+
+
+@pytest.fixture(scope="module")
+def two_lines_then_three(tmp_path_factory):
+    """The small pass solved after its first two lines and after all three."""
+    tmp = tmp_path_factory.mktemp("liveplan")
+    source = small_pass(tmp)
+    layout = read_layout(tmp / "layout.csv")
+    config = read_plan_config(tmp / "plan.toml")
+    target = config.settings.target
+    settings = SolveSettings(
+        target_position_m=target.position_m, target_attitude_deg=target.attitude_deg
+    )
+    p = read_pass(source)
+    ends = ends_of_lines(source)
+    two = cut_pass(p, ends[1] + 5.0)
+    return (
+        layout,
+        config,
+        two,
+        solve_passes([two], settings, layout),
+        solve_passes([p], settings, layout),
+    )
+
+
+def test_sailed_lines_are_the_coil_on_runs_from_first_to_last_position():
+    t = np.arange(0.0, 60.0)
+    pose = np.zeros((60, 6))
+    pose[:, 0], pose[:, 1] = t, 2.0 * t  # the boat moves along x = y / 2
+    on = ((t >= 5) & (t <= 20)) | ((t >= 30) & (t <= 59))
+
+    class P:
+        nav = Nav(t, pose, np.where(on, 25.0, 0.0))
+
+    assert sailed_lines([P()]) == [((5.0, 10.0), (20.0, 40.0)), ((30.0, 60.0), (59.0, 118.0))]
+
+
+def test_trimmed_cuts_a_line_to_the_sensors_short_it_serves_with_their_run_in():
+    s = PlanSettings()
+    poses = np.array([[50.0, 3.0, -20.0, 0, 0, 0], [-150.0, 0.0, -20.0, 0, 0, 0]])
+    depth = np.array([20.0, 20.0])
+    line = PlanLine("x", (-200.0, 0.0), (200.0, 0.0))
+    cut = trimmed(line, [0], poses=poses, depth=depth, settings=s)
+    run = s.run_in_depths * 20.0
+    assert cut.start == pytest.approx((50.0 - run, 0.0)) and cut.end == pytest.approx((50 + run, 0))
+    # a sensor the line does not pass within reach of: nothing to cut to
+    assert trimmed(line, [1], poses=poses + [0, 30, 0, 0, 0, 0], depth=depth, settings=s) is None
+
+
+def test_picture_is_the_solve_now_and_predicts_the_next_line_within_the_pass(two_lines_then_three):
+    """Twin: after two lines, the picture's prediction of the third line against the solve of
+    all three; and the prediction as a pass of its own with the solve's covariance as the
+    prior (the follow-up's way) is the worse of the two."""
+    layout, config, two, after2, after3 = two_lines_then_three
+    survey, target = config.survey, config.settings.target
+    short = short_of_target(layout, after2, target)
+    pic = picture(layout, after2, [two], survey=survey, settings=config.settings, short=short)
+    by2, by3 = after2.by_id(), after3.by_id()
+    info = line_information([LINES[2]], pic.ids, pic.poses, survey, pass_name="live")
+    now = quick_cov(pic.information)
+    nxt = quick_cov(np.array(sensor_information(info, list(pic.information))))
+    checked, errors = 0, []
+    for k, sid in enumerate(pic.ids):
+        s2, s3 = by2[sid], by3[sid]
+        if s2.status not in ("ok", "weak") or s3.status not in ("ok", "weak") or k not in info[0]:
+            continue
+        checked += 1
+        scale = pic.scale[k]
+        solved = np.array([s2.sigma_position_m, s2.sigma_attitude_deg])
+        if np.all((scale > 0.5) & (scale < 2.0)):  # not clipped: the solve's sigma now
+            assert np.array(_sigmas(now[k])) * scale == pytest.approx(solved, rel=1e-9)
+        actual = np.array([s3.sigma_position_m, s3.sigma_attitude_deg])
+        within = np.array(_sigmas(nxt[k])) * scale
+        prior = sensor_prior_information(survey, (np.nan, np.nan), np.linalg.inv(s2.cov))
+        own = line_information([LINES[2]], pic.ids, pic.poses, survey, pass_name="next")
+        apart = np.array(_sigmas(quick_cov(prior + own[0][k][1])))
+        err_within = np.abs(np.log(within / actual))
+        assert np.all(err_within < 0.4), (sid, within, actual)
+        errors.append((err_within.sum(), np.abs(np.log(apart / actual)).sum()))
+    assert checked >= 2
+    err_within, err_apart = np.sum(errors, axis=0)
+    assert err_within < err_apart
+
+
+def test_rolling_plan_drops_a_line_far_from_every_sensor_short(two_lines_then_three):
+    layout, config, two, after2, _ = two_lines_then_three
+    short = short_of_target(layout, after2, config.settings.target)
+    assert short  # the target (2 cm, 0.1 deg) is not met after two lines
+    pic = picture(
+        layout, after2, [two], survey=config.survey, settings=config.settings, short=short
+    )
+    away = PlanLine("away", (-110.0, -80.0), (-110.0, 80.0))
+    third = PlanLine("third", *LINES[2])
+    plan = rolling_plan(
+        pic,
+        [away, third],
+        config.survey,
+        area=config.area,
+        settings=config.settings,
+        boat=LINES[1][1],
+    )
+    assert plan.kind == "rolling" and plan.lines
+    assert "away" not in {ln.track_id for ln in plan.lines}
+
+
+def test_tour_sails_no_longer_than_nearest_neighbour_from_the_boat():
+    rng = np.random.default_rng(4)
+    settings = PlanSettings()
+    area = SurveyArea()
+
+    class Survey:
+        speed_mps = 2.0
+
+    lines = [
+        PlanLine(f"l{k}", tuple(a), tuple(a + rng.uniform(-80, 80, 2)))
+        for k, a in enumerate(rng.uniform(-100, 100, (6, 2)))
+    ]
+    boat = (0.0, -150.0)
+
+    def time_s(order):
+        legs = [area.route(boat, order[0].start)]
+        legs += [area.route(a.end, b.start) for a, b in zip(order[:-1], order[1:])]
+        return sailing_time_s(order, path_length_m(legs), Survey, settings)
+
+    best = tour(lines, boat, area=area, survey=Survey, settings=settings)
+    assert sorted(ln.track_id for ln in best) == sorted(ln.track_id for ln in lines)
+    assert time_s(best) <= time_s(sailing_order(lines, start=boat)) + 1e-9
