@@ -14,10 +14,15 @@ data's real noise and the pooling of the shared parameters), so the prediction n
 solve's own and a further line's gain is predicted from there (clipped to ``SCALE_LIMITS``).
 
 The plan (``rolling_plan``): the lines left of the last plan, each dropped where the others do
-as well without it (the longest tried first) and cut to the span over the sensors still short
-where that does as well (``trimmed``); then greedy follow-up lines (``greedy.top_up``, the same
+as well without it (the longest tried first), then each replaced by the best of its
+``variants`` no longer than it (cut to the span over the sensors still short, ``trimmed``, or
+moved across by a quarter or a half of their depth) where that lowers the summed target
+deficit, or keeps it and is shorter; then greedy follow-up lines (``greedy.top_up``, the same
 criterion) where those leave a sensor short; then the order to sail them from the boat
 (``tour``): every line and direction tried first, the rest nearest-neighbour, the least time.
+Tried and not kept (benchmarks/README.md): the next line by its deficit fall per second from
+the boat (it takes short lines that first reach a few sensors), the tour improved by 2-opt,
+the initial design's top-up lines sailed last, the run-in cut to one depth.
 
 Units: metres, site ENU (x east, y north); times in seconds.
 """

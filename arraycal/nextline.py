@@ -248,7 +248,10 @@ def plan_next(
     if not plan.lines:
         why = "no line inside the area helps the sensors short of the target"
         return Update(solution, short, False, None, why, plan, plan_s=plan_s)
-    order = plan.lines if plan.kind == "rolling" else sailing_order(plan.lines, start=boat)
+    if plan.kind == "rolling":
+        order = plan.lines
+    else:
+        order = sailing_order(plan.lines, start=boat)
     first = order[0]
     need = [layout.ids.index(sid) for sid in short]
     depth = survey.coil_z_m - plan.poses[:, 2]
