@@ -7,17 +7,19 @@
      follow-up planned from that solution, sailed, both solved together;
    - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
      that of the initial design from the layout, then after every line the passes so far
-     solved (warm from the last update) and the rest re-planned from the current covariance
-     (the lines left, less those no longer needed, topped up with follow-up lines where they
-     fall short), the next line the first of them from where the boat is, until every sensor
-     is ``ok`` inside the target. One outing with no budget (the plan file's 20-minute window
-     would split it over days; whether it fits the window is printed). ``--window``: each day
-     keeps to the window, as the two passes do, and when it is spent with sensors short the
-     next day goes on line by line, its pass solved with the day before (see
-     benchmarks/README.md: not measured). The simulator sails a day's lines chosen so far as
-     one pass (the same array, ``--seed``, and the day's noise seed, as ``closed_loop``'s
-     days; it draws a pass at once, so each step's pass redraws the noise of that day's lines
-     before it: the same distribution, not the same draw).
+     solved (warm from the last update) and the rest re-planned judged within the pass
+     (``arraycal.liveplan``: every sensor's information that of the lines sailed, scaled to
+     the solve's sigma; the lines left, less those no longer needed, moved or cut where that
+     does as well, topped up with follow-up lines where they fall short), the next line the
+     first of the least sailing from where the boat is, until the solve has every sensor
+     ``ok`` inside the target (the stop is the solve's, not a prediction's). One outing with no
+     budget (the plan file's 20-minute window would split it over days; whether it fits the
+     window is printed). ``--window``: each day keeps to the window, as the two passes do, and
+     when it is spent with sensors short the next day goes on line by line, its pass solved
+     with the day before (see benchmarks/README.md: not measured). The simulator sails a day's
+     lines chosen so far as one pass (the same array, ``--seed``, and the day's noise seed, as
+     ``closed_loop``'s days; it draws a pass at once, so each step's pass redraws the noise of
+     that day's lines before it: the same distribution, not the same draw).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -28,7 +30,7 @@
    20-40 m) under 10 north-south lines: the update after line 6 warm from the update after
    line 5 (its plan the lines left of line 5's, as ``watch`` carries them).
 
-Run: ``python benchmarks/adaptive.py --seeds 3`` (about two minutes a seed, plus two for the
+Run: ``python benchmarks/adaptive.py --seeds 3`` (about 15 s a seed, plus half a minute for the
 100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out.
 """
 
