@@ -173,13 +173,17 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     g = _grid(p, tau, clocks)
     if g is None:
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
-    if p.monitor is not None:  # the backgrounds from the windows the monitor saw
-        g.offs &= _monitor_ok(p, g, lag[0] if lag else 0.0)[None, :]
+    k_n = len(g.ids)
+    if p.monitor is not None:  # the backgrounds from the windows the monitor saw, at its lag
+        if lag is None:  # from the coil-off epochs (spikes left out), before anything else
+            ok = _monitor_ok(p, g)
+            bg, sigma = _window_means(g, g.offs & ok[None, :])
+            base, fast = _coil_off(g, g.y - bg, sigma, ok)
+            lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
+        g.offs &= _monitor_ok(p, g, lag[0])[None, :]
         if (g.offs.sum(axis=1) < MIN_BACKGROUND_SAMPLES).any():  # left to prepare to say
             return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
-    k_n = len(g.ids)
-    bg = np.stack([g.y[k][g.offs[k]].mean(axis=0) for k in range(k_n)])[:, None, :]
-    sigma = first_noise(g.y, g.offs)
+    bg, sigma = _window_means(g, g.offs)
     model = _Model(p, g, poses) if poses else None
     for turn in range(2):
         u = g.y - bg
@@ -217,21 +221,24 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     )
 
 
+def _window_means(g, offs):
+    """Each sensor's mean over its epochs ``offs`` (K, 1, 3), and its first noise (K,)."""
+    bg = np.stack([g.y[k][offs[k]].mean(axis=0) for k in range(len(g.ids))])[:, None, :]
+    return bg, first_noise(g.y, offs)
+
+
 def _constant(d):
     return not np.any(d.rate_nT_per_h) and not d.bridge_nT > 0
 
 
 def _from_monitor(p, g, u, *, sigma, lag):
-    """Before any pose is known: the monitor's record through the prior gain, at the lag that
-    fits the sensors' coil-off epochs best (searched where ``lag`` is None); each sensor's map
-    of it fitted to the departures from their window means (free of any slow drift)."""
-    ok = _monitor_ok(p, g)
-    base, fast = _coil_off(g, u, sigma, ok)
+    """Before any pose is known: the monitor's record through the prior gain, at the ``lag``
+    (s, and its sigma) that fits the sensors' coil-off epochs best (``estimate`` searches it);
+    each sensor's map of it fitted to the departures from their window means (free of any slow
+    drift)."""
     prior = p.monitor_prior
-    if lag is None:
-        lag = lag_fit(p, g, ok, fast, w=base, prior=prior)
     ok = _monitor_ok(p, g, lag[0])
-    base = base * ok[None, :]
+    base, fast = _coil_off(g, u, sigma, ok)
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
     maps = maps_fit(fast, base, ref_fast)
@@ -275,10 +282,12 @@ def through(pf, transfer):
     maps, ``with_attitudes``: its 3 x 3 ``matrix``, monitor over array) in place of the prior
     gain; its backgrounds, fitted through each sensor's own map, are the same."""
     t, prior = pf.transfer, pf.transfer.prior
-    turn = prior.gain * np.linalg.inv(transfer.matrix).T
+    a = np.linalg.inv(transfer.matrix)  # array over monitor
+    turn = prior.gain * a.T
     return dataclasses.replace(
         pf,
-        noise_nT=pf.noise_nT * prior.gain / float(np.mean(transfer.gain)),
+        # the monitor's noise through it (rms over the axes, as ``_transfer``'s floor)
+        noise_nT=pf.noise_nT * prior.gain * float(np.sqrt(np.mean(np.diag(a @ a.T)))),
         enu={s: e @ turn for s, e in pf.enu.items()},
         transfer=dataclasses.replace(transfer, lag_s=t.lag_s, lag_sigma_s=t.lag_sigma_s),
     )
@@ -325,7 +334,7 @@ class _Model:
         self.coil_norm = np.linalg.norm(self.coil, axis=2)
 
 
-def _with_poses(p, g, u, *, sigma, model, lag=None):
+def _with_poses(p, g, u, *, sigma, model, lag):
     """The fluctuation in geographic axes from every sensor's reading less its modelled coil
     field (``model``, a ``_Model``), turned by its attitude, each sensor left out of its own;
     the monitor, through the transfer fitted to the array, one more observation of it."""
@@ -342,10 +351,6 @@ def _with_poses(p, g, u, *, sigma, model, lag=None):
     k_n = len(g.ids)
     transfer, mon, w_m = None, None, None
     if p.monitor is not None:
-        ok = _monitor_ok(p, g)
-        if lag is None:  # from the coil-off epochs, spikes left out: a wild coil-on sample
-            base, fast = _coil_off(g, u, sigma, ok)  # would make the array's fluctuation lie
-            lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
         ok = _monitor_ok(p, g, lag[0])
         transfer, mon, w_m = _transfer(p, g, ok, d_all, w=w, full=k_n >= 3, lag=lag)
         lag = (transfer.lag_s, transfer.lag_sigma_s)

@@ -297,7 +297,10 @@ def _corrected(p, sid, series, tb, *, fl, on, off, rates):
     drift = fl.drift.get(sid)
     extra = trend = 0.0
     if drift is not None and drift.bridge_nT > 0:  # a walking background: each line's own
-        extra = float(np.hypot(drift.bridge_nT, drift.knot_nT))  # the bridge, a window's noise
+        # error, a constant: the bridge's mean over the line (variance q gap / 12, a third of
+        # its mid-line q gap / 4: with that, realism24's "all together" had NEES 5.3, under its
+        # band) and a window's noise; the trend within the line is considered (``trend``)
+        extra = float(np.hypot(drift.bridge_nT / np.sqrt(3), drift.knot_nT))
         trend = float(drift.bridge_nT)
     n = int(on.sum())
     return Observations(

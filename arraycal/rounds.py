@@ -12,11 +12,13 @@ data the solver fits:
   rounds at least, then more until no pose moves between two by a NEES of SETTLED, at most
   ARRAY_ROUNDS in all (a fixed point that a clustered array approaches slowly); a sensor still
   moving then is ``weak``, saying so;
-- the monitor's transfer, fitted to the array once the attitudes are known, departs from its
-  prior (a gain away from 1, a monitor that records what the array does not see): first read
-  off the sensors' maps of the monitor and their attitudes (``fluctuation.with_attitudes``,
-  cheap); only where that departs, or it cannot be read so, from every sensor at every epoch
-  with the coil model taken off.
+- the monitor's transfer, once the attitudes are known, departs from the one the fluctuation
+  applies (the prior's at first: a gain away from 1, a monitor that records what the array does
+  not see): read off the sensors' maps of the monitor and their attitudes
+  (``fluctuation.with_attitudes``, cheap), the monitor's record then goes through it
+  (``fluctuation.through``); only where the maps cannot be read, the monitor misfits, or the
+  pass has sensors on their own clocks, from every sensor at every epoch with the coil model
+  taken off.
 """
 
 import dataclasses
@@ -102,15 +104,16 @@ def solve_passes(
             )
         if use_fl:
             poses = {s.sensor_id: s for s in sol.sensors if np.all(np.isfinite(s.pose))}
-            quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in plain.items()}
+            owned = {p.name for p in passes if any((p.name, s) in (own or {}) for s in p.sensors)}
+            quick = _read_off(passes, plain, poses, owned)
             if not again and all(quick.values()):
                 seen = quick  # the transfer from the maps and the attitudes: another round?
                 if not any(_transfer_departs(quick[p.name], p, fl[p.name]) for p in passes):
                     break
             times = (ahead, sensor_clocks(passes, layout, ahead_clocks))
-            if clock or moved_clocks:  # the maps anew at the new times
-                plain = _fluctuations(passes, *times, lags=lags)
-                quick = {n: fluctuation.with_attitudes(pf, poses) for n, pf in plain.items()}
+            if (clock or moved_clocks) and len(owned) < len(passes):  # the maps at new times
+                plain = _fluctuations([p for p in passes if p.name not in owned], *times, lags=lags)
+                quick = _read_off(passes, plain, poses, owned)
             read = [p.name for p in passes if _reads_off_maps(p, quick.get(p.name))]
             new = {n: fluctuation.through(plain[n], quick[n].transfer) for n in read}
             rest = [p for p in passes if p.name not in new]
@@ -204,13 +207,29 @@ def _fluctuations(passes, offsets, own, *, poses=None, lags=None):
     return out
 
 
+def _read_off(passes, plain, poses, owned):
+    """Per pass, the transfer read off the maps of ``plain`` (its fluctuation with no pose) at
+    the ``poses`` (``fluctuation.with_attitudes``); None for the passes ``owned`` (with sensors
+    on their own clocks: see ``_reads_off_maps``)."""
+    return {
+        p.name: None
+        if p.name in owned or p.name not in plain
+        else fluctuation.with_attitudes(plain[p.name], poses)
+        for p in passes
+    }
+
+
 def _reads_off_maps(p, quick):
     """Whether pass ``p``'s fluctuation can go through the transfer read off the maps
     (``quick``, from the coil-off departures from the windows' means, ``with_attitudes``): it
     has a monitor, enough sensors' maps, and the monitor records nothing the array does not see
     (misfit within twice its noise); else it is estimated from every sensor at every epoch
     with the poses (whose fit of the transfer took a walking background between the windows
-    for fluctuation: on realism24 a gain 0.9 % off at 17 sigma where the monitor was true)."""
+    for fluctuation: on realism24 a gain 0.9 % off at 17 sigma where the monitor was true).
+    Passes with sensors on their own clocks are left to the poses (the caller gives no
+    ``quick``): a map fitted at a clock still off shrinks by that sensor's error, and through
+    their mean the own clocks' sigmas came out too small (realism24 NEES 7.8, 4 sensors outside
+    3 sigma)."""
     if p.monitor is None or quick is None or quick.transfer.matrix is None:
         return False
     misfit = quick.transfer.misfit_nT
@@ -220,7 +239,8 @@ def _reads_off_maps(p, quick):
 def _transfer_departs(pf, p, current):
     """Whether the transfer ``pf`` found departs from the one the fluctuation ``current``
     applies (its gain, or the prior's where it has none): a gain more than 3 sigma and 1 %
-    away, or a monitor misfit over twice its noise."""
+    away, or a monitor misfit over twice its noise where ``current`` was read off the maps
+    (one with the poses weighs the monitor by its misfit already)."""
     t = pf.transfer
     if t is None or p.monitor is None:
         return False
@@ -229,7 +249,7 @@ def _transfer_departs(pf, p, current):
     away = np.abs(t.gain - was)
     gain = bool(np.any((away > 3 * t.gain_sigma) & (away > 0.01 * was)))
     misfit = bool(np.isfinite(t.misfit_nT) and t.misfit_nT > 2 * p.noise.monitor_nT)
-    return gain or misfit
+    return gain or (misfit and bool(current.maps))
 
 
 def _with_fluctuation(sol, fl):

@@ -260,7 +260,18 @@ def main(argv=None):
             if pending[case] == 0:
                 for method in METHODS:
                     print(summary_row(case, method, results[case]), flush=True)
+    if results.get("clean"):
+        base = _mean_error(results["clean"])
+        print(
+            "full method's mean position error over the clean case's: "
+            + ", ".join(f"{c} {_mean_error(r) / base:.2f}x" for c, r in results.items() if r)
+        )
     print(f"total wall {time.perf_counter() - t0:.0f} s with {a.workers} workers")
+
+
+def _mean_error(results, method="full"):
+    rows = [r for res in results for r in res[method][0]]
+    return float(np.mean([r[1] for r in rows])) if rows else np.nan
 
 
 if __name__ == "__main__":

@@ -165,7 +165,7 @@ def test_a_clean_monitor_s_transfer_is_read_off_the_maps(tmp_path, monkeypatch):
     assert np.all(np.abs(t.gain - 1.0) < reach), (t.gain, t.gain_sigma)
 
 
-def test_with_walking_backgrounds_the_transfer_is_read_off_the_maps(tmp_path, clean):
+def test_with_walking_backgrounds_the_transfer_is_read_off_the_maps(tmp_path, monkeypatch, clean):
     """Backgrounds that walk and a distant monitor: the fluctuation goes through the transfer
     read off the maps (coil-off departures from the windows' means). Fitted to every epoch,
     the walk between the windows passed for fluctuation: on realism24 a gain 0.9 % off at 17
@@ -175,11 +175,22 @@ def test_with_walking_backgrounds_the_transfer_is_read_off_the_maps(tmp_path, cl
         "[sensor_drift]\noffset_rate_nT_per_h = 4.0\nrandom_walk_nT_per_sqrt_h = 1.0\n"
         "[monitor]\ngain = 1.1\nlag_s = 3.0\n",
     )
+    applied = []
+    real = fluctuation.through
+
+    def spy(pf, transfer):
+        applied.append(transfer)
+        return real(pf, transfer)
+
+    monkeypatch.setattr(fluctuation, "through", spy)
     sol, truth = run(sc)
+    assert applied  # the monitor went through the maps' transfer
     for p in sol.passes:
         t = p.fluctuation.transfer
         assert p.fluctuation.source == "monitor"  # through the maps, not monitor+array
-        assert np.allclose(t.gain, 1.1, rtol=0.03), (t.gain, t.gain_sigma)
+        # reported as the last poses see it: the one applied, within what would depart
+        assert any(np.allclose(t.matrix, a.matrix, atol=0.01) for a in applied)
+        assert np.allclose(t.gain, 1.1, rtol=0.01), (t.gain, t.gain_sigma)
         assert abs(t.lag_s - 3.0) < max(3 * t.lag_sigma_s, 0.01), (t.lag_s, t.lag_sigma_s)
     err, nees, outside = errors(sol, truth)
     assert err < 1.5 * clean[0] and honest(nees, outside, clean), (err, clean, nees, outside)
@@ -260,3 +271,51 @@ def test_the_likelihoods_of_every_intensity_at_once_are_each_fit_s():
         likelihoods(t, v, var), [_fit(t, v, var, q)[0] for q in Q_GRID], rtol=1e-12, atol=1e-9
     )
     assert abs(_chi2_3_point(0.01) - 11.3449) < 1e-3 and abs(_chi2_3_point(0.05) - 7.8147) < 1e-3
+
+
+def test_through_a_transfer_turns_the_monitor_s_record_and_its_noise():
+    """``through`` puts the monitor's record through a 3 x 3 transfer (monitor over array) in
+    place of the prior's gain: the array's fluctuation back exactly, the noise through it."""
+    rng = np.random.default_rng(2)
+    d = rng.normal(size=(50, 3))  # the array's fluctuation
+    m = np.array([[1.1, 0.02, 0.0], [0.0, 0.9, 0.01], [0.0, 0.0, -1.2]])  # one axis flipped
+    prior = fluctuation.TransferPrior(gain=1.0, gain_sigma=0.5)
+    pf = fluctuation.PassFluctuation(
+        "p",
+        "monitor",
+        0.1,
+        {},
+        {},
+        enu={"A": (d @ m.T) / prior.gain},  # the monitor's record over the prior gain
+        transfer=fluctuation.Transfer(3.0, 0.01, prior),
+    )
+    t = fluctuation.Transfer(0.0, 0.0, prior, np.diag(m), np.full(3, 0.01), m)
+    out = fluctuation.through(pf, t)
+    np.testing.assert_allclose(out.enu["A"], d, atol=1e-12)
+    a = np.linalg.inv(m)
+    assert out.noise_nT == pytest.approx(0.1 * np.sqrt(np.mean(np.diag(a @ a.T))))
+    assert (out.transfer.lag_s, out.transfer.lag_sigma_s) == (3.0, 0.01)  # the lag it was at
+    assert out.transfer.matrix is m
+
+
+def test_a_transfer_departs_from_the_one_applied_not_from_the_prior():
+    """A distant monitor's gain once applied is not news in the next round (it ran every round
+    against the prior); a misfit counts where the fluctuation came off the maps."""
+    from arraycal.rounds import _transfer_departs
+
+    prior = fluctuation.TransferPrior(gain=1.0, gain_sigma=0.5)
+    p = SimpleNamespace(monitor=object(), noise=SimpleNamespace(monitor_nT=0.1))
+
+    def fl(gain, misfit=0.05, maps=True):
+        t = fluctuation.Transfer(0.0, 0.01, prior, np.full(3, gain), np.full(3, 0.002))
+        t.misfit_nT = misfit
+        return fluctuation.PassFluctuation(
+            "p", "monitor", 0.1, {}, {}, transfer=t, maps={"A": np.eye(3)} if maps else {}
+        )
+
+    first = fl(np.nan)  # before any pose: the prior's gain applied
+    assert _transfer_departs(fl(1.1), p, first)
+    assert not _transfer_departs(fl(1.101), p, fl(1.1))
+    assert not _transfer_departs(fl(1.001), p, first)
+    assert _transfer_departs(fl(1.0, misfit=0.5), p, first)
+    assert not _transfer_departs(fl(1.0, misfit=0.5), p, fl(1.0, misfit=0.5, maps=False))

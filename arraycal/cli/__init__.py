@@ -1,6 +1,7 @@
 """The ``arraycal`` command line: parses options, calls one library function, writes or prints."""
 
 import ctypes
+import os
 import sys
 
 
@@ -17,6 +18,9 @@ def _return_large_frees():
 
 
 _return_large_frees()
+# pyarrow's default pool (mimalloc) kept the CSV reader's freed buffers resident (34 MB of the
+# 100-sensor command's peak): the C library's allocator gives them back; a user's setting wins
+os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
 
 from . import jobs, study, watch  # noqa: E402, F401  (register their commands on main)
 from .main import main  # noqa: E402

@@ -6,8 +6,8 @@ it can run on the second core while the process writes its numbers. ``aside(func
 runs ``func()`` in the child and yields at once a ``wait()``, which waits for the child and
 raises what ``func`` raised; leaving the ``with`` block waits too. If the caller fails first,
 the child is stopped before the exception goes on, so a failed command leaves no file behind
-it. Where ``os.fork`` is missing (Windows), or with ``ARRAYCAL_FORK=0``, ``func`` runs in
-place, first.
+it. Where ``os.fork`` is missing (Windows) or unsafe (macOS), or with ``ARRAYCAL_FORK=0``,
+``func`` runs in place, first. Warnings the child raises are its own (a figure's are cosmetic).
 
 The child must not start threads of the parent's libraries that do not survive a fork
 (the compiled kernels' OpenMP): drawing and writing a file do not.
@@ -18,19 +18,24 @@ import os
 import pickle
 import signal
 import sys
+import warnings
 
 
 @contextlib.contextmanager
 def aside(func):
     """Run ``func()`` beside the ``with`` block (see the module docstring)."""
-    if not hasattr(os, "fork") or os.environ.get("ARRAYCAL_FORK") == "0":
+    # macOS: a fork after its system libraries started threads is unsafe (as multiprocessing)
+    in_place = not hasattr(os, "fork") or sys.platform == "darwin"
+    if in_place or os.environ.get("ARRAYCAL_FORK") == "0":
         func()
         yield lambda: None
         return
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     read, write = os.pipe()
-    pid = os.fork()
+    with warnings.catch_warnings():  # Python 3.12 on a fork with threads: the child does not
+        warnings.simplefilter("ignore", DeprecationWarning)  # use them (module docstring)
+        pid = os.fork()
     if pid == 0:  # the child: run, send what it raised, never return into the caller's code
         os.close(read)
         code = 0
