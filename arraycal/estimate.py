@@ -97,7 +97,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     ids = list(dict.fromkeys(o.sensor_id for o in observations))
     if not ids:
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
-    searched = searched_starts(observations, ids, opt, layout, given)
+    searched = searched_starts(observations, ids, opt, layout, given=given)
     starts = {sid: found[0][0] for sid, found in searched.items()}
     problem = Problem.build(
         window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference

@@ -175,14 +175,18 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     k_n = len(g.ids)
     if p.monitor is not None:  # the backgrounds from the windows the monitor saw, at its lag
-        if lag is None:  # from the coil-off epochs (spikes left out), before anything else
+        offs = g.offs & _monitor_ok(p, g, lag[0] if lag else 0.0)[None, :]
+        enough = (offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES).all()
+        if lag is None and enough:  # from the coil-off epochs (spikes left out), first
             ok = _monitor_ok(p, g)
-            bg, sigma = _window_means(g, g.offs & ok[None, :])
+            bg, sigma = _window_means(g, offs)
             base, fast = _coil_off(g, g.y - bg, sigma, ok)
             lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
-        g.offs &= _monitor_ok(p, g, lag[0])[None, :]
-        if (g.offs.sum(axis=1) < MIN_BACKGROUND_SAMPLES).any():  # left to prepare to say
+            offs = g.offs & _monitor_ok(p, g, lag[0])[None, :]
+            enough = (offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES).all()
+        if not enough:  # left to prepare to say
             return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
+        g.offs = offs
     bg, sigma = _window_means(g, g.offs)
     model = _Model(p, g, poses) if poses else None
     for turn in range(2):

@@ -51,7 +51,7 @@ def start_poses(obs_list, sid, settings, layout):
     return search_minima(obs_list, near=near)
 
 
-def searched_starts(observations, ids, settings, layout, given=None):
+def searched_starts(observations, ids, settings, layout, *, given=None):
     """``start_poses`` of each sensor of ``ids`` that ``given`` ({id: [(pose, dchi2), ...]})
     lacks: {id: [(pose, dchi2), ...]}. The searches run in threads, one per core, where the
     kernels are compiled (their C loop runs without the GIL, and the sensors' numpy work
