@@ -103,14 +103,23 @@ def _walk(ll, false_alarm):
 
 
 def window_value(labels, keep, v):
-    """(T, 3) each epoch's window mean of ``v`` over the ``keep`` epochs (NaN outside)."""
-    sel = keep & (labels >= 0)
-    n = np.bincount(labels[sel], minlength=labels.max() + 1)
+    """(T, 3) each epoch's window mean of ``v`` over the ``keep`` epochs (NaN outside); with
+    ``keep`` (K, T) and ``v`` (K, T, 3), each row's own (K, T, 3), at once."""
+    keep, n_l = np.asarray(keep), int(labels.max()) + 1
+    rows = 1 if keep.ndim == 1 else keep.shape[0]
+    inside = labels >= 0
+    sel = keep & inside
+    # one bin per row and window
+    idx = (labels if keep.ndim == 1 else np.arange(rows)[:, None] * n_l + labels[None, :])[sel]
+    n = np.bincount(idx, minlength=rows * n_l)
     means = np.stack(
-        [np.bincount(labels[sel], v[sel, i], n.size) / np.maximum(n, 1) for i in range(3)], axis=1
+        [np.bincount(idx, v[..., i][sel], n.size) / np.maximum(n, 1) for i in range(3)], axis=1
     )
     out = np.full(v.shape, np.nan)
-    out[labels >= 0] = means[labels[labels >= 0]]
+    if keep.ndim == 1:
+        out[inside] = means[labels[inside]]
+    else:
+        out[:, inside] = means.reshape(rows, n_l, 3)[:, labels[inside]]
     return out
 
 

@@ -313,7 +313,7 @@ def _coil_off(g, u, sigma, ok):
     """The sensors' coil-off epochs the monitor saw, weighted (K, T), and their readings'
     departures from their window means (K, T, 3): free of any drift and of the coil."""
     base = (g.offs & ok[None, :]) / sigma[:, None] ** 2
-    fast = np.stack([u[k] - window_value(g.windows, g.offs[k], u[k]) for k in range(len(u))])
+    fast = u - window_value(g.windows, g.offs, u)
     return base, np.nan_to_num(fast)
 
 

@@ -20,6 +20,7 @@ from arraycal.backgrounds import (
     piecewise,
     smooth,
     window_labels,
+    window_value,
 )
 from arraycal.data import Layout, Series
 from arraycal.rounds import solve_passes
@@ -319,3 +320,14 @@ def test_a_transfer_departs_from_the_one_applied_not_from_the_prior():
     assert not _transfer_departs(fl(1.001), p, first)
     assert _transfer_departs(fl(1.0, misfit=0.5), p, first)
     assert not _transfer_departs(fl(1.0, misfit=0.5), p, fl(1.0, misfit=0.5, maps=False))
+
+
+def test_window_values_of_every_sensor_at_once_are_each_sensor_s():
+    rng = np.random.default_rng(1)
+    labels = np.full(400, -1)
+    labels[10:50], labels[100:160], labels[300:305] = 0, 1, 2
+    keep = rng.random((5, 400)) > 0.3
+    keep[3, 300:305] = False  # a window the sensor has no epoch in
+    v = rng.normal(size=(5, 400, 3))
+    each = np.stack([window_value(labels, keep[k], v[k]) for k in range(5)])
+    np.testing.assert_array_equal(window_value(labels, keep, v), each)
