@@ -58,6 +58,15 @@ def _guard(func):
     return wrapper
 
 
+# options several commands take, alike
+OUT = click.option(
+    "--out", required=True, type=click.Path(file_okay=False), help="Output directory."
+)
+LAYOUT = click.option(
+    "--array", "layout", required=True, type=click.Path(dir_okay=False), help="Nominal layout.csv."
+)
+
+
 def _output_options(func):
     """--json (a machine-readable summary on stdout, nothing else there) and --quiet (no text,
     no progress; errors still go to stderr) for a command."""

@@ -6,7 +6,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from .common import EXIT_CODES, _emit, _guard, _output_options, _progress, _say, exit_code
+from .common import EXIT_CODES, OUT, _emit, _guard, _output_options, _progress, _say, exit_code
 from .main import main
 
 
@@ -105,7 +105,7 @@ def reproduce(*, scenario, runs, seed, workers, scheduler, out):
 )
 @click.argument("scenario", type=click.Path(dir_okay=False))
 @click.argument("plan_config", type=click.Path(dir_okay=False))
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@OUT
 @click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the array.")
 @click.option("--report", is_flag=True, help="report.html for both plans and the solution.")
@@ -163,7 +163,7 @@ def demo(*, out, seed):
     "  arraycal example paper --out mine\n\n" + EXIT_CODES
 )
 @click.argument("name", type=click.Choice(["array24", "paper", "realism24"]))
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@OUT
 @click.option(
     "--seed", default=3, show_default=True, type=int, help="Seed of the nominal layout (array24)."
 )

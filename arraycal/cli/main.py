@@ -8,7 +8,17 @@ from .. import __version__
 from ..errors import EXIT_OK
 from ..frames import pose_m_deg
 from ..settings import SolveSettings
-from .common import EXIT_CODES, _emit, _guard, _output_options, _progress, _say, exit_code
+from .common import (
+    EXIT_CODES,
+    LAYOUT,
+    OUT,
+    _emit,
+    _guard,
+    _output_options,
+    _progress,
+    _say,
+    exit_code,
+)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=EXIT_CODES)
@@ -29,7 +39,7 @@ def main():
     "--noise-seed 1 --out day1\n\n" + EXIT_CODES
 )
 @click.argument("scenario", type=click.Path(dir_okay=False))
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@OUT
 @click.option("--config", default=None, help="Equipment configuration, e.g. 'H-H(5)' or H-H5.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Random seed.")
 @click.option(
@@ -73,7 +83,7 @@ def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
     + EXIT_CODES
 )
 @click.argument("passes", nargs=-1, required=True, type=click.Path(file_okay=False))
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@OUT
 @click.option(
     "--array",
     "layout",
@@ -213,10 +223,8 @@ def _solution_summary(sol, out):
     epilog="Examples:\n\n  arraycal plan --array layout.csv --config site.toml --out plan1\n\n"
     "  arraycal plan --array layout.csv --solution sol1/solution.json --out plan2\n\n" + EXIT_CODES
 )
-@click.option(
-    "--array", "layout", required=True, type=click.Path(dir_okay=False), help="Nominal layout.csv."
-)
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@LAYOUT
+@OUT
 @click.option(
     "--config",
     "config_path",

@@ -5,7 +5,7 @@ from pathlib import Path
 import click
 
 from ..errors import EXIT_OK
-from .common import EXIT_CODES, _emit, _guard, _output_options, _progress, _say
+from .common import EXIT_CODES, OUT, _emit, _guard, _output_options, _progress, _say
 from .main import main
 
 
@@ -22,7 +22,7 @@ from .main import main
     help="Scenario TOML: the equipment, motion and error sources the plan is sailed with.",
 )
 @click.option("--runs", required=True, type=click.IntRange(1), help="Monte Carlo runs.")
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@OUT
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Random seed.")
 @click.option("--config", default=None, help="Equipment configuration (default: the scenario's).")
 @click.option(

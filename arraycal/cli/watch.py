@@ -6,7 +6,7 @@ from pathlib import Path
 import click
 
 from ..errors import EXIT_OK
-from .common import EXIT_CODES, _emit, _guard, _output_options, _say, exit_code
+from .common import EXIT_CODES, LAYOUT, OUT, _emit, _guard, _output_options, _say, exit_code
 from .main import main
 
 
@@ -27,10 +27,8 @@ def _address(ctx, param, value):
     "  arraycal watch day1/pass1 --array layout.csv --out live1 --idle-exit 120\n\n" + EXIT_CODES
 )
 @click.argument("pass_dir", type=click.Path(file_okay=False))
-@click.option(
-    "--array", "layout", required=True, type=click.Path(dir_okay=False), help="Nominal layout.csv."
-)
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output directory.")
+@LAYOUT
+@OUT
 @click.option(
     "--config",
     "config_path",

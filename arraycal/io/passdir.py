@@ -49,7 +49,7 @@ def read_pass(directory, monitor=None):
     if shift:
         sensors = {k: Series(v.time_s + shift, v.b_nT) for k, v in sensors.items()}
     nav, mon = sources.navigation(d, meta), sources.monitor(d, meta, monitor)
-    release_unused()
+    release_unused()  # the files' parsed columns are freed now: give their memory back
     return Pass(
         name=d.name,
         coil=coil,

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..data import Nav, Series
 from ..errors import InputError
-from .csvfile import Table, read_table, release_unused
+from .csvfile import Table, read_table
 from .projected import enu_positions, true_headings_deg
 
 NAV_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "heading_deg", "pitch_deg", "roll_deg", "current_A")
@@ -123,17 +123,6 @@ def read_sensors(path, dead=None):
     """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
     (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
     implausibly, the file's unit is wrong and it is refused."""
-    sensors, problems = _sensor_series(path)
-    release_unused()  # the columns read are freed now, on return from the reader
-    if not sensors:
-        raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
-    if dead is not None:
-        dead.update(problems)
-    return sensors
-
-
-def _sensor_series(path):
-    """sensors.csv's series by id, and the problems of the sensors left out, by id."""
     t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",), logged=True)
     keys, codes = t.codes("sensor_id")
     time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
@@ -156,7 +145,11 @@ def _sensor_series(path):
             problems[sid] = f"{path}: sensor '{sid}' output is constant: a dead channel"
             continue
         sensors[sid] = Series(time[rows], b[rows])
-    return sensors, problems
+    if not sensors:
+        raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
+    if dead is not None:
+        dead.update(problems)
+    return sensors
 
 
 def _fields(t, columns):
