@@ -192,8 +192,13 @@ def band(n):
     return chi2.ppf(0.025, 6 * n) / n, chi2.ppf(0.975, 6 * n) / n
 
 
+def _rows(results, method):
+    """Every sensor-run's (status, errors, NEES, knocked) of one case's results by ``method``."""
+    return [r for res in results for r in res[method][0]]
+
+
 def summary_row(case, method, results):
-    rows = [r for res in results for r in res[method][0]]
+    rows = _rows(results, method)
     failed = [res[method][1] for res in results if res[method][1]]
     wall = sum(res[method][2] for res in results)
     if not rows:
@@ -270,7 +275,7 @@ def main(argv=None):
 
 
 def _mean_error(results, method="full"):
-    rows = [r for res in results for r in res[method][0]]
+    rows = _rows(results, method)
     return float(np.mean([r[1] for r in rows])) if rows else np.nan
 
 
