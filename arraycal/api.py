@@ -16,7 +16,7 @@ from .geodesy import Site
 from .io.aside import aside
 from .io.atomic import prepare_output_dir, removed_on_failure, write_text
 from .io.fitfile import write_fit_series
-from .io.passdir import read_layout, read_pass, write_layout, write_pass
+from .io.passdir import read_layout, read_passes, write_layout, write_pass
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan
@@ -133,7 +133,7 @@ def solve_dirs(
         out, list(pass_dirs) + [p for p in (layout_path, monitor) if p], stale=SOLVE_OUTPUTS
     )
     _distinct(pass_dirs)
-    passes = [read_pass(d, monitor) for d in pass_dirs]
+    passes = read_passes(pass_dirs, monitor)
     names = [p.name for p in passes]
     if len(set(names)) != len(names):
         passes = [dataclasses.replace(p, name=str(p.path)) for p in passes]

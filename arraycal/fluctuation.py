@@ -178,10 +178,11 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         offs = g.offs & _monitor_ok(p, g, lag[0] if lag else 0.0)[None, :]
         enough = (offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES).all()
         if lag is None and enough:  # from the coil-off epochs (spikes left out), first
+            gw, cols = _at_windows(g, offs)
             ok = _monitor_ok(p, g)
-            bg, sigma = _window_means(g, offs)
-            base, fast = _coil_off(g, g.y - bg, sigma, ok)
-            lag = lag_fit(p, g, ok, fast, w=base, prior=p.monitor_prior)
+            bg, sigma = _window_means(gw, gw.offs)
+            base, fast = _coil_off(gw, gw.y - bg, sigma, ok[cols])
+            lag = lag_fit(p, g, ok, fast, w=base, cols=cols, prior=p.monitor_prior)
             offs = g.offs & _monitor_ok(p, g, lag[0])[None, :]
             enough = (offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES).all()
         if not enough:  # left to prepare to say
@@ -225,6 +226,22 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     )
 
 
+def _at_windows(g, offs):
+    """``g`` at its coil-off windows' epochs alone, with the coil-off epochs ``offs`` (K, T),
+    and those epochs' indices: what the monitor's maps and lag are fitted to (an eighth of a
+    pass of lines, the rest coil-on), the same numbers from smaller arrays."""
+    cols = np.flatnonzero(g.windows >= 0)
+    return dataclasses.replace(
+        g,
+        t=g.t[cols],
+        state=g.state[cols],
+        windows=g.windows[cols],
+        y=g.y[:, cols],
+        have=g.have[:, cols],
+        offs=offs[:, cols],
+    ), cols
+
+
 def _window_means(g, offs):
     """Each sensor's mean over its epochs ``offs`` (K, 1, 3), and its first noise (K,)."""
     bg = np.stack([g.y[k][offs[k]].mean(axis=0) for k in range(len(g.ids))])[:, None, :]
@@ -242,9 +259,10 @@ def _from_monitor(p, g, u, *, sigma, lag):
     drift)."""
     prior = p.monitor_prior
     ok = _monitor_ok(p, g, lag[0])
-    base, fast = _coil_off(g, u, sigma, ok)
+    gw, cols = _at_windows(g, g.offs)
+    base, fast = _coil_off(gw, u[:, cols], sigma, ok[cols])
     ref = monitor_ref(p, g, ok, lag[0])
-    ref_fast = np.nan_to_num(ref - window_value(g.windows, ok, ref))
+    ref_fast = np.nan_to_num(ref[cols] - window_value(gw.windows, ok[cols], ref[cols]))
     maps = maps_fit(fast, base, ref_fast)
     local = ref @ maps.transpose(0, 2, 1)
     misfit = maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan

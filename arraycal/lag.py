@@ -60,25 +60,29 @@ def _normal_maps(a, b):
     return maps, float(np.sum(maps * b))
 
 
-def lag_fit(p, g, ok, u, *, w, prior):
+def lag_fit(p, g, ok, u, *, w, cols, prior):
     """Before any pose is known: the lag (s) of the array behind the monitor that fits the
-    sensors' coil-off epochs best (weights ``w`` (K, T)), each sensor with its own 3 x 3 map,
-    and its 1-sigma."""
-    sub = subsample(g.t.size)
+    sensors' coil-off epochs best (their departures ``u`` (K, C, 3) from their window means,
+    weights ``w`` (K, C), at the epochs ``cols`` (C,) of the pass ``g``, those of its coil-off
+    windows), each sensor with its own 3 x 3 map, and its 1-sigma."""
+    t, windows, ok_w = g.t[cols], g.windows[cols], ok[cols]
+    sub = subsample(cols.size)
     us, ws = u[:, sub], w[:, sub]
     total = float(np.sum(ws[:, :, None] * us**2))
     wus = _weighted(us, ws)
 
-    def cost(lag):
-        m = monitor_ref(p, g, ok, lag)
-        m = np.nan_to_num(m - window_value(g.windows, ok, m))[sub]
-        chi2 = total - _normal_maps(*_normals(wus, ws, m))[1]
-        return chi2 * g.t.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
+    def at_windows(lag):  # the monitor's departures from its window means, (C, 3)
+        m = _monitor_at(p, t - lag)
+        return np.nan_to_num(m - window_value(windows, ok_w, m))
 
-    m0 = monitor_ref(p, g, ok, 0.0)
-    m0 = np.nan_to_num(m0 - window_value(g.windows, ok, m0))
-    a0 = _moments(w, m0)
-    return _search(cost, g, prior, _coarse(p, g, ok, w[:, :, None] * u, a=a0, prior=prior))
+    def cost(lag):
+        chi2 = total - _normal_maps(*_normals(wus, ws, at_windows(lag)[sub]))[1]
+        return chi2 * cols.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
+
+    x = np.zeros((len(u), g.t.size, 3))
+    x[:, cols] = w[:, :, None] * u
+    coarse = _coarse(p, g, ok, x, a=_moments(w, at_windows(0.0)), prior=prior)
+    return _search(cost, g, prior, coarse)
 
 
 def _search(cost, g, prior, coarse=None):

@@ -97,7 +97,7 @@ def search_minima(
     # the field's pattern widens with depth: so may the grid's step (depth / DEPTH_STEPS)
     levels = []
     for depth in np.asarray(depths_m, float):
-        st = max(step_m, depth / DEPTH_STEPS) if near is None else step_m
+        st = max(step_m, depth / DEPTH_STEPS)
         gx, gy = np.arange(lo[0], hi[0] + st, st), np.arange(lo[1], hi[1] + st, st)
         xy = np.array(np.meshgrid(gx, gy, indexing="ij")).reshape(2, -1).T
         levels.append(np.column_stack([xy, np.full(len(xy), z0 - depth), np.full(len(xy), st)]))

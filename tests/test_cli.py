@@ -1,6 +1,7 @@
 """The command line end to end, as a user runs it (subprocess: real exit codes, no traceback)."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -151,3 +152,18 @@ def test_simulate_json_paths_are_given_alike(tmp_path):
     assert doc["passes"] == ["sim/pass1"] and doc["layout"] == "sim/layout.csv"
     for p in doc["passes"] + [doc["layout"]]:
         assert (tmp_path / p).exists()
+
+
+def test_the_command_keeps_numpy_from_asking_for_huge_pages():
+    # their compaction stalls cost the 100-sensor command a third of its time; a user's own
+    # NUMPY_MADVISE_HUGEPAGE wins
+    code = (
+        "import arraycal.cli; from numpy._core.multiarray import _set_madvise_hugepage as s; "
+        "print(s(True))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "False", out.stderr
+    env["NUMPY_MADVISE_HUGEPAGE"] = "1"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.strip() == "True", out.stderr

@@ -177,3 +177,24 @@ def test_a_fast_table_is_freed_without_the_garbage_collector(tmp_path):
         assert gone() is None
     finally:
         gc.enable()
+
+
+def test_passes_read_together_are_read_as_one_by_one_and_fail_at_the_first(tmp_path):
+    from arraycal.io.passdir import read_passes
+
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=0)
+    for name in ("a", "b", "c"):
+        write_pass(passes[0], tmp_path / name)
+    (tmp_path / "b" / "nav.csv").write_text("time_s\n1\n")
+    (tmp_path / "c" / "sensors.csv").write_text("nonsense\n")
+    dirs = [tmp_path / n for n in ("a", "b", "c")]
+    with pytest.raises(InputError) as err:
+        read_passes(dirs)
+    with pytest.raises(InputError) as one:
+        [read_pass(d) for d in dirs]
+    assert str(err.value) == str(one.value) and "b" in str(err.value)
+    both = read_passes([tmp_path / "a", tmp_path / "a"])
+    alone = read_pass(tmp_path / "a")
+    for p in both:
+        for sid, s in alone.sensors.items():
+            assert p.sensors[sid].b_nT.tobytes() == s.b_nT.tobytes()

@@ -331,3 +331,28 @@ def test_window_values_of_every_sensor_at_once_are_each_sensor_s():
     v = rng.normal(size=(5, 400, 3))
     each = np.stack([window_value(labels, keep[k], v[k]) for k in range(5)])
     np.testing.assert_array_equal(window_value(labels, keep, v), each)
+
+
+def test_the_monitor_s_lag_and_maps_come_from_the_coil_off_windows_alone(tmp_path):
+    # they are fitted at those epochs alone (fluctuation._at_windows): readings scrambled while
+    # the coil is on change neither, though the backgrounds and fluctuation are still given at
+    # every sample
+    sc = array24(tmp_path, "[monitor]\nlag_s = 2.0\n")
+    passes, _, _ = simulate(sc, seed=SEED, noise_seed=1)
+    p = passes[0]
+    rng = np.random.default_rng(0)
+    on = {s: np.interp(v.time_s, p.nav.time_s, p.nav.current_A) != 0 for s, v in p.sensors.items()}
+    scrambled = dataclasses.replace(
+        p,
+        sensors={
+            s: Series(v.time_s, v.b_nT + on[s][:, None] * rng.normal(0, 500, v.b_nT.shape))
+            for s, v in p.sensors.items()
+        },
+    )
+    a, b = fluctuation.estimate(p), fluctuation.estimate(scrambled)
+    assert abs(a.transfer.lag_s - 2.0) < 3 * a.transfer.lag_sigma_s
+    assert a.transfer.lag_s == pytest.approx(b.transfer.lag_s, abs=1e-9)
+    assert a.transfer.lag_sigma_s == pytest.approx(b.transfer.lag_sigma_s, rel=1e-6)
+    for s in a.maps:
+        assert np.allclose(a.maps[s], b.maps[s], atol=1e-9)
+        assert a.background[s].shape == p.sensors[s].b_nT.shape

@@ -17,7 +17,22 @@ def _return_large_frees():
             pass
 
 
+def _no_huge_page_stalls():
+    """Stop numpy asking the kernel for transparent huge pages on its large arrays (unless the
+    user set NUMPY_MADVISE_HUGEPAGE). Where the kernel compacts memory to find one (its THP
+    defrag at 'madvise', a common default), a fresh array can stall for a second: the
+    100-sensor command (``benchmarks/bench_command.py``'s files) took 15.3 s with them and
+    11.9 s without on the 2-core machine (7.9 s and 4.3 s of system time)."""
+    if "NUMPY_MADVISE_HUGEPAGE" not in os.environ:
+        try:
+            from numpy._core.multiarray import _set_madvise_hugepage
+        except ImportError:  # numpy 1
+            from numpy.core.multiarray import _set_madvise_hugepage
+        _set_madvise_hugepage(False)
+
+
 _return_large_frees()
+_no_huge_page_stalls()
 # pyarrow's default pool (mimalloc) kept the CSV reader's freed buffers resident (34 MB of the
 # 100-sensor command's peak): the C library's allocator gives them back; a user's setting wins
 os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")

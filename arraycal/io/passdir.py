@@ -1,5 +1,6 @@
 """Pass directories and layout files of the file contract (``docs/formats.md``, v1)."""
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,17 @@ PASS_FORMAT = "arraycal-pass/1"
 TABLES = ("coil", "timing", "noise", "site", "nav", "monitor", "time")  # pass.toml's [tables]
 MAX_COIL_SIDE_M = 100.0  # a boat's coil; larger is a unit error
 MAX_TURNS = 100_000
+
+
+def read_passes(directories, monitor=None):
+    """``read_pass`` of each directory, in order: two at a time (pyarrow parses without the
+    GIL, so one pass's checks run while the next is parsed: 0.4 s of 1.2 s for two 100-sensor
+    passes). A bad input raises the first directory's error, as reading them in turn would."""
+    directories = list(directories)
+    if len(directories) < 2:
+        return [read_pass(d, monitor) for d in directories]
+    with ThreadPoolExecutor(2) as pool:
+        return list(pool.map(lambda d: read_pass(d, monitor), directories))
 
 
 def read_pass(directory, monitor=None):
