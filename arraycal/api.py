@@ -4,6 +4,7 @@ import contextlib
 import dataclasses
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from .data import Layout
 from .errors import InputError
 from .frames import pose_m_deg
 from .geodesy import Site
-from .io.aside import aside
+from .io.aside import Job, aside
 from .io.atomic import prepare_output_dir, removed_on_failure, write_text
 from .io.fitfile import write_fit_series
 from .io.passdir import read_layout, read_passes, write_layout, write_pass
@@ -121,7 +122,8 @@ def solve_dirs(
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
     drawn on the survey map; ``progress(done, total)`` hears of each solver round. The numbers
     come first: fits.csv.gz and solution.csv while (with ``figures``) survey_map.png is drawn
-    beside them (``io.aside``: on the second core), then solution.json, last.
+    beside them (``io.aside``: on the second core, matplotlib imported there while the solve
+    runs), then solution.json, last.
     Returns the ``Solution``.
     """
     settings = settings or SolveSettings()
@@ -148,29 +150,33 @@ def solve_dirs(
                         f"sensor '{sid}' is in the data but not in the layout {layout_path}",
                         p.path / "sensors.csv",
                     )
-    solution = solve_passes(passes, settings, layout, progress=progress)
-    inputs = {
-        "passes": [
-            {
-                "path": str(p.path),
-                "files": {f.name: file_digest(f) for f in sorted(p.path.iterdir()) if f.is_file()},
-            }
-            for p in passes
-        ]
-    }
-    if layout_path:
-        inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
-    if monitor:
-        inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
 
-    def draw():
+    def draw(sensors):
         from .plots import save_figure, survey_map
 
-        save_figure(survey_map(passes, solution, layout, area=area), out / "survey_map.png")
+        drawn = SimpleNamespace(sensors=sensors)
+        save_figure(survey_map(passes, drawn, layout, area=area), out / "survey_map.png")
 
-    with aside(draw) if figures else contextlib.nullcontext(lambda: None) as drawn:
+    with aside(draw, start=_import_plots) if figures else contextlib.nullcontext(Job()) as fig:
+        solution = solve_passes(passes, settings, layout, progress=progress)
+        fig.send([_as_drawn(s) for s in solution.sensors])
+        inputs = {
+            "passes": [
+                {
+                    "path": str(p.path),
+                    "files": {
+                        f.name: file_digest(f) for f in sorted(p.path.iterdir()) if f.is_file()
+                    },
+                }
+                for p in passes
+            ]
+        }
+        if layout_path:
+            inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
+        if monitor:
+            inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
         write_fit_series(solution, out)
-        write_solution(solution, out, inputs, site=site, before_json=drawn)
+        write_solution(solution, out, inputs, site=site, before_json=fig)
     if report:
         write_report(out)
     return solution
@@ -182,6 +188,17 @@ SOLVE_OUTPUTS = ("solution.json", "solution.csv", "fits.csv.gz", "survey_map.png
 SOLVE_OUTPUTS += ("fits/*.png",)
 PLAN_OUTPUTS = ("plan.json", "plan.csv", "predicted.csv", "plan.geojson", "plan.gpx")
 PLAN_OUTPUTS += ("route.csv", "plan_map.png", "report.html")
+
+
+def _import_plots():
+    """matplotlib's import (0.7 s), in the figure's child while the solve runs."""
+    from . import plots  # noqa: F401
+
+
+def _as_drawn(s):
+    """What the survey map draws of a sensor's result, and no more (sent to the figure's
+    child through a pipe)."""
+    return SimpleNamespace(sensor_id=s.sensor_id, pose=s.pose, cov=s.cov[:2, :2], status=s.status)
 
 
 def _distinct(pass_dirs):

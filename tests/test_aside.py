@@ -49,3 +49,36 @@ def test_in_place_without_fork(tmp_path, monkeypatch):
     seen = []
     with aside(lambda: seen.append(os.getpid())):
         assert seen == [os.getpid()]  # ran first, in this process
+
+
+def test_with_start_the_child_starts_at_once_and_finishes_with_the_value_sent(tmp_path):
+    started, target = tmp_path / "started.txt", tmp_path / "figure.txt"
+    with aside(lambda v: write_text(target, v), start=lambda: write_text(started, "s")) as job:
+        deadline = time.perf_counter() + 5
+        while not started.exists() and time.perf_counter() < deadline:
+            time.sleep(0.01)
+        assert started.exists() and not target.exists()  # started before the value came
+        job.send("the solution")
+    assert target.read_text() == "the solution"
+
+
+def test_with_start_nothing_sent_nothing_done_and_a_failing_caller_stops_it(tmp_path):
+    target = tmp_path / "figure.txt"
+    with aside(lambda v: write_text(target, v), start=lambda: None):
+        pass
+    assert not target.exists()
+    with pytest.raises(KeyError):
+        with aside(lambda v: write_text(target, v), start=lambda: time.sleep(2)) as job:
+            job.send("x")
+            raise KeyError("the caller failed")
+    time.sleep(0.2)
+    assert not list(tmp_path.iterdir())
+
+
+def test_with_start_in_place_both_run_when_the_value_is_sent(monkeypatch):
+    monkeypatch.setenv("ARRAYCAL_FORK", "0")
+    seen = []
+    with aside(seen.append, start=lambda: seen.append("start")) as job:
+        assert seen == []
+        job.send(1)
+        assert seen == ["start", 1]

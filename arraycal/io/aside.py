@@ -2,12 +2,17 @@
 
 A solve's figure (matplotlib's import and the drawing, 1-2 s for 100 sensors) needs nothing
 but the solution and the passes the process already holds, and writes only its own file, so
-it can run on the second core while the process writes its numbers. ``aside(func)`` forks,
-runs ``func()`` in the child and yields at once a ``wait()``, which waits for the child and
-raises what ``func`` raised; leaving the ``with`` block waits too. If the caller fails first,
-the child is stopped before the exception goes on, so a failed command leaves no file behind
-it. Where ``os.fork`` is missing (Windows) or unsafe (macOS), or with ``ARRAYCAL_FORK=0``,
-``func`` runs in place, first. Warnings the child raises are its own (a figure's are cosmetic).
+it can run on the second core while the process solves and writes its numbers.
+``aside(func)`` forks, runs ``func()`` in the child and yields at once a ``Job``; calling it
+waits for the child and raises what ``func`` raised; leaving the ``with`` block waits too.
+With ``start``, the child runs ``start()`` at once (an import, the part of a figure that is
+already known) and then waits for the value the caller gives ``Job.send``, and runs
+``func(value)``: the figure's slow part overlaps the solve, not only the writing after it.
+If the caller fails first, the child is stopped before the exception goes on, so a failed
+command leaves no file behind it. Where ``os.fork`` is missing (Windows) or unsafe (macOS),
+or with ``ARRAYCAL_FORK=0``, the work runs in place: ``func()`` first, or ``start`` and
+``func`` when the value is sent. Warnings the child raises are its own (a figure's are
+cosmetic).
 
 The child must not start threads of the parent's libraries that do not survive a fork
 (the compiled kernels' OpenMP): drawing and writing a file do not.
@@ -20,65 +25,121 @@ import signal
 import sys
 import warnings
 
+_NOTHING = object()
+
+
+class Job:
+    """The caller's side of the work set aside: ``send(value)`` (with ``start``), and a call
+    that waits for it to finish and raises what it raised."""
+
+    def __init__(self, pid=None, read=None, write=None, run=None):
+        self.pid, self._read, self._write, self._run = pid, read, write, run
+        self.done = False
+
+    def send(self, value):
+        if self.pid is None:  # in place (nothing to run: a job that was never set aside)
+            if self._run is not None:
+                self._run(value)
+            return
+        data = pickle.dumps(value)
+        _send(self._write, len(data).to_bytes(8, "little") + data)
+        os.close(self._write)
+        self._write = None
+
+    def __call__(self):
+        if self.done or self.pid is None:
+            return
+        self.done = True
+        if self._write is not None:
+            os.close(self._write)  # never sent: the child gets an empty message and stops
+        with os.fdopen(self._read, "rb") as pipe:
+            message = pipe.read()
+        _, status = os.waitpid(self.pid, 0)
+        _raise(message, status)
+
+    def stop(self):
+        if self.done or self.pid is None:
+            return
+        self.done = True
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.pid, signal.SIGTERM)
+        os.waitpid(self.pid, 0)
+        for fd in (self._read, self._write):
+            if fd is not None:
+                os.close(fd)
+
 
 @contextlib.contextmanager
-def aside(func):
-    """Run ``func()`` beside the ``with`` block (see the module docstring)."""
+def aside(func, *, start=None):
+    """Run ``func()`` (with ``start``: ``start()``, then ``func(value)`` once the caller
+    sends it) beside the ``with`` block (see the module docstring)."""
     # macOS: a fork after its system libraries started threads is unsafe (as multiprocessing)
     in_place = not hasattr(os, "fork") or sys.platform == "darwin"
     if in_place or os.environ.get("ARRAYCAL_FORK") == "0":
-        func()
-        yield lambda: None
+        if start is None:
+            func()
+            yield Job()
+        else:
+            yield Job(run=lambda value: (start(), func(value)))
         return
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
-    read, write = os.pipe()
+    read, write = os.pipe()  # child to parent: what it raised
+    value_read, value_write = os.pipe() if start is not None else (None, None)
     with warnings.catch_warnings():  # Python 3.12 on a fork with threads: the child does not
         warnings.simplefilter("ignore", DeprecationWarning)  # use them (module docstring)
         pid = os.fork()
     if pid == 0:  # the child: run, send what it raised, never return into the caller's code
-        os.close(read)
-        code = 0
-        # stopped by the parent: as an exception, so that write_atomic removes its temporary
-        signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
-        try:
-            func()
-        except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
-            code = 1
-            try:
-                exc = pickle.dumps(err)
-            except Exception:  # noqa: BLE001  (an exception that does not pickle)
-                exc = b""
-            with contextlib.suppress(OSError):
-                _send(write, pickle.dumps((f"{type(err).__name__}: {err}", exc)))
-        finally:
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
-            os._exit(code)
+        _child(func, start, read, write, value_read, value_write)
     os.close(write)
-    done = []
-
-    def wait():
-        if done:
-            return
-        done.append(True)
-        with os.fdopen(read, "rb") as pipe:
-            message = pipe.read()
-        _, status = os.waitpid(pid, 0)
-        _raise(message, status)
-
+    if value_read is not None:
+        os.close(value_read)
+    job = Job(pid, read, value_write)
     try:
-        yield wait
+        yield job
     except BaseException:
-        if not done:
-            done.append(True)
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGTERM)
-            os.waitpid(pid, 0)
-            os.close(read)
+        job.stop()
         raise
-    wait()
+    job()
+
+
+def _child(func, start, read, write, value_read, value_write):
+    os.close(read)
+    if value_write is not None:
+        os.close(value_write)
+    code = 0
+    # stopped by the parent: as an exception, so that write_atomic removes its temporary
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+    try:
+        if start is None:
+            func()
+        else:
+            start()
+            value = _receive(value_read)
+            if value is not _NOTHING:
+                func(value)
+    except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
+        code = 1
+        try:
+            exc = pickle.dumps(err)
+        except Exception:  # noqa: BLE001  (an exception that does not pickle)
+            exc = b""
+        with contextlib.suppress(OSError):
+            _send(write, pickle.dumps((f"{type(err).__name__}: {err}", exc)))
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
+
+
+def _receive(fd):
+    """The value the parent sent down ``fd``, or _NOTHING if it closed the pipe unsent."""
+    with os.fdopen(fd, "rb") as pipe:
+        size = pipe.read(8)
+        if len(size) < 8:
+            return _NOTHING
+        return pickle.loads(pipe.read(int.from_bytes(size, "little")))
 
 
 def _raise(message, status):
