@@ -15,7 +15,8 @@ memory from ``os.wait4``):
   model, from the layout), and their ratio;
 
 and, in this process, the solve from passes already in memory (``api.solve_passes``: prepare
-and the joint solve, what ``bench_solve.py`` times). Then each size's time and memory against
+and the joint solve, what ``bench_solve.py`` times), under the command's process settings
+(``arraycal.cli``'s: no transparent huge pages for numpy, large blocks given back). Then each size's time and memory against
 the 100-sensor case (growth). Mean errors against the truth are printed for both.
 
 Run: ``python benchmarks/bench_command.py [SIZES...] [--no-peer N ...]`` (about 15 minutes with
@@ -39,6 +40,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 from bench_solve import grid_scenario
 
+import arraycal.cli  # noqa: F401  (the command's process settings, for the in-process solve)
 from arraycal.api import solve_passes
 from arraycal.data import Layout
 from arraycal.estimate import SolveSettings
