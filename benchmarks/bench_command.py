@@ -16,8 +16,9 @@ memory from ``os.wait4``):
 
 and, in this process, the solve from passes already in memory (``api.solve_passes``: prepare
 and the joint solve, what ``bench_solve.py`` times), under the command's process settings
-(``arraycal.cli``'s: no transparent huge pages for numpy, large blocks given back). Then each size's time and memory against
-the 100-sensor case (growth). Mean errors against the truth are printed for both.
+(``arraycal.cli``'s: no transparent huge pages for numpy, large blocks given back). Then each
+size's time and memory against the 100-sensor case (growth). Mean errors against the truth
+are printed for both.
 
 Run: ``python benchmarks/bench_command.py [SIZES...] [--no-peer N ...]`` (about 15 minutes with
 400 sensors, most of it the peer at 400 and writing its 1.6 GB of CSV).
