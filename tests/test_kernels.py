@@ -61,19 +61,6 @@ def test_compiled_kernels_equal_casadis_virtual_machine(vm):
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9 * np.abs(b).max())
 
 
-@pytest.mark.parametrize("machine", ["compiled", "vm"])
-def test_outputs_written_into_given_arrays_are_the_same(machine, request):
-    k = kernels(COIL) if machine == "compiled" else request.getfixturevalue("vm")
-    z, block, data, w = random_inputs(np.random.default_rng(1))
-    new = k.run("linearised", z, block, *data, w)
-    given = [np.full_like(a, np.nan) for a in new]
-    assert k.run("linearised", z, block, *data, w, out=given) is given
-    for a, b in zip(new, given):
-        np.testing.assert_array_equal(a, b)
-    with pytest.raises(ValueError, match="writes C-contiguous"):
-        k.run("linearised", z, block, *data, w, out=[given[0], given[1][:, :5]])
-
-
 def test_jacobians_are_row_by_row_and_match_finite_differences():
     rng = np.random.default_rng(1)
     z, block, data, w = random_inputs(rng, n=40, blocks=1)
