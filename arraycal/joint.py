@@ -29,7 +29,7 @@ class JointNLP:
         self.mu, self.sig = mu[self.has_prior], sig[self.has_prior]
         self.weights = None
         self.interrupted = []  # a SIGINT during the solve (see ``_interrupts``)
-        self._cache, self._buffers = {}, None
+        self._cache = {}
         # sparsity of the upper triangle: z indices increase within a block, so a block's
         # (a <= c) entries are upper ones
         zi = samples.z_index
@@ -68,11 +68,8 @@ class JointNLP:
         """Minimise from x0 (physical units) with the whitening matrices ``weights`` (N, 9):
         (x, IPOPT's return_status, iterations)."""
         self.weights, self._cache = weights, {}
-        try:
-            with _interrupts() as self.interrupted:
-                out = self.solver(x0=x0 / self.scale, lbx=lbx / self.scale, ubx=ubx / self.scale)
-        finally:
-            self._buffers = None  # the iterations' Jacobians: not held between solves
+        with _interrupts() as self.interrupted:
+            out = self.solver(x0=x0 / self.scale, lbx=lbx / self.scale, ubx=ubx / self.scale)
         if self.interrupted:
             raise KeyboardInterrupt
         stats = self.solver.stats()
@@ -94,9 +91,7 @@ class JointNLP:
         lin = self._cache.get("lin")
         if lin is None or not np.array_equal(lin[0], xs):
             x = xs * self.scale
-            if self._buffers is None:  # one set for every iteration: the Jacobians are large
-                self._buffers = self.samples.linearised_buffers()
-            r, j = self.samples.linearised(x, self.weights, out=self._buffers)
+            r, j = self.samples.linearised(x, self.weights)
             h, g, sq = self.samples.normals(r, j)
             pf, pg, ph = self._prior(x)
             n = x.size

@@ -82,11 +82,10 @@ class Kernels:
     def compiled(self):
         return self._lib is not None
 
-    def run(self, name, z, block, *data, row=None, out=None):
+    def run(self, name, z, block, *data, row=None):
         """Outputs of kernel ``name``, each (N, width): ``z`` (B, nz) block unknowns, ``block``
         (N,) each sample's row of z, ``data`` one (N, width) array per further input, or, with
-        ``row`` (N,), one (M, width) array whose row ``row[i]`` is sample i's. ``out``: arrays
-        to write the outputs into (C-contiguous float, (N, width) each), returned."""
+        ``row`` (N,), one (M, width) array whose row ``row[i]`` is sample i's."""
         f = self.functions[name]
         z = np.ascontiguousarray(z, float)
         block = np.ascontiguousarray(block, np.int64)
@@ -103,13 +102,7 @@ class Kernels:
             raise IndexError(f"kernel {name}: block index outside z")
         if row is not None and n and (row.min() < 0 or row.max() >= m or row.size != n):
             raise IndexError(f"kernel {name}: row index outside the data")
-        shapes = [(n, f.numel_out(i)) for i in range(f.n_out())]
-        if out is None:
-            out = [np.empty(shape) for shape in shapes]
-        elif [o.shape for o in out] != shapes or not all(
-            o.dtype == float and o.flags.c_contiguous for o in out
-        ):
-            raise ValueError(f"kernel {name} writes C-contiguous float arrays {shapes}")
+        out = [np.empty((n, f.numel_out(i))) for i in range(f.n_out())]
         if n == 0:
             return out
         if self._lib is not None:

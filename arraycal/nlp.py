@@ -287,38 +287,24 @@ class Samples:
         """Per-block pieces of a per-sample array (in block order)."""
         return [a[self.rows(i)] for i in range(len(self.blocks))]
 
-    def _run(self, name, x, *extra, out=None):
-        """Kernel ``name`` at x over every sample; ``extra`` per-sample inputs after the data;
-        ``out`` arrays (N, width) to write the outputs into (``Kernels.run``)."""
+    def _run(self, name, x, *extra):
+        """Kernel ``name`` at x over every sample; ``extra`` per-sample inputs after the data."""
         z = np.asarray(x, float)[self.z_index]
         parts = [
-            kern.run(
-                name,
-                z,
-                self.block[rows],
-                *(d[rows] for d in (*self.data, *extra)),
-                out=None if out is None else [o[rows] for o in out],
-            )
+            kern.run(name, z, self.block[rows], *(d[rows] for d in (*self.data, *extra)))
             for kern, rows in self.groups
         ]
-        if out is not None:
-            return out
         return [p[0] if len(p) == 1 else np.concatenate(p) for p in zip(*parts)]
 
     def residual(self, x, w):
         """Whitened residuals (N, 3); ``w`` (N, 9) the whitening matrices row by row."""
         return self._run("residual", x, w)[0]
 
-    def linearised(self, x, w, out=None):
+    def linearised(self, x, w):
         """Whitened residuals (N, 3) and their Jacobians (N, 3, 20) over the block unknowns
-        ((N, 3, 21) where the blocks have a drift); ``out`` (from ``linearised_buffers``)
-        written in place of new arrays (an iteration's 100 MB at 100 sensors)."""
-        r, j = self._run("linearised", x, w, out=out)
+        ((N, 3, 21) where the blocks have a drift)."""
+        r, j = self._run("linearised", x, w)
         return r, j.reshape(-1, 3, self.width)
-
-    def linearised_buffers(self):
-        """Arrays for ``linearised``'s ``out``: its outputs' shapes."""
-        return [np.empty((self.n, 3)), np.empty((self.n, 3 * self.width))]
 
     def navigation(self, x):
         """Unwhitened residuals (N, 3) in nT and d(model)/d(navigation pose) (N, 3, 6)."""
