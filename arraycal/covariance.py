@@ -137,33 +137,45 @@ def _offset_marginalised(normal, offset_index, prior_info, free):
     return normal[:nk, :nk] - ko @ np.linalg.solve(oo, ko.T)
 
 
-def line_trend_consider(problem, samples, jac, whitening, *, normals, sensor_cov):
+def trend_pulls(problem, whitening):
+    """``line_trend_consider``'s pulls, gathered block by block from the whitened Jacobians as
+    ``Samples.linearised_normals`` gives them (its ``each``, returned first): per block with a
+    line background (``obs.background_trend_nT``), the gradient (width, 3) a unit linear trend
+    over the line, (t - mid) / half-length per axis, puts on its unknowns; ``whitening`` (N,
+    9) the samples'."""
+    pulls = {}
+    w = whitening.reshape(-1, 3, 3)
+
+    def each(i, r, jac, rows):
+        b = problem.blocks[i]
+        if not b.obs.background_trend_nT > 0 or len(b.obs) < 2:
+            return
+        t = b.obs.time_s
+        shape = (t - 0.5 * (t[0] + t[-1])) / max(0.5 * (t[-1] - t[0]), 1e-9)
+        pulls[i] = np.einsum("nkz,nkl,n->zl", jac, w[rows], shape)
+
+    return each, pulls
+
+
+def line_trend_consider(problem, pulls, *, normals, sensor_cov):
     """(K, 12, 12) what each line's background adds to each sensor's covariance beyond its
     own error (estimated: the line block's background error): a walking background departs
     from the straight line between two windows as a Brownian bridge, which a constant leaves
     a trend of, taken as a linear trend over the line, (t - mid) / half-length times the
     1-sigma ``obs.background_trend_nT`` per axis (mean square q gap / 12: the bridge's about
-    its mean), a consider parameter. Its pull on the gradient of the sensor's 12 unknowns,
-    once the line's background error has taken its part (the block's normal matrix
-    ``normals`` (B, 20, 20) with the priors), turns into a pose change through the sensor's
-    covariance ``sensor_cov`` (K, 12, 12); ``jac`` (N, 3, 20) the whitened Jacobians,
-    ``whitening`` (N, 9)."""
+    its mean), a consider parameter. Its pull on the gradient of the sensor's 12 unknowns
+    (``pulls``, by block, from ``trend_pulls``), once the line's background error has taken
+    its part (the block's normal matrix ``normals`` (B, 20, 20) with the priors), turns into
+    a pose change through the sensor's covariance ``sensor_cov`` (K, 12, 12)."""
     out = np.zeros((len(problem.by_sensor), 12, 12))
     prior = np.where(np.isfinite(problem.sigma), 1.0 / np.square(problem.sigma), 0.0)
-    w = whitening.reshape(-1, 3, 3)
-    for i, b in enumerate(problem.blocks):
-        s = b.obs.background_trend_nT
-        if not s > 0 or len(b.obs) < 2:
-            continue
-        rows = samples.rows(i)
-        t = b.obs.time_s
-        shape = (t - 0.5 * (t[0] + t[-1])) / max(0.5 * (t[-1] - t[0]), 1e-9)
-        g = np.einsum("nkz,nkl,n->zl", jac[rows], w[rows], shape)  # (width, 3)
+    for i, g in pulls.items():
+        b = problem.blocks[i]
         hb = normals[i] + np.diag(prior[b.z_index])
         own = np.arange(b.z_index.size - 3, b.z_index.size)  # its background error
         if problem.free[b.z_index[own]].all():
             g = g - hb[:, own] @ np.linalg.solve(hb[np.ix_(own, own)], g[own])
         cov = np.nan_to_num(sensor_cov[b.sensor])
         dq = cov @ g[:12]
-        out[b.sensor] += s**2 * dq @ dq.T
+        out[b.sensor] += b.obs.background_trend_nT**2 * dq @ dq.T
     return out

@@ -24,7 +24,7 @@ from dataclasses import replace
 import numpy as np
 
 from .clocks import clock_at_bound, clock_notes, clock_parameters, unsplit
-from .covariance import line_trend_consider, posterior
+from .covariance import line_trend_consider, posterior, trend_pulls
 from .errors import InputError
 from .frames import pose_m_deg
 from .gates import at_bound, check_fits, diagnose
@@ -155,14 +155,11 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     if opt.method == "full" and status in GOOD_STATUS:
         checks = check_fits(problem, samples, x, weights * unhuber[:, None])  # the last, at x
         bounded = at_bound(problem, x, lbx, ubx)
-    r, jac = samples.linearised(x, weights)
-    h, grad, sq = samples.normals(r, jac)
+    gather, pulls = trend_pulls(problem, weights)
+    h, grad, sq = samples.linearised_normals(x, weights, each=gather)
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
-    trend = line_trend_consider(
-        problem, samples, jac, weights, normals=h, sensor_cov=post.sensor_cov
-    )
+    trend = line_trend_consider(problem, pulls, normals=h, sensor_cov=post.sensor_cov)
     post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
-    del r, jac  # the solve's largest arrays, not kept through what follows
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)

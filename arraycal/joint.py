@@ -91,8 +91,7 @@ class JointNLP:
         lin = self._cache.get("lin")
         if lin is None or not np.array_equal(lin[0], xs):
             x = xs * self.scale
-            r, j = self.samples.linearised(x, self.weights)
-            h, g, sq = self.samples.normals(r, j)
+            h, g, sq = self.samples.linearised_normals(x, self.weights)
             pf, pg, ph = self._prior(x)
             n = x.size
             grad = np.bincount(self.samples.z_index.ravel(), g.ravel(), n) + pg

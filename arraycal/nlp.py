@@ -241,6 +241,9 @@ def make_blocks(observations, unknowns, clock_of=None, t_ref=None):
     return out
 
 
+CHUNK_ROWS = 1 << 15  # samples linearised at once by ``Samples.linearised_normals``
+
+
 class Samples:
     """Every block's samples, a row each, blocks one after another (grouped by coil), with the
     kernels evaluated over all of them at once at the unknowns x (physical units)."""
@@ -275,10 +278,19 @@ class Samples:
             self.data += [np.concatenate(dt)[:, None], np.concatenate(own)[:, None]]
             self.data.append(np.concatenate(rate))
         self.groups = []  # (kernels, rows) per coil, in row order
+        self.chunks = []  # (kernels, rows, blocks): whole blocks, about CHUNK_ROWS rows each
         for c in coils:
             mine = [i for i, b in enumerate(blocks) if b.obs.coil == c]
             rows = slice(int(self.start[mine].min()), int(self.stop[mine].max()))
-            self.groups.append((kernels(c, self.width), rows))
+            kern = kernels(c, self.width)
+            self.groups.append((kern, rows))
+            order, part = sorted(mine, key=lambda i: self.start[i]), []
+            for i in order:
+                part.append(i)
+                if self.stop[i] - self.start[part[0]] >= CHUNK_ROWS or i == order[-1]:
+                    first = int(self.start[part[0]])
+                    self.chunks.append((kern, slice(first, int(self.stop[i])), part))
+                    part = []
 
     def rows(self, i):
         return slice(int(self.start[i]), int(self.stop[i]))
@@ -315,16 +327,25 @@ class Samples:
         """Unwhitened residuals (N, 3) in nT."""
         return self.residual(x, np.tile(np.eye(3).ravel(), (self.n, 1)))
 
-    def normals(self, r, j):
-        """Per block: Gauss-Newton normal matrix J^T J (B, 20, 20), gradient J^T r (B, 20) and
-        sum of squares (B,) of the whitened residuals ``r`` (N, 3) with Jacobians ``j`` (21
-        in place of 20 where the blocks have a drift)."""
+    def linearised_normals(self, x, w, each=None):
+        """``normals`` of the whitened residuals at x (whitening matrices ``w`` (N, 9)),
+        linearised a chunk of blocks at a time (``chunks``): never the whole Jacobian (100 MB
+        for 100 sensors, faulted in afresh at each iteration), the same numbers.
+        ``each(i, r, j, rows)`` hears block i's residuals (n, 3), Jacobians (n, 3, width) and
+        rows on the way."""
         nb, nz = len(self.blocks), self.width
         h, g, sq = np.empty((nb, nz, nz)), np.empty((nb, nz)), np.empty(nb)
-        for i in range(nb):
-            rows = self.rows(i)
-            jb, rb = j[rows].reshape(-1, nz), r[rows].ravel()
-            h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
+        z = np.asarray(x, float)[self.z_index]
+        for kern, rows, part in self.chunks:
+            data = (d[rows] for d in self.data)
+            r, j = kern.run("linearised", z, self.block[rows], *data, w[rows])
+            j = j.reshape(-1, 3, nz)
+            for i in part:
+                mine = slice(int(self.start[i]) - rows.start, int(self.stop[i]) - rows.start)
+                jb, rb = j[mine].reshape(-1, nz), r[mine].ravel()
+                h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
+                if each is not None:
+                    each(i, r[mine], j[mine], self.rows(i))
         return h, g, sq
 
 

@@ -179,3 +179,25 @@ def test_whitening_is_the_inverse_cholesky_factor():
     assert np.all(np.triu(m, 1) == 0)
     with pytest.raises(np.linalg.LinAlgError):
         whitening(np.array([np.diag([1.0, -1.0, 1.0])]))
+
+
+def test_normals_a_chunk_at_a_time_are_those_of_the_whole_jacobian(monkeypatch):
+    import arraycal.nlp as nlp
+
+    unk, blocks, mu, sig, opt, layout = small_problem()
+    monkeypatch.setattr(nlp, "CHUNK_ROWS", 600)  # blocks never split: two chunks of three
+    blocks = blocks[:1] * 3
+    samples = Samples(blocks)
+    assert [len(part) for _, _, part in samples.chunks] == [2, 1]
+    w = np.tile(np.eye(3).ravel() / 0.5, (samples.n, 1))
+    x = np.zeros(unk.n)
+    x[unk.sensor(0)[:6]] = [*layout.pose[0, :3], 0.1, 0.02, -0.03]
+    r, j = samples.linearised(x, w)
+    seen = []
+    h, g, sq = samples.linearised_normals(x, w, each=lambda i, rb, jb, rows: seen.append(i))
+    assert sorted(seen) == list(range(len(blocks)))
+    for i in range(len(blocks)):
+        jb, rb = j[samples.rows(i)].reshape(-1, samples.width), r[samples.rows(i)].ravel()
+        np.testing.assert_allclose(h[i], jb.T @ jb, rtol=1e-13, atol=1e-300)
+        np.testing.assert_allclose(g[i], jb.T @ rb, rtol=1e-13, atol=1e-300)
+        assert sq[i] == pytest.approx(rb @ rb, rel=1e-13)

@@ -5,14 +5,22 @@ import os
 import sys
 
 
-def _return_large_frees():
-    """Have glibc give every block of 256 kB or more back to the system when it is freed. By
-    default it raises that threshold after the first large free (up to 32 MB) and keeps later
-    blocks in its heap, where a solve's passing arrays (tens of MB each) pile up: 15 % of the
-    peak memory of a 100-sensor solve. A process-wide setting, so here and not in the library."""
+def _tune_large_frees():
+    """glibc's handling of a solve's large arrays, fixed where its defaults are dynamic: blocks
+    of 64 MB or more (a solve's Jacobians) are mapped and given back to the system when freed;
+    smaller ones (a pass's arrays, tens of MB) come from the heap and are reused there, its top
+    given back beyond 16 MB free. Given back at every free (the earlier setting, 256 kB), each
+    new array was fresh pages to fault in: the 100-sensor command (``benchmarks/
+    bench_command.py``'s files) faulted 1.2 million times (4.7 GB, 2.5-3.3 s of system time),
+    now 250 thousand (0.9 s), and finished 3 s sooner for 35 MB more peak memory (531 MB
+    against 496 MB). glibc's defaults raise the threshold to 32 MB after the first large free
+    and keep the heap: the peak was 15 % higher. A process-wide setting, so here and not in
+    the library."""
     if sys.platform.startswith("linux"):
         try:
-            ctypes.CDLL("libc.so.6").mallopt(-3, 1 << 18)  # M_MMAP_THRESHOLD
+            libc = ctypes.CDLL("libc.so.6")
+            libc.mallopt(-3, 64 << 20)  # M_MMAP_THRESHOLD
+            libc.mallopt(-1, 16 << 20)  # M_TRIM_THRESHOLD
         except (OSError, AttributeError):
             pass
 
@@ -31,7 +39,7 @@ def _no_huge_page_stalls():
         _set_madvise_hugepage(False)
 
 
-_return_large_frees()
+_tune_large_frees()
 _no_huge_page_stalls()
 # pyarrow's default pool (mimalloc) kept the CSV reader's freed buffers resident (34 MB of the
 # 100-sensor command's peak): the C library's allocator gives them back; a user's setting wins
