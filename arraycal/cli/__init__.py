@@ -7,7 +7,7 @@ import sys
 
 def _tune_large_frees():
     """glibc's handling of a solve's large arrays, fixed where its defaults are dynamic: blocks
-    of 64 MB or more (a solve's Jacobians) are mapped and given back to the system when freed;
+    of 64 MB or more are mapped and given back to the system when freed;
     smaller ones (a pass's arrays, tens of MB) come from the heap and are reused there, its top
     given back beyond 16 MB free. Given back at every free (the earlier setting, 256 kB), each
     new array was fresh pages to fault in: the 100-sensor command (``benchmarks/
