@@ -121,9 +121,9 @@ def solve_dirs(
     draws ``fits/<id>.png``; with ``report``, also ``report.html`` and those figures. ``monitor``
     (a path, IAGA-2002 or CSV) replaces every pass's monitor; ``area`` (a ``SurveyArea``) is
     drawn on the survey map; ``progress(done, total)`` hears of each solver round. The numbers
-    come first: fits.csv.gz and solution.csv while (with ``figures``) survey_map.png is drawn
-    beside them (``io.aside``: on the second core, matplotlib imported there while the solve
-    runs), then solution.json, last.
+    come first: solution.csv while fits.csv.gz is written and (with ``figures``) survey_map.png
+    drawn beside it (``io.aside``: forked children, the map's forked before the solve to import
+    matplotlib while it runs), then solution.json, last.
     Returns the ``Solution``.
     """
     settings = settings or SolveSettings()
@@ -175,8 +175,9 @@ def solve_dirs(
             inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
         if monitor:
             inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
-        write_fit_series(solution, out)
-        write_solution(solution, out, inputs, site=site, before_json=fig)
+        # fits.csv.gz in a child of its own (formatting 100k rows: 0.5 s), beside solution.csv
+        with aside(lambda: write_fit_series(solution, out)) as fits:
+            write_solution(solution, out, inputs, site=site, before_json=lambda: (fits(), fig()))
     if report:
         write_report(out)
     return solution
