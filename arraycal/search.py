@@ -94,10 +94,13 @@ def search_minima(
         lo, hi = np.array([x, y]) - radius, np.array([x, y]) + radius
         step_m = min(step_m, max(radius / 3, 0.5))
         depths_m = z0 - np.linspace(z - z_radius, min(z + z_radius, z0 - 1.0), 7)
-    # the field's pattern widens with depth: so may the grid's step (depth / DEPTH_STEPS)
+    # the field's pattern widens with depth: so may the grid's step (depth / DEPTH_STEPS), up
+    # to a third of the layout's box
     levels = []
     for depth in np.asarray(depths_m, float):
         st = max(step_m, depth / DEPTH_STEPS)
+        if near is not None:  # at least three steps across the layout's box
+            st = min(st, max(near[3] / 3, 0.5))
         gx, gy = np.arange(lo[0], hi[0] + st, st), np.arange(lo[1], hi[1] + st, st)
         xy = np.array(np.meshgrid(gx, gy, indexing="ij")).reshape(2, -1).T
         levels.append(np.column_stack([xy, np.full(len(xy), z0 - depth), np.full(len(xy), st)]))

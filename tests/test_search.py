@@ -45,3 +45,19 @@ def test_wahba_gives_the_best_proper_rotation_and_its_cost():
                 other = world2body_matrix(*a) @ r[m] if k >= 100 else world2body_matrix(*a)
                 assert np.sum((data - v[m] @ other.T) ** 2) >= direct * (1 - 1e-12)
     np.testing.assert_allclose(wahba(np.einsum("ni,mnj->mij", w, v), 0, 0)[0][0], truth, atol=1e-2)
+
+
+@pytest.mark.parametrize("radius", [1.5, 30.0])
+def test_a_search_in_the_layout_s_box_finds_the_sensor(radius):
+    # the grid's step grows with depth but keeps three steps across a tight box
+    from arraycal.prepare import prepare
+    from arraycal.search import search_minima
+    from arraycal.simulate import simulate
+
+    from .conftest import noise_only, scenario
+
+    passes, truth, _ = simulate(scenario(noise_only), "L-L(5)", seed=4)
+    obs = prepare(passes)
+    x, y, z = truth.pose[0, :3] + [0.4, -0.3, 0.2]  # the layout a little off
+    found = search_minima(obs, near=(x, y, z, radius, radius / 2))
+    assert np.linalg.norm(found[0][0][:3] - truth.pose[0, :3]) < 1.5  # its basin: the NLP ends it
