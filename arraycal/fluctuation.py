@@ -35,14 +35,14 @@ from .array_monitor import HUBER, alternate, subsample
 from .backgrounds import (
     backgrounds,
     first_noise,
-    window_labels,
     window_value,
 )
 from .frames import world2body
 from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
 from .noise import TransferPrior
-from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, interpolate_nav, not_spike
+from .passgrid import at_windows, each_sensor, on_one_time_base
+from .prepare import MIN_BACKGROUND_SAMPLES, in_gap, interpolate_nav
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
 MIN_ARRAY = 6  # sensors, at least, for the array to be its own (benchmarks/own_monitor.py)
@@ -101,49 +101,6 @@ class PassFluctuation:
 
 
 @dataclass
-class _Grid:
-    """A pass on one time base: the epochs ``t`` (T,) (those of the sensor with most samples),
-    the coil state and coil-off windows there, per sensor (K) its readings ``y`` (K, T, 3),
-    where it has data (``have``) and its coil-off epochs clear of spikes (``offs``)."""
-
-    ids: list
-    times: dict
-    t: np.ndarray
-    state: np.ndarray
-    windows: np.ndarray
-    y: np.ndarray
-    have: np.ndarray
-    offs: np.ndarray
-
-
-def _grid(p, tau, clocks=None):
-    """The pass on one time base: its sensors with enough coil-off epochs (None: none has;
-    the others are left to ``prepare``, which says what is wrong with them)."""
-    ids = [s for s in p.sensors if p.sensors[s].time_s.size > 1]
-    times = {}
-    for s in ids:
-        t = p.sensors[s].time_s - p.sensor_lag_s
-        c = (clocks or {}).get(s)  # an own clock: (offset, drift, reference), as prepare's
-        times[s] = t + tau if c is None else t + c[0] + c[1] * (t - c[2])
-    t = times[max(ids, key=lambda s: times[s].size)]
-    state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
-    state[in_gap(t, p.nav.time_s)[0]] = -1
-    windows = window_labels(state == 0)
-    y = np.stack([_on_grid(times[s], p.sensors[s].b_nT, t) for s in ids])  # (K, T, 3)
-    have = np.stack([(t >= times[s][0]) & (t <= times[s][-1]) for s in ids])
-    offs = have & (windows >= 0)[None, :]
-    for k in range(len(ids)):
-        if offs[k].sum() >= MIN_BACKGROUND_SAMPLES:
-            offs[k] &= not_spike(y[k], offs[k])
-    keep = offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES
-    if not keep.any():
-        return None
-    ids = [s for s, k in zip(ids, keep) if k]
-    times = {s: times[s] for s in ids}
-    return _Grid(ids, times, t, state, windows, y[keep], have[keep], offs[keep])
-
-
-@dataclass
 class _Fluct:
     local: np.ndarray  # (K, T, 3) the fluctuation in each sensor's axes (for its background)
     source: str
@@ -170,7 +127,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     searched from the coil-off epochs alone: the poses do not change it)."""
     if not any(s.time_s.size > 1 for s in p.sensors.values()):
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="no sensor data")
-    g = _grid(p, tau, clocks)
+    g = on_one_time_base(p, tau, clocks)
     if g is None:
         return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
     k_n = len(g.ids)
@@ -178,7 +135,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         offs = g.offs & _monitor_ok(p, g, lag[0] if lag else 0.0)[None, :]
         enough = (offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES).all()
         if lag is None and enough:  # from the coil-off epochs (spikes left out), first
-            gw, cols = _at_windows(g, offs)
+            gw, cols = at_windows(g, offs)
             ok = _monitor_ok(p, g)
             bg, sigma = _window_means(gw, gw.offs)
             base, fast = _coil_off(gw, gw.y - bg, sigma, ok[cols])
@@ -216,30 +173,14 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         p.name,
         f.source,
         f.noise_nT,
-        _each(g, bg),
+        each_sensor(g, bg),
         dict(zip(g.ids, drift)),
-        enu={} if f.enu is None else _each(g, f.enu),
-        fluctuation={} if f.enu is not None or f.source == "none" else _each(g, f.local),
+        enu={} if f.enu is None else each_sensor(g, f.enu),
+        fluctuation={} if f.enu is not None or f.source == "none" else each_sensor(g, f.local),
         transfer=f.transfer,
         note=f.note,
         maps={} if f.maps is None else dict(zip(g.ids, f.maps)),
     )
-
-
-def _at_windows(g, offs):
-    """``g`` at its coil-off windows' epochs alone, with the coil-off epochs ``offs`` (K, T),
-    and those epochs' indices: what the monitor's maps and lag are fitted to (an eighth of a
-    pass of lines, the rest coil-on), the same numbers from smaller arrays."""
-    cols = np.flatnonzero(g.windows >= 0)
-    return dataclasses.replace(
-        g,
-        t=g.t[cols],
-        state=g.state[cols],
-        windows=g.windows[cols],
-        y=g.y[:, cols],
-        have=g.have[:, cols],
-        offs=offs[:, cols],
-    ), cols
 
 
 def _window_means(g, offs):
@@ -259,7 +200,7 @@ def _from_monitor(p, g, u, *, sigma, lag):
     drift)."""
     prior = p.monitor_prior
     ok = _monitor_ok(p, g, lag[0])
-    gw, cols = _at_windows(g, g.offs)
+    gw, cols = at_windows(g, g.offs)
     base, fast = _coil_off(gw, u[:, cols], sigma, ok[cols])
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref[cols] - window_value(gw.windows, ok[cols], ref[cols]))
@@ -401,11 +342,6 @@ def _unmonitored(n):
     )
 
 
-def _each(g, a):
-    """Per sensor id, the rows (T, 3) of ``a`` (K, T, 3) at its own sample times."""
-    return {s: _back(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
-
-
 def _monitor_ok(p, g, lag=0.0):
     """(T,) the epochs of known coil state whose monitor record, ``lag`` s earlier, is there:
     inside the record and none of its gaps (beyond its ends interpolation would hold its first
@@ -481,18 +417,6 @@ def _transfer(p, g, ok, d_all, *, w, full, lag):
         float(np.sqrt(misfit2)) if len(g.ids) >= MIN_ARRAY else np.nan,
     )
     return t, mon, w_m
-
-
-def _on_grid(t, b, grid):
-    if t.size == grid.size and np.array_equal(t, grid):
-        return b
-    return np.stack([np.interp(grid, t, b[:, i]) for i in range(3)], axis=1)
-
-
-def _back(grid, v, t):
-    if t.size == grid.size and np.array_equal(t, grid):
-        return v
-    return np.stack([np.interp(t, grid, v[:, i]) for i in range(3)], axis=1)
 
 
 def _coil_model(p, g, poses):

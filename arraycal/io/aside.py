@@ -89,8 +89,8 @@ def aside(func, *, start=None):
     with warnings.catch_warnings():  # Python 3.12 on a fork with threads: the child does not
         warnings.simplefilter("ignore", DeprecationWarning)  # use them (module docstring)
         pid = os.fork()
-    if pid == 0:  # the child: run, send what it raised, never return into the caller's code
-        _child(func, start, read, write, value_read, value_write)
+    if pid == 0:
+        _child(func, start, pipes=(read, write, value_read, value_write))
     os.close(write)
     if value_read is not None:
         os.close(value_read)
@@ -103,7 +103,10 @@ def aside(func, *, start=None):
     job()
 
 
-def _child(func, start, read, write, value_read, value_write):
+def _child(func, start, *, pipes):
+    """The child's side: run, send what it raised up ``write``, never return into the
+    caller's code (``pipes``: ``aside``'s two pipes' ends, the value's None without start)."""
+    read, write, value_read, value_write = pipes
     os.close(read)
     if value_write is not None:
         os.close(value_write)

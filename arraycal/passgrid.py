@@ -1,0 +1,89 @@
+"""A pass on one time base, as the fluctuation stage (``arraycal.fluctuation``) sees it: every
+sensor's readings interpolated to the epochs of the sensor with most samples (K, T, 3), the coil
+state and coil-off windows there, where each sensor has data and its coil-off epochs clear of
+spikes; the same at the windows' epochs alone (what the monitor's maps and lag are fitted to);
+and results on that time base taken back to each sensor's own sample times."""
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .backgrounds import window_labels
+from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, not_spike
+
+
+@dataclass
+class Grid:
+    """A pass on one time base: the epochs ``t`` (T,) (those of the sensor with most samples),
+    the coil state and coil-off windows there, per sensor (K) its readings ``y`` (K, T, 3),
+    where it has data (``have``) and its coil-off epochs clear of spikes (``offs``)."""
+
+    ids: list
+    times: dict
+    t: np.ndarray
+    state: np.ndarray
+    windows: np.ndarray
+    y: np.ndarray
+    have: np.ndarray
+    offs: np.ndarray
+
+
+def on_one_time_base(p, tau, clocks=None):
+    """The pass on one time base: its sensors with enough coil-off epochs (None: none has;
+    the others are left to ``prepare``, which says what is wrong with them)."""
+    ids = [s for s in p.sensors if p.sensors[s].time_s.size > 1]
+    times = {}
+    for s in ids:
+        t = p.sensors[s].time_s - p.sensor_lag_s
+        c = (clocks or {}).get(s)  # an own clock: (offset, drift, reference), as prepare's
+        times[s] = t + tau if c is None else t + c[0] + c[1] * (t - c[2])
+    t = times[max(ids, key=lambda s: times[s].size)]
+    state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
+    state[in_gap(t, p.nav.time_s)[0]] = -1
+    windows = window_labels(state == 0)
+    y = np.stack([_on_grid(times[s], p.sensors[s].b_nT, t) for s in ids])  # (K, T, 3)
+    have = np.stack([(t >= times[s][0]) & (t <= times[s][-1]) for s in ids])
+    offs = have & (windows >= 0)[None, :]
+    for k in range(len(ids)):
+        if offs[k].sum() >= MIN_BACKGROUND_SAMPLES:
+            offs[k] &= not_spike(y[k], offs[k])
+    keep = offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES
+    if not keep.any():
+        return None
+    ids = [s for s, k in zip(ids, keep) if k]
+    times = {s: times[s] for s in ids}
+    return Grid(ids, times, t, state, windows, y[keep], have[keep], offs[keep])
+
+
+def at_windows(g, offs):
+    """``g`` at its coil-off windows' epochs alone, with the coil-off epochs ``offs`` (K, T),
+    and those epochs' indices: what the monitor's maps and lag are fitted to (an eighth of a
+    pass of lines, the rest coil-on), the same numbers from smaller arrays."""
+    cols = np.flatnonzero(g.windows >= 0)
+    return dataclasses.replace(
+        g,
+        t=g.t[cols],
+        state=g.state[cols],
+        windows=g.windows[cols],
+        y=g.y[:, cols],
+        have=g.have[:, cols],
+        offs=offs[:, cols],
+    ), cols
+
+
+def each_sensor(g, a):
+    """Per sensor id, the rows (T, 3) of ``a`` (K, T, 3) at its own sample times."""
+    return {s: _back(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
+
+
+def _on_grid(t, b, grid):
+    if t.size == grid.size and np.array_equal(t, grid):
+        return b
+    return np.stack([np.interp(grid, t, b[:, i]) for i in range(3)], axis=1)
+
+
+def _back(grid, v, t):
+    if t.size == grid.size and np.array_equal(t, grid):
+        return v
+    return np.stack([np.interp(t, grid, v[:, i]) for i in range(3)], axis=1)
