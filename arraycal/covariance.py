@@ -28,6 +28,11 @@ class Posterior:
     n_residuals: np.ndarray  # (K,)
     # sensor k on an own clock: its (12, 12) covariance were its clock's unknowns known
     given_clock: dict = field(default_factory=dict)
+    # the arrow's pieces (``arraycal.navcorr``): per sensor A_k^-1 (12, 12) (NaN where fixed
+    # or unobservable) and A_k^-1 B_k (12, S) (zeros there), each sensor's variance factor (K,)
+    own_cov: list = field(default_factory=list)
+    gain: list = field(default_factory=list)
+    variance_factor: np.ndarray = None
 
 
 def posterior(problem, normals, variance_factor, *, min_information, pose_prior_info=None):
@@ -65,13 +70,13 @@ def posterior(problem, normals, variance_factor, *, min_information, pose_prior_
         nres[k] += 3 * len(blk.obs)
     fs = free[shared]
     c = np.diag(prior_info[shared])
-    sensor_cov, min_info = [], np.zeros(k_n)
+    sensor_cov, min_info, factors = [], np.zeros(k_n), np.ones(k_n)
     inv_a, keep = [], []
     for k in range(k_n):
         idx = unknowns.sensor(k)
         f = free[idx]
         dof = max(nres[k] - int(f.sum()), 1)
-        s2 = variance_factor(chi2[k], dof)
+        s2 = factors[k] = variance_factor(chi2[k], dof)
         a[k] /= s2
         b[k] /= s2
         ak = a[k] + np.diag(prior_info[idx])
@@ -105,12 +110,13 @@ def posterior(problem, normals, variance_factor, *, min_information, pose_prior_
             mine = unknowns.clock(blk.clock) - unknowns.moment
             clock_of.setdefault(blk.sensor, set()).update(int(i) for i in mine if fs[i])
     at = np.cumsum(fs) - 1  # position among the free shared unknowns
-    given_clock = {}
+    given_clock, gains = {}, np.zeros((k_n, N_SENSOR, n_s))
     for k in range(k_n):
         cov = inv_a[k].copy()
         if keep[k] and fs.any():
             f = free[unknowns.sensor(k)]
             g = inv_a[k][np.ix_(f, f)] @ b[k][np.ix_(f, fs)]
+            gains[k][np.ix_(f, fs)] = g
             s_ff = shared_cov[np.ix_(fs, fs)]
             cov[np.ix_(f, f)] += g @ s_ff @ g.T
             if clock_of.get(k):
@@ -121,7 +127,9 @@ def posterior(problem, normals, variance_factor, *, min_information, pose_prior_
                 given[np.ix_(f, f)] -= cross @ np.linalg.solve(s_ff[np.ix_(cc, cc)], cross.T)
                 given_clock[k] = given
         sensor_cov.append(cov)
-    return Posterior(sensor_cov, shared_cov, min_info, chi2, nres, given_clock)
+    return Posterior(
+        sensor_cov, shared_cov, min_info, chi2, nres, given_clock, inv_a, list(gains), factors
+    )
 
 
 def _offset_marginalised(normal, offset_index, prior_info, free):

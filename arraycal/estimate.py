@@ -31,6 +31,7 @@ from .gates import at_bound, check_fits, diagnose
 from .joint import JointNLP
 from .kernels import blas_single_threaded
 from .moved import movement_tests
+from .navcorr import with_epochs
 from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
@@ -162,6 +163,8 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
         problem, samples, jac, weights, normals=h, sensor_cov=post.sensor_cov
     )
     post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
+    if opt.nav_weighting:  # the navigation noise every sensor shares at an epoch
+        with_epochs(post, problem, samples, jac, nav_factor=nav_factor, normals=h, opt=opt)
     del r, jac  # the solve's largest arrays, not kept through what follows
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:

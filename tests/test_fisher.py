@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
+import arraycal.estimate as estimate
 import arraycal.fisher as fisher
 from arraycal.api import solve_passes
 from arraycal.arrays import line_pass
@@ -66,20 +67,27 @@ def _straight_scenario(lay, modify):
     )
 
 
-def test_prediction_is_the_solvers_covariance_on_the_same_lines():
+def test_prediction_is_the_solvers_covariance_on_the_same_lines(monkeypatch):
     """Noise-free data along the lines: the solver's reported covariance at the truth is the
-    Fisher prediction (one model, one weighting, one marginalisation)."""
+    Fisher prediction (one model, one weighting, one marginalisation), less what the solver
+    adds for the navigation noise every sensor shares at an epoch (``arraycal.navcorr``),
+    which the prediction, sensor by sensor, does not count (it changes the sensors' sigmas by a
+    few per cent, either way: two sensors' errors at one epoch may pull apart)."""
     lay = small_array()
 
     sc = _straight_scenario(lay, noise_free)
     passes, truth, layout = simulate(sc, "L-L(5)", seed=0)
     noise = GRADES["low"]
     passes = [dataclasses.replace(p, noise=noise, sensor_lag_s=0.0) for p in passes]
+    full = solve_passes(passes, SolveSettings(start="layout"), layout)
+    monkeypatch.setattr(estimate, "with_epochs", lambda post, *args, **kwargs: post)
     sol = solve_passes(passes, SolveSettings(start="layout"), layout)
     survey = Survey(sc.coil, sc.current_A, noise, 2.0, 5.0)
     pred = predict(line_information(LINES, lay.ids, lay.pose, survey, pass_name="p1"), layout)
-    for k, s in enumerate(sol.sensors):
+    for k, (s, f) in enumerate(zip(sol.sensors, full.sensors)):
         np.testing.assert_allclose(s.sigma, pred.sigma[k], rtol=0.05)
+        np.testing.assert_allclose(f.sigma, s.sigma, rtol=0.1)
+        assert np.any(np.abs(f.sigma / s.sigma - 1) > 1e-3)
 
 
 def test_quick_cov_is_a_little_larger_than_the_joint_bound():

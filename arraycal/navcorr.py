@@ -1,0 +1,154 @@
+"""Navigation noise is one draw per epoch, the same for every sensor: its share of the covariance.
+
+The estimator weights each reading by its own covariance (``arraycal.weighting``): sensor noise
+plus the navigation noise propagated through the model. That treats the navigation noise as
+independent from sensor to sensor, but at one epoch the coil's recorded pose, and its error, is
+the same for every sensor that sees the coil. Each sensor's own pose hardly cares (its data are
+its own), but the unknowns every sensor shares (the passes' attitude biases and clock offsets,
+the coil moment) are averaged over the sensors as if their navigation errors were independent:
+their sigmas came out too small (``benchmarks/bias_honesty.py``: the biases' errors about 1.6
+times their sigmas, 1.0 with the navigation noise switched off), and through them every
+sensor's.
+
+The estimate is left as it is (weighting by the full covariance across sensors would couple
+every sensor at an epoch); its covariance is the sandwich of a least-squares estimate whose
+weights ignore a correlation. With the whitened Jacobians J_i of sample i over its block's
+unknowns (the background error marginalised as ``arraycal.covariance`` does) and its whitened
+sensitivity N_i to the navigation pose (the same Jacobian's columns: the coil field depends on
+sensor less coil position, and the attitude biases enter as recorded less bias), a sample's
+gradient moves by u_i = J_i^T N_i nu_t for the navigation error nu_t (variance V, the one the
+weights use) of its epoch t. The weights count sum_i u_i V u_i^T; the truth is sum_t U_t V U_t^T,
+U_t = sum_{i at t} u_i. The difference E adds C E C to the posterior covariance C (the
+information's inverse, its arrow structure kept). Samples are at one epoch when they have the
+same time in the same pass: every sensor on the navigation's clock samples at the same stamps.
+The navigation noise between consecutive stamps is interpolated; as for a single sensor's
+weights, the correlation of neighbours is counted by the full variance per sample
+(``arraycal.weighting.variance_components``).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .nlp import N_SENSOR, kept
+
+# the block unknowns whose Jacobian columns are, less their sign, the reading's sensitivity to
+# the recorded coil pose (x, y, z; heading, pitch, roll): the sensor's position and the biases
+NAV_COLUMNS = np.array([0, 1, 2, N_SENSOR + 1, N_SENSOR + 2, N_SENSOR + 3])
+
+
+def with_epochs(post, problem, samples, jac, *, nav_factor, normals, opt):
+    """``post`` with ``epoch_covariance`` added to its sensors' and shared covariances (in
+    place; ``opt`` the solve's settings, for ``min_information``)."""
+    epoch, shared = epoch_covariance(
+        problem,
+        samples,
+        jac,
+        nav_factor=nav_factor,
+        normals=normals,
+        post=post,
+        min_information=opt.min_information,
+    )
+    post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, epoch)]
+    post.shared_cov = post.shared_cov + shared
+    return post
+
+
+def epoch_covariance(problem, samples, jac, *, nav_factor, normals, post, min_information):
+    """What the navigation noise shared by every sensor at one epoch adds to the posterior
+    ``post`` (``arraycal.covariance.posterior``): (K, 12, 12) per sensor and (S, S) over the
+    shared unknowns. ``jac`` (N, 3, width) the whitened Jacobians (``Samples.linearised`` at
+    the solution, with the weights the posterior used), ``nav_factor`` (passes, 2) the factors
+    on each pass's navigation noise (position, attitude) those weights used, ``normals`` (B,
+    width, width) each block's J^T J; sensors whose information is below ``min_information``
+    (unobservable) take no part.
+
+    With L = [g_1; ...; g_K; -I] (g_k = A_k^-1 B_k, ``post.gain``), P the shared covariance
+    and D_k = A_k^-1 (``post.own_cov``) the covariance is blockdiag(D_k) + L P L^T, so C E C
+    needs E L alone: sum_i u_i (V_t - v_i), v_i = u_i^T L and V_t the sum of v over epoch t
+    (E's own blocks of the sensors are zero: a sensor's stamps increase, one sample an
+    epoch)."""
+    unk = problem.unknowns
+    k_n, n_s = len(unk.sensor_ids), unk.shared().size
+    sd = np.sqrt(
+        np.array([p.nav_variance() for p in problem.pass_noise])
+        * np.repeat(np.asarray(nav_factor, float), 3, axis=1)
+    )  # (passes, 6)
+    keep = np.asarray(post.min_information) >= min_information
+    p = np.nan_to_num(post.shared_cov)
+    gain = np.asarray(post.gain).reshape(k_n, N_SENSOR, n_s)
+    parts = [
+        _block_part(problem, samples, jac, i, sd=sd, normals=normals, post=post, gain=gain)
+        for i, blk in enumerate(samples.blocks)
+        if keep[blk.sensor]
+    ]
+    out = np.zeros((k_n, N_SENSOR, N_SENSOR))
+    if not parts:
+        return out, np.zeros((n_s, n_s))
+    keys = np.concatenate([q.key for q in parts])
+    order = np.argsort(keys, kind="stable")
+    first = np.r_[True, np.diff(keys[order]) != 0]
+    epoch = np.empty(keys.size, int)
+    epoch[order] = np.cumsum(first) - 1
+    v = np.concatenate([q.v for q in parts])  # (M, 6, S)
+    total = np.add.reduceat(v[order], np.flatnonzero(first))  # (epochs, 6, S): V_t
+    el = np.zeros((N_SENSOR * k_n + n_s, n_s))  # E L
+    at = 0
+    for q in parts:
+        t = epoch[at : at + len(q.key)]
+        at += len(q.key)
+        w = total[t] - q.v  # the other samples of its epoch
+        y = (q.nav @ w).reshape(-1, n_s)  # (m 3, S)
+        z = q.reduce.T @ (q.jac.T @ y)  # (kept, S)
+        el[N_SENSOR * q.sensor : N_SENSOR * (q.sensor + 1)] += z[:N_SENSOR]
+        el[N_SENSOR * k_n + q.pos] += z[N_SENSOR:]
+    lel = gain.reshape(-1, n_s).T @ el[: N_SENSOR * k_n] - el[N_SENSOR * k_n :]
+    shared = p @ lel @ p
+    for k in range(k_n):
+        d, g = np.nan_to_num(post.own_cov[k]), gain[k]
+        cross = d @ el[N_SENSOR * k : N_SENSOR * (k + 1)] @ p @ g.T
+        out[k] = cross + cross.T + g @ shared @ g.T
+    return out, shared
+
+
+@dataclass
+class _Part:
+    """One block's samples for ``epoch_covariance``: its sensor, the positions among the shared
+    unknowns of its shared ones, the whitened Jacobians (m 3, width) and navigation sensitivity
+    in units of its sigma (m, 3, 6), ``reduce`` (width, kept) that takes the background error
+    out (u_i = reduce^T J_i^T N_i), v_i (m, 6, S) and each sample's epoch key (m,)."""
+
+    sensor: int
+    pos: np.ndarray
+    jac: np.ndarray
+    nav: np.ndarray
+    reduce: np.ndarray
+    v: np.ndarray
+    key: np.ndarray
+
+
+def _block_part(problem, samples, jac, i, *, sd, normals, post, gain):
+    blk = samples.blocks[i]
+    j = jac[samples.rows(i)]
+    width = j.shape[2]
+    nk = kept(width)
+    # the sign dropped; the variance factor scales the sample's gradient as its weights do
+    nav = j[:, :, NAV_COLUMNS] * (sd[blk.pass_index] / np.sqrt(post.variance_factor[blk.sensor]))
+    reduce = np.eye(width)[:, :nk]
+    off = blk.z_index[nk:]
+    free = problem.free[off]
+    if free.any():  # the background error marginalised, as ``covariance.posterior`` does
+        prior = np.where(np.isfinite(problem.sigma[off]), 1.0 / np.square(problem.sigma[off]), 0)
+        h = normals[i]
+        oo = h[nk:, nk:][np.ix_(free, free)] + np.diag(prior[free])
+        reduce[nk + np.flatnonzero(free)] = -np.linalg.solve(oo, h[nk:, :nk][free])
+    pos = blk.z_index[N_SENSOR:nk] - problem.unknowns.moment
+    local = np.zeros((nk, gain.shape[2]))  # L's rows of the block's unknowns
+    local[:N_SENSOR] = gain[blk.sensor]
+    local[N_SENSOR + np.arange(pos.size), pos] = -1.0
+    flat = j.reshape(-1, width)
+    q = (flat @ (reduce @ local)).reshape(len(j), 3, -1)  # (m, 3, S)
+    v = np.swapaxes(nav, 1, 2) @ q  # u_i^T L (m, 6, S)
+    t = np.round(np.asarray(blk.obs.time_s, float) * 1e6).astype(np.int64)
+    key = t * 4096 + blk.pass_index  # pass and time, one integer
+    return _Part(blk.sensor, pos, flat, nav, reduce, v, key)
