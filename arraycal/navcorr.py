@@ -77,31 +77,44 @@ def epoch_covariance(problem, samples, jac, *, nav_factor, normals, post, min_in
     keep = np.asarray(post.min_information) >= min_information
     p = np.nan_to_num(post.shared_cov)
     gain = np.asarray(post.gain).reshape(k_n, N_SENSOR, n_s)
-    parts = [
-        _block_part(problem, samples, jac, i, sd=sd, normals=normals, post=post, gain=gain)
-        for i, blk in enumerate(samples.blocks)
-        if keep[blk.sensor]
-    ]
     out = np.zeros((k_n, N_SENSOR, N_SENSOR))
-    if not parts:
+    # only readings that share their epoch with another count (none on an own clock, alone)
+    blocks = [i for i, b in enumerate(samples.blocks) if keep[b.sensor]]
+    keys = [_epoch_key(samples.blocks[i]) for i in blocks]
+    every, count = np.unique(np.concatenate(keys or [[]]).astype(np.int64), return_counts=True)
+    paired = [count[np.searchsorted(every, k)] > 1 for k in keys]
+    todo = [(i, m) for i, m in zip(blocks, paired) if m.any()]
+    if not todo:
         return out, np.zeros((n_s, n_s))
+    # the shared unknowns they reach: L's columns with a nonzero in their rows
+    cols = set()
+    for i, _ in todo:
+        b = samples.blocks[i]
+        cols |= set(np.flatnonzero(np.any(gain[b.sensor] != 0, axis=0)))
+        cols |= set(b.z_index[N_SENSOR : kept(b.z_index.size)] - unk.moment)
+    cols = np.array(sorted(cols))
+    parts = [
+        _block_part(problem, samples, jac, i, rows=m, cols=cols, sd=sd, normals=normals, post=post)
+        for i, m in todo
+    ]
     keys = np.concatenate([q.key for q in parts])
     order = np.argsort(keys, kind="stable")
     first = np.r_[True, np.diff(keys[order]) != 0]
     epoch = np.empty(keys.size, int)
     epoch[order] = np.cumsum(first) - 1
-    v = np.concatenate([q.v for q in parts])  # (M, 6, S)
-    total = np.add.reduceat(v[order], np.flatnonzero(first))  # (epochs, 6, S): V_t
-    el = np.zeros((N_SENSOR * k_n + n_s, n_s))  # E L
+    v = np.concatenate([q.v for q in parts])  # (M, 6, C)
+    total = np.add.reduceat(v[order], np.flatnonzero(first))  # (epochs, 6, C): V_t
+    n_c = cols.size
+    el = np.zeros((N_SENSOR * k_n + n_s, n_s))  # E L (zero beyond the columns ``cols``)
     at = 0
     for q in parts:
         t = epoch[at : at + len(q.key)]
         at += len(q.key)
         w = total[t] - q.v  # the other samples of its epoch
-        y = (q.nav @ w).reshape(-1, n_s)  # (m 3, S)
-        z = q.reduce.T @ (q.jac.T @ y)  # (kept, S)
-        el[N_SENSOR * q.sensor : N_SENSOR * (q.sensor + 1)] += z[:N_SENSOR]
-        el[N_SENSOR * k_n + q.pos] += z[N_SENSOR:]
+        y = (q.nav @ w).reshape(-1, n_c)  # (m 3, C)
+        z = q.reduce.T @ (q.jac.T @ y)  # (kept, C)
+        el[N_SENSOR * q.sensor : N_SENSOR * (q.sensor + 1), cols] += z[:N_SENSOR]
+        el[np.ix_(N_SENSOR * k_n + q.pos, cols)] += z[N_SENSOR:]
     lel = gain.reshape(-1, n_s).T @ el[: N_SENSOR * k_n] - el[N_SENSOR * k_n :]
     shared = p @ lel @ p
     for k in range(k_n):
@@ -116,7 +129,8 @@ class _Part:
     """One block's samples for ``epoch_covariance``: its sensor, the positions among the shared
     unknowns of its shared ones, the whitened Jacobians (m 3, width) and navigation sensitivity
     in units of its sigma (m, 3, 6), ``reduce`` (width, kept) that takes the background error
-    out (u_i = reduce^T J_i^T N_i), v_i (m, 6, S) and each sample's epoch key (m,)."""
+    out (u_i = reduce^T J_i^T N_i), v_i (m, 6, C) in L's columns that matter and each sample's
+    epoch key (m,)."""
 
     sensor: int
     pos: np.ndarray
@@ -127,9 +141,9 @@ class _Part:
     key: np.ndarray
 
 
-def _block_part(problem, samples, jac, i, *, sd, normals, post, gain):
+def _block_part(problem, samples, jac, i, *, rows, cols, sd, normals, post):
     blk = samples.blocks[i]
-    j = jac[samples.rows(i)]
+    j = jac[samples.rows(i)][rows]
     width = j.shape[2]
     nk = kept(width)
     # the sign dropped; the variance factor scales the sample's gradient as its weights do
@@ -143,12 +157,17 @@ def _block_part(problem, samples, jac, i, *, sd, normals, post, gain):
         oo = h[nk:, nk:][np.ix_(free, free)] + np.diag(prior[free])
         reduce[nk + np.flatnonzero(free)] = -np.linalg.solve(oo, h[nk:, :nk][free])
     pos = blk.z_index[N_SENSOR:nk] - problem.unknowns.moment
-    local = np.zeros((nk, gain.shape[2]))  # L's rows of the block's unknowns
-    local[:N_SENSOR] = gain[blk.sensor]
-    local[N_SENSOR + np.arange(pos.size), pos] = -1.0
+    local = np.zeros((nk, cols.size))  # L's rows of the block's unknowns, its columns ``cols``
+    local[:N_SENSOR] = np.asarray(post.gain[blk.sensor])[:, cols]
+    local[N_SENSOR + np.arange(pos.size), np.searchsorted(cols, pos)] = -1.0
     flat = j.reshape(-1, width)
-    q = (flat @ (reduce @ local)).reshape(len(j), 3, -1)  # (m, 3, S)
-    v = np.swapaxes(nav, 1, 2) @ q  # u_i^T L (m, 6, S)
-    t = np.round(np.asarray(blk.obs.time_s, float) * 1e6).astype(np.int64)
-    key = t * 4096 + blk.pass_index  # pass and time, one integer
+    q = (flat @ (reduce @ local)).reshape(len(j), 3, -1)  # (m, 3, C)
+    v = np.swapaxes(nav, 1, 2) @ q  # u_i^T L (m, 6, C)
+    key = _epoch_key(blk)[rows]
     return _Part(blk.sensor, pos, flat, nav, reduce, v, key)
+
+
+def _epoch_key(blk):
+    """(m,) each of a block's samples' pass and time (to the microsecond) as one integer."""
+    t = np.round(np.asarray(blk.obs.time_s, float) * 1e6).astype(np.int64)
+    return t * 4096 + blk.pass_index

@@ -66,12 +66,17 @@ def brute_force(problem, samples, x, weights, factor):
     return out
 
 
-@pytest.mark.parametrize("factor", [1.0, 2.5])
-def test_the_epochs_shared_navigation_noise_matches_a_brute_force_sandwich(factor):
+@pytest.mark.parametrize("factor, own", [(1.0, False), (2.5, False), (1.0, True)])
+def test_the_epochs_shared_navigation_noise_matches_a_brute_force_sandwich(factor, own):
+    """``own``: the layout puts one sensor on a clock of its own (blocks of 21 unknowns, more
+    shared ones); its samples keep the navigation's stamps here, so they still pair."""
     sc = scenario(lambda d: many_sensor_scenario(d, n=4, seed=3))
-    passes, truth, _ = simulate(sc, "L-L(5)", seed=2)
+    passes, truth, layout = simulate(sc, "L-L(5)", seed=2)
     opt = SolveSettings().effective()
-    problem = Problem.build(prepare(passes), opt)
+    if own:
+        layout.clock = [sid if k == 1 else None for k, sid in enumerate(layout.ids)]
+    problem = Problem.build(prepare(passes), opt, layout=layout if own else None)
+    assert problem.unknowns.width == (21 if own else 20)
     samples = Samples(problem.blocks)
     x = np.zeros(problem.unknowns.n)
     for k in range(len(truth.ids)):
