@@ -31,6 +31,7 @@ from .gates import at_bound, check_fits, diagnose
 from .joint import JointNLP
 from .kernels import blas_single_threaded
 from .moved import movement_tests
+from .navcorr import with_epochs
 from .nlp import PASS_NAMES, Samples
 from .problem import Problem
 from .results import (
@@ -160,6 +161,8 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
     trend = line_trend_consider(problem, pulls, normals=h, sensor_cov=post.sensor_cov)
     post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
+    if opt.nav_weighting:  # the navigation noise every sensor shares at an epoch
+        with_epochs(post, problem, samples, x, weights, nav_factor=nav_factor, normals=h, opt=opt)
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)
