@@ -162,7 +162,9 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     trend = line_trend_consider(problem, pulls, normals=h, sensor_cov=post.sensor_cov)
     post.sensor_cov = [c + e for c, e in zip(post.sensor_cov, trend)]
     if opt.nav_weighting:  # the navigation noise every sensor shares at an epoch
-        with_epochs(post, problem, samples, x, weights, nav_factor=nav_factor, normals=h, opt=opt)
+        with_epochs(
+            post, problem, samples, x=x, weights=weights, nav_factor=nav_factor, normals=h, opt=opt
+        )
     moves = [None] * len(ids)
     if opt.method == "full" and status in GOOD_STATUS and len(unk.pass_names) > 1:
         dof = np.maximum(post.n_residuals - 12, 1)

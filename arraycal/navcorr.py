@@ -35,14 +35,14 @@ from .nlp import N_SENSOR, kept
 NAV_COLUMNS = np.array([0, 1, 2, N_SENSOR + 1, N_SENSOR + 2, N_SENSOR + 3])
 
 
-def with_epochs(post, problem, samples, x, weights, *, nav_factor, normals, opt):
+def with_epochs(post, problem, samples, *, x, weights, nav_factor, normals, opt):
     """``post`` with ``epoch_covariance`` at ``x`` (whitening ``weights``) added to its sensors'
     and shared covariances (in place; ``opt`` the solve's settings, for ``min_information``)."""
     epoch, shared = epoch_covariance(
         problem,
         samples,
-        x,
-        weights,
+        x=x,
+        weights=weights,
         nav_factor=nav_factor,
         normals=normals,
         post=post,
@@ -53,7 +53,7 @@ def with_epochs(post, problem, samples, x, weights, *, nav_factor, normals, opt)
     return post
 
 
-def epoch_covariance(problem, samples, x, weights, *, nav_factor, normals, post, min_information):
+def epoch_covariance(problem, samples, *, x, weights, nav_factor, normals, post, min_information):
     """What the navigation noise shared by every sensor at one epoch adds to the posterior
     ``post`` (``arraycal.covariance.posterior``): (K, 12, 12) per sensor and (S, S) over the
     shared unknowns. The whitened Jacobians come from ``Samples.linearised_normals`` at ``x``

@@ -98,8 +98,8 @@ def test_the_epochs_shared_navigation_noise_matches_a_brute_force_sandwich(
     sensors, shared = epoch_covariance(
         problem,
         samples,
-        x,
-        weights,
+        x=x,
+        weights=weights,
         nav_factor=nav_factor,
         normals=h,
         post=post,
