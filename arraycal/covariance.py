@@ -145,22 +145,22 @@ def _offset_marginalised(normal, offset_index, prior_info, free):
     return normal[:nk, :nk] - ko @ np.linalg.solve(oo, ko.T)
 
 
-def trend_pulls(problem, whitening):
+def trend_pulls(problem, samples, whitening):
     """``line_trend_consider``'s pulls, gathered block by block from the whitened Jacobians as
     ``Samples.linearised_normals`` gives them (its ``each``, returned first): per block with a
     line background (``obs.background_trend_nT``), the gradient (width, 3) a unit linear trend
     over the line, (t - mid) / half-length per axis, puts on its unknowns; ``whitening`` (N,
-    9) the samples'."""
+    9) that of ``samples`` (``arraycal.nlp.Samples``)."""
     pulls = {}
     w = whitening.reshape(-1, 3, 3)
 
-    def each(i, r, jac, rows):
+    def each(i, r, jac):
         b = problem.blocks[i]
         if not b.obs.background_trend_nT > 0 or len(b.obs) < 2:
             return
         t = b.obs.time_s
         shape = (t - 0.5 * (t[0] + t[-1])) / max(0.5 * (t[-1] - t[0]), 1e-9)
-        pulls[i] = np.einsum("nkz,nkl,n->zl", jac, w[rows], shape)
+        pulls[i] = np.einsum("nkz,nkl,n->zl", jac, w[samples.rows(i)], shape)
 
     return each, pulls
 

@@ -156,7 +156,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     if opt.method == "full" and status in GOOD_STATUS:
         checks = check_fits(problem, samples, x, weights * unhuber[:, None])  # the last, at x
         bounded = at_bound(problem, x, lbx, ubx)
-    gather, pulls = trend_pulls(problem, weights)
+    gather, pulls = trend_pulls(problem, samples, weights)
     h, grad, sq = samples.linearised_normals(x, weights, each=gather)
     post = posterior(problem, list(zip(h, sq)), factor, min_information=opt.min_information)
     trend = line_trend_consider(problem, pulls, normals=h, sensor_cov=post.sensor_cov)

@@ -56,7 +56,7 @@ def with_epochs(post, problem, samples, *, x, weights, nav_factor, normals, opt)
 def epoch_covariance(problem, samples, *, x, weights, nav_factor, normals, post, min_information):
     """What the navigation noise shared by every sensor at one epoch adds to the posterior
     ``post`` (``arraycal.covariance.posterior``): (K, 12, 12) per sensor and (S, S) over the
-    shared unknowns. The whitened Jacobians come from ``Samples.linearised_normals`` at ``x``
+    shared unknowns. The whitened Jacobians come from ``Samples.each_linearised`` at ``x``
     with the whitening matrices ``weights`` (N, 9) the posterior used, a chunk of blocks at a
     time, twice (the epochs' sums, then each sample's share): never all at once.
     ``nav_factor`` (passes, 2) the factors on each pass's navigation noise (position,
@@ -100,14 +100,14 @@ def epoch_covariance(problem, samples, *, x, weights, nav_factor, normals, post,
     epoch = {i: np.searchsorted(every, k) for i, _, k in todo}
     total = np.zeros((every.size, 6, cols.size))  # V_t
 
-    def sums(i, r, j, rows):
+    def sums(i, r, j):
         if i in parts:
             total[epoch[i]] += parts[i].v(j)  # one sample an epoch in a block
 
-    samples.linearised_normals(x, weights, each=sums)
+    samples.each_linearised(x, weights, sums)
     el = np.zeros((N_SENSOR * k_n + n_s, n_s))  # E L (zero beyond the columns ``cols``)
 
-    def shares(i, r, j, rows):
+    def shares(i, r, j):
         q = parts.get(i)
         if q is None:
             return
@@ -117,7 +117,7 @@ def epoch_covariance(problem, samples, *, x, weights, nav_factor, normals, post,
         el[N_SENSOR * q.sensor : N_SENSOR * (q.sensor + 1), cols] += z[:N_SENSOR]
         el[np.ix_(N_SENSOR * k_n + q.pos, cols)] += z[N_SENSOR:]
 
-    samples.linearised_normals(x, weights, each=shares)
+    samples.each_linearised(x, weights, shares)
     lel = gain.reshape(-1, n_s).T @ el[: N_SENSOR * k_n] - el[N_SENSOR * k_n :]
     shared = p @ lel @ p
     for k in range(k_n):
@@ -139,7 +139,7 @@ class _Part:
         blk = samples.blocks[i]
         width = samples.width
         nk = kept(width)
-        self.sensor, self.rows = blk.sensor, rows
+        self.sensor, self.rows, self.all = blk.sensor, rows, bool(rows.all())
         # the sign dropped; the variance factor scales the sample's gradient as its weights do
         self.scale = sd[blk.pass_index] / np.sqrt(post.variance_factor[blk.sensor])
         self.reduce = np.eye(width)[:, :nk]
@@ -158,7 +158,7 @@ class _Part:
         self.to_l = self.reduce @ local  # (width, C)
 
     def of(self, j):
-        j = j[self.rows]
+        j = j if self.all else j[self.rows]
         nav = j[:, :, NAV_COLUMNS] * self.scale
         flat = j.reshape(-1, j.shape[2])
         q = (flat @ self.to_l).reshape(len(j), 3, -1)  # (m, 3, C)

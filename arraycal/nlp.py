@@ -328,25 +328,35 @@ class Samples:
         return self.residual(x, np.tile(np.eye(3).ravel(), (self.n, 1)))
 
     def linearised_normals(self, x, w, each=None):
-        """``normals`` of the whitened residuals at x (whitening matrices ``w`` (N, 9)),
-        linearised a chunk of blocks at a time (``chunks``): never the whole Jacobian (100 MB
-        for 100 sensors, faulted in afresh at each iteration), the same numbers.
-        ``each(i, r, j, rows)`` hears block i's residuals (n, 3), Jacobians (n, 3, width) and
-        rows on the way."""
+        """Per block: the Gauss-Newton normal matrix J^T J (B, width, width), gradient J^T r
+        (B, width) and sum of squares (B,) of the whitened residuals at x (whitening matrices
+        ``w`` (N, 9)), from ``each_linearised``: never the whole Jacobian (100 MB for 100
+        sensors, faulted in afresh at each iteration). ``each(i, r, j)`` hears every block's
+        residuals and Jacobians on the way too."""
         nb, nz = len(self.blocks), self.width
         h, g, sq = np.empty((nb, nz, nz)), np.empty((nb, nz)), np.empty(nb)
+
+        def normals(i, r, j):
+            jb, rb = j.reshape(-1, nz), r.ravel()
+            h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
+            if each is not None:
+                each(i, r, j)
+
+        self.each_linearised(x, w, normals)
+        return h, g, sq
+
+    def each_linearised(self, x, w, each):
+        """``each(i, r, j)`` for every block i: its whitened residuals (n, 3) and their
+        Jacobians (n, 3, width) at x (whitening matrices ``w`` (N, 9)), linearised a chunk of
+        blocks at a time (``chunks``)."""
         z = np.asarray(x, float)[self.z_index]
         for kern, rows, part in self.chunks:
             data = (d[rows] for d in self.data)
             r, j = kern.run("linearised", z, self.block[rows], *data, w[rows])
-            j = j.reshape(-1, 3, nz)
+            j = j.reshape(-1, 3, self.width)
             for i in part:
                 mine = slice(int(self.start[i]) - rows.start, int(self.stop[i]) - rows.start)
-                jb, rb = j[mine].reshape(-1, nz), r[mine].ravel()
-                h[i], g[i], sq[i] = jb.T @ jb, jb.T @ rb, rb @ rb
-                if each is not None:
-                    each(i, r[mine], j[mine], self.rows(i))
-        return h, g, sq
+                each(i, r[mine], j[mine])
 
 
 def navigation_covariance(jn, nav_variance):

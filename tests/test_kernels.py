@@ -194,7 +194,7 @@ def test_normals_a_chunk_at_a_time_are_those_of_the_whole_jacobian(monkeypatch):
     x[unk.sensor(0)[:6]] = [*layout.pose[0, :3], 0.1, 0.02, -0.03]
     r, j = samples.linearised(x, w)
     seen = []
-    h, g, sq = samples.linearised_normals(x, w, each=lambda i, rb, jb, rows: seen.append(i))
+    h, g, sq = samples.linearised_normals(x, w, each=lambda i, rb, jb: seen.append(i))
     assert sorted(seen) == list(range(len(blocks)))
     for i in range(len(blocks)):
         jb, rb = j[samples.rows(i)].reshape(-1, samples.width), r[samples.rows(i)].ravel()
