@@ -32,11 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .array_monitor import HUBER, alternate, subsample
-from .backgrounds import (
-    backgrounds,
-    first_noise,
-    window_value,
-)
+from .backgrounds import backgrounds, first_noise, piecewise, window_means, window_value
 from .frames import world2body
 from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
@@ -109,6 +105,7 @@ class _Fluct:
     transfer: Transfer | None = None
     note: str = ""
     maps: np.ndarray | None = None  # (K, 3, 3) the monitor's record in each sensor's axes
+    slow: np.ndarray | None = None  # (T, 3) the monitor's record that a background follows
 
 
 def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
@@ -169,6 +166,8 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
         if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
             break  # the maps fit departures from the window means: a constant changes none
+    if f.slow is not None:  # the slow part through the maps, with the backgrounds (_from_monitor)
+        bg = bg + f.slow @ f.maps.transpose(0, 2, 1)
     return PassFluctuation(
         p.name,
         f.source,
@@ -207,13 +206,20 @@ def _from_monitor(p, g, u, *, sigma, lag):
     maps = maps_fit(fast, base, ref_fast)
     local = ref @ maps.transpose(0, 2, 1)
     misfit = maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan
+    # what a background would follow of the record (the line through its window means) goes
+    # with the backgrounds, through the maps; the model turns the rest by each attitude. Turned
+    # whole, the slow drift (tens of nT over a pass) told every attitude again, sample after
+    # sample as if afresh, what its map took once from the fast part: a sensor's heading pulled
+    # to its map's, its sigma too small (NEES 8-10 where the drift is large).
+    slow = piecewise(g.t, *window_means(g.t, g.windows, ref, ok)[:2])
     f = _Fluct(
         local,
         "monitor",
         float(p.noise.monitor_nT / prior.gain),
-        enu=np.broadcast_to(ref / prior.gain, u.shape),
+        enu=np.broadcast_to((ref - slow) / prior.gain, u.shape),
         transfer=Transfer(lag[0], lag[1], prior, misfit_nT=misfit),
         maps=maps,
+        slow=slow,
     )
     return f, lag
 
