@@ -160,7 +160,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         elif poses:
             f, lag = _with_poses(p, g, u, sigma=sigma, model=model, lag=lag)
         elif p.monitor is not None:
-            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag)
+            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag, split=not clocks)
         else:
             f = _from_array(g, u, sigma)
         bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
@@ -192,7 +192,7 @@ def _constant(d):
     return not np.any(d.rate_nT_per_h) and not d.bridge_nT > 0
 
 
-def _from_monitor(p, g, u, *, sigma, lag):
+def _from_monitor(p, g, u, *, sigma, lag, split=True):
     """Before any pose is known: the monitor's record through the prior gain, at the ``lag``
     (s, and its sigma) that fits the sensors' coil-off epochs best (``estimate`` searches it);
     each sensor's map of it fitted to the departures from their window means (free of any slow
@@ -210,13 +210,15 @@ def _from_monitor(p, g, u, *, sigma, lag):
     # with the backgrounds, through the maps; the model turns the rest by each attitude. Turned
     # whole, the slow drift (tens of nT over a pass) told every attitude again, sample after
     # sample as if afresh, what its map took once from the fast part: a sensor's heading pulled
-    # to its map's, its sigma too small (NEES 8-10 where the drift is large).
-    slow = piecewise(g.t, *window_means(g.t, g.windows, ref, ok)[:2])
+    # to its map's, its sigma too small (NEES 8-10 where the drift is large). Not with sensors
+    # on clocks of their own (``split`` false): their clocks are fitted to the monitor's rate,
+    # the slow part's with the rest (realism.py's clocks case failed without it)
+    slow = piecewise(g.t, *window_means(g.t, g.windows, ref, ok)[:2]) if split else None
     f = _Fluct(
         local,
         "monitor",
         float(p.noise.monitor_nT / prior.gain),
-        enu=np.broadcast_to((ref - slow) / prior.gain, u.shape),
+        enu=np.broadcast_to((ref if slow is None else ref - slow) / prior.gain, u.shape),
         transfer=Transfer(lag[0], lag[1], prior, misfit_nT=misfit),
         maps=maps,
         slow=slow,
