@@ -160,21 +160,7 @@ def solve_dirs(
     with aside(draw, start=_import_plots) if figures else contextlib.nullcontext(Job()) as fig:
         solution = solve_passes(passes, settings, layout, progress=progress)
         fig.send([_as_drawn(s) for s in solution.sensors])
-        inputs = {
-            "passes": [
-                {
-                    "path": str(p.path),
-                    "files": {
-                        f.name: file_digest(f) for f in sorted(p.path.iterdir()) if f.is_file()
-                    },
-                }
-                for p in passes
-            ]
-        }
-        if layout_path:
-            inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
-        if monitor:
-            inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
+        inputs = _inputs(passes, layout_path, monitor)
         # fits.csv.gz in a child of its own (formatting 100k rows: 0.5 s), beside solution.csv
         with aside(lambda: write_fit_series(solution, out)) as fits:
             write_solution(solution, out, inputs, site=site, before_json=lambda: (fits(), fig()))
@@ -189,6 +175,25 @@ SOLVE_OUTPUTS = ("solution.json", "solution.csv", "fits.csv.gz", "survey_map.png
 SOLVE_OUTPUTS += ("fits/*.png",)
 PLAN_OUTPUTS = ("plan.json", "plan.csv", "predicted.csv", "plan.geojson", "plan.gpx")
 PLAN_OUTPUTS += ("route.csv", "plan_map.png", "report.html")
+
+
+def _inputs(passes, layout_path, monitor):
+    """What solution.json says was read: every pass's files, the layout and the monitor, with
+    their SHA-256."""
+    inputs = {
+        "passes": [
+            {
+                "path": str(p.path),
+                "files": {f.name: file_digest(f) for f in sorted(p.path.iterdir()) if f.is_file()},
+            }
+            for p in passes
+        ]
+    }
+    if layout_path:
+        inputs["layout"] = {"path": str(layout_path), "sha256": file_digest(layout_path)}
+    if monitor:
+        inputs["monitor"] = {"path": str(monitor), "sha256": file_digest(monitor)}
+    return inputs
 
 
 def _import_plots():
