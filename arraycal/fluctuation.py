@@ -160,7 +160,8 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         elif poses:
             f, lag = _with_poses(p, g, u, sigma=sigma, model=model, lag=lag)
         elif p.monitor is not None:
-            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag, split=not clocks)
+            split = not clocks and k_n >= MIN_ARRAY
+            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag, split=split)
         else:
             f = _from_array(g, u, sigma)
         bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
@@ -210,9 +211,11 @@ def _from_monitor(p, g, u, *, sigma, lag, split=True):
     # with the backgrounds, through the maps; the model turns the rest by each attitude. Turned
     # whole, the slow drift (tens of nT over a pass) told every attitude again, sample after
     # sample as if afresh, what its map took once from the fast part: a sensor's heading pulled
-    # to its map's, its sigma too small (NEES 8-10 where the drift is large). Not with sensors
-    # on clocks of their own (``split`` false): their clocks are fitted to the monitor's rate,
-    # the slow part's with the rest (realism.py's clocks case failed without it)
+    # to its map's, its sigma too small (NEES 8-10 where the drift is large). Not (``split``
+    # false) with sensors on clocks of their own: their clocks are fitted to the monitor's
+    # rate, the slow part's with the rest (realism.py's clocks case failed without it); nor
+    # with fewer than MIN_ARRAY sensors, whose NEES showed no excess and whose errors grew by
+    # 5-10 % through their maps (benchmarks/contract_only.py, one sensor)
     slow = piecewise(g.t, *window_means(g.t, g.windows, ref, ok)[:2]) if split else None
     f = _Fluct(
         local,
