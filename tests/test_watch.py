@@ -217,7 +217,7 @@ def test_watch_survives_restarts_stalls_and_gaps(tmp_path):
     running = _Running(tmp_path, live, idle_exit_s=6.0)
     ends = ends_of_lines(source)
     replay.advance(ends[0] - 20.0)
-    time.sleep(0.3)
+    time.sleep(1.5)  # watch has read the first rows before the restart (its start takes time)
     replay.restart("nav.csv")
     replay.advance(ends[0] + 8.0)
     running.wait(lambda d: d["lines_seen"] == 1 and d["state"] == "watching")
