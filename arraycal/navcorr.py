@@ -102,7 +102,7 @@ def epoch_covariance(problem, samples, *, x, weights, nav_factor, normals, post,
 
     def sums(i, r, j):
         if i in parts:
-            total[epoch[i]] += parts[i].v(j)  # one sample an epoch in a block
+            total[epoch[i]] += parts[i].of(j)[2]  # one sample an epoch in a block
 
     samples.each_linearised(x, weights, sums)
     el = np.zeros((N_SENSOR * k_n + n_s, n_s))  # E L (zero beyond the columns ``cols``)
@@ -163,9 +163,6 @@ class _Part:
         flat = j.reshape(-1, j.shape[2])
         q = (flat @ self.to_l).reshape(len(j), 3, -1)  # (m, 3, C)
         return flat, nav, np.swapaxes(nav, 1, 2) @ q
-
-    def v(self, j):
-        return self.of(j)[2]
 
 
 def _epoch_key(blk):
