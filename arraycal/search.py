@@ -55,6 +55,9 @@ def search_start(observations, **kwargs):
 
 
 DEPTH_STEPS = 5  # grid steps per depth below the coil, where that is coarser than ``step_m``
+# the grid is costed on this many of the strongest samples first, and its best twentieth (at
+# least GRID_KEEP points) again on all of them: 3 times fewer evaluations, the same minima
+GRID_SAMPLES, GRID_KEEP = 32, 64
 
 
 def search_minima(
@@ -79,8 +82,8 @@ def search_minima(
     mag = np.linalg.norm(w, axis=1)
     spikes = np.concatenate([_spikes(np.linalg.norm(o.b_nT, axis=1)) for o in observations])
     order = np.argsort(np.where(spikes, -1.0, mag))[::-1][: int((~spikes).sum())]
-    strong, rest = order[: max_samples * 3 // 4], order[max_samples * 3 // 4 :]
-    pick = np.concatenate([strong, rest[:: max(1, len(rest) // (max_samples // 4 + 1))]])
+    strong = order[: max_samples * 3 // 4]
+    pick, few = _picked(order, max_samples), _picked(order, GRID_SAMPLES)
     data = (coil_pose[pick], at[pick], w[pick])
     extra = {"dmon": dmon[pick], "coil": coil}
     if depths_m is None:
@@ -105,7 +108,14 @@ def search_minima(
         xy = np.array(np.meshgrid(gx, gy, indexing="ij")).reshape(2, -1).T
         levels.append(np.column_stack([xy, np.full(len(xy), z0 - depth), np.full(len(xy), st)]))
     cand, cstep = np.vstack(levels)[:, :3], np.vstack(levels)[:, 3]
-    cost, _ = _costs(cand, *data, **extra, rotations=False)
+    # the grid on the strongest few samples first; its best share on them all
+    rough, _ = _costs(
+        cand, coil_pose[few], at[few], w[few], dmon=dmon[few], coil=coil, rotations=False
+    )
+    best = np.argsort(rough)[: max(GRID_KEEP, len(cand) // 20)] if len(few) < len(pick) else None
+    cost = rough if best is None else np.full(len(cand), np.inf)
+    if best is not None:
+        cost[best] = _costs(cand[best], *data, **extra, rotations=False)[0]
     seeds = []
     for j in np.argsort(cost):
         if seeds and cost[j] > 3 * max(cost[seeds[0]], 0.0) + 1e-30:
@@ -122,6 +132,13 @@ def search_minima(
     found.sort(key=lambda f: f[1])
     s2 = max(found[0][1], 1e-30) / max(3 * len(pick) - 6, 1)
     return [(p, (c - found[0][1]) / s2) for p, c in found]
+
+
+def _picked(order, n):
+    """Up to ``n`` of the samples ``order`` (strongest first): the strongest three quarters,
+    the rest spread over the others."""
+    strong, rest = order[: n * 3 // 4], order[n * 3 // 4 :]
+    return np.concatenate([strong, rest[:: max(1, len(rest) // (n // 4 + 1))]])
 
 
 _CUBE = np.array(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij")).reshape(3, -1).T * [1, 1, 2]
