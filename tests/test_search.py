@@ -61,3 +61,32 @@ def test_a_search_in_the_layout_s_box_finds_the_sensor(radius):
     x, y, z = truth.pose[0, :3] + [0.4, -0.3, 0.2]  # the layout a little off
     found = search_minima(obs, near=(x, y, z, radius, radius / 2))
     assert np.linalg.norm(found[0][0][:3] - truth.pose[0, :3]) < 1.5  # its basin: the NLP ends it
+
+
+@pytest.mark.parametrize("near", [None, (5.0, -3.0, -30.0, 30.0, 15.0)])
+def test_the_grid_on_a_few_samples_first_finds_the_minima_of_the_grid_on_all(near, monkeypatch):
+    # the grid costed on GRID_SAMPLES first, its best share again on every sample: the same
+    # minima, to the last digit, as costing the whole grid on every sample
+    from arraycal import search
+    from arraycal.prepare import prepare
+    from arraycal.simulate import simulate
+
+    from .conftest import noise_only, scenario
+
+    passes, truth, _ = simulate(scenario(noise_only), "H-L(5)", seed=2)
+    obs = prepare(passes)
+    if near is not None:
+        near = (*(truth.pose[0, :3] + [3.0, -2.0, 1.0]), *near[3:])
+    calls = []
+    costs = search._costs
+    monkeypatch.setattr(
+        search, "_costs", lambda c, *a, **k: calls.append(len(c)) or costs(c, *a, **k)
+    )
+    two_stage = search.search_minima(obs, near=near)
+    assert calls[1] < calls[0] / 10  # the second stage costs a small share of the grid again
+    monkeypatch.setattr(search, "GRID_SAMPLES", 10_000)
+    whole = search.search_minima(obs, near=near)
+    assert len(two_stage) == len(whole)
+    for (p, d), (q, e) in zip(two_stage, whole):
+        np.testing.assert_array_equal(p, q)
+        assert d == e
