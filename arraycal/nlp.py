@@ -114,6 +114,11 @@ def kernels(coil, width=N_BLOCK):
     - ``linearised``: r and its Jacobian over z (3 x width, row by row);
     - ``navigation``: the unwhitened residual (model less reading, 3,) and d(model)/d(cp)
       (3 x 6, row by row);
+    - ``noise``, after b (and the clock's inputs) the variances v (7,) of the navigation
+      (6, cp's order) and of the sensor (nT^2): the unwhitened residual (3,), the traces of the
+      navigation noise's covariance through the model (position part, attitude part: 2,), the
+      whitening matrix W of that covariance plus the sensor's (9, row by row, lower
+      triangular: ``weighting.reading_whitening``'s) and the norm of the whitened residual (1,);
     - ``field``, of a sensor position p (3,) in place of z, the coil position (3,) and attitude
       C_g^b (9, row by row), ampere-turns and dm: the coil field plus the monitor fluctuation in
       geographic axes (3,), for the search (``arraycal.search``; the attitude is given as a
@@ -138,6 +143,18 @@ def kernels(coil, width=N_BLOCK):
     else:
         pred = ca.vertcat(*predicted(q, g, cp, cpr, at=at, dm=dm, coil=coil, delta=delta))
     r = ca.mtimes(ca.reshape(w, 3, 3).T, pred - b)
+    v = ca.SX.sym("v", 7)
+    jn = ca.jacobian(pred, cp)
+    parts = [
+        ca.mtimes(jn[:, c] * ca.repmat(v[c].T, 3, 1), jn[:, c].T) for c in (range(3), range(3, 6))
+    ]
+    cov = parts[0] + parts[1] + v[6] * ca.SX.eye(3)
+    wl = inverse_cholesky([cov[i, j] for i, j in LOWER], ca.sqrt)
+    wm = ca.SX.zeros(3, 3)
+    for (i, j), entry in zip(LOWER, wl):
+        wm[i, j] = entry
+    noise = [pred - b, ca.vertcat(ca.trace(parts[0]), ca.trace(parts[1])), ca.vec(wm.T)]
+    noise.append(ca.norm_2(ca.mtimes(wm, pred - b)))
     pos, cpos, cgb = ca.SX.sym("p", 3), ca.SX.sym("cpos", 3), ca.SX.sym("cgb", 9)
     field = ca.vertcat(*coil_field_world(pos, cpos, coil, at, cgb=ca.reshape(cgb, 3, 3).T)) + dm
     # transposed Jacobians: their column-major entries are the Jacobian's, row by row
@@ -145,7 +162,8 @@ def kernels(coil, width=N_BLOCK):
         [
             ca.Function("residual", [*data, w], [r]),
             ca.Function("linearised", [*data, w], [r, ca.jacobian(r, z).T]),
-            ca.Function("navigation", data, [pred - b, ca.jacobian(pred, cp).T]),
+            ca.Function("navigation", data, [pred - b, jn.T]),
+            ca.Function("noise", [*data, v], noise),
             ca.Function("field", [pos, cpos, cgb, at, dm], [field]),
         ]
     )
@@ -323,6 +341,15 @@ class Samples:
         r, j = self._run("navigation", x)
         return r, j.reshape(-1, 3, 6)
 
+    def noise(self, x, v):
+        """Per sample, with the variances ``v`` (N, 7) of its navigation (6) and sensor noise:
+        the unwhitened residual (N, 3) nT, the traces (N, 2) of the navigation noise through
+        the model (position part, attitude part), nT^2, the whitening matrices (N, 9) of the
+        reading's noise (``weighting.reading_whitening``) and the whitened residual's norm (N,)
+        (the ``noise`` kernel)."""
+        r, traces, w, e = self._run("noise", x, v)
+        return r, traces, w, e[:, 0]
+
     def raw_residual(self, x):
         """Unwhitened residuals (N, 3) in nT."""
         return self.residual(x, np.tile(np.eye(3).ravel(), (self.n, 1)))
@@ -370,7 +397,8 @@ def navigation_covariance(jn, nav_variance):
 def whitening(cov):
     """Whitening matrices (n, 9): W with W cov W^T = I, flattened row by row, for (n, 3, 3)
     symmetric positive definite: W = L^-1 of the Cholesky factor L, both lower triangular, in
-    closed form (numpy's batched cholesky and inv took 0.1 s a call on a million samples)."""
+    closed form (``inverse_cholesky``; numpy's batched cholesky and inv took 0.1 s a call on a
+    million samples)."""
     a = np.asarray(cov, float)
     if a.ndim != 3 or a.shape[1:] != (3, 3):
         raise ValueError("whitening takes covariances (n, 3, 3)")
@@ -380,14 +408,31 @@ def whitening(cov):
             raise np.linalg.LinAlgError("whitening: a covariance is not positive definite")
         return np.sqrt(d)
 
-    l11 = root(a[:, 0, 0])
-    l21, l31 = a[:, 1, 0] / l11, a[:, 2, 0] / l11
-    l22 = root(a[:, 1, 1] - l21 * l21)
-    l32 = (a[:, 2, 1] - l31 * l21) / l22
-    l33 = root(a[:, 2, 2] - l31 * l31 - l32 * l32)
     w = np.zeros((len(a), 9))
-    w[:, 0], w[:, 4], w[:, 8] = 1 / l11, 1 / l22, 1 / l33
-    w[:, 3] = -l21 * w[:, 0] * w[:, 4]
-    w[:, 7] = -l32 * w[:, 4] * w[:, 8]
-    w[:, 6] = (l21 * l32 - l22 * l31) * w[:, 0] * w[:, 4] * w[:, 8]
+    for entry, (i, j) in zip(inverse_cholesky([a[:, i, j] for i, j in LOWER], root), LOWER):
+        w[:, 3 * i + j] = entry
     return w
+
+
+LOWER = ((0, 0), (1, 0), (2, 0), (1, 1), (2, 1), (2, 2))  # a 3 x 3's lower triangle
+
+
+def inverse_cholesky(c, root):
+    """The entries (``LOWER``'s order) of L^-1, L the Cholesky factor of the symmetric 3 x 3
+    of lower-triangle entries ``c`` (``LOWER``'s order), its pivots' square roots by ``root``:
+    of numpy arrays (``whitening``) or of casadi symbols (the ``noise`` kernel)."""
+    c00, c10, c20, c11, c21, c22 = c
+    l11 = root(c00)
+    l21, l31 = c10 / l11, c20 / l11
+    l22 = root(c11 - l21 * l21)
+    l32 = (c21 - l31 * l21) / l22
+    l33 = root(c22 - l31 * l31 - l32 * l32)
+    w00, w11, w22 = 1 / l11, 1 / l22, 1 / l33
+    return [
+        w00,
+        -l21 * w00 * w11,
+        (l21 * l32 - l22 * l31) * w00 * w11 * w22,
+        w11,
+        -l32 * w11 * w22,
+        w22,
+    ]

@@ -5,7 +5,7 @@ pass.toml does not give them, and Huber weights (no weight for an isolated wild 
 
 import numpy as np
 
-from .nlp import navigation_covariance, whitening
+from .nlp import whitening
 from .noise import ASSUMED_SENSOR_NT
 
 WINDOW = 2  # consecutive samples summed for the variance components
@@ -44,56 +44,49 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     factor that takes Huber's weight off the whitening (the isolated wild samples still left
     out where ``reject``), for the goodness of fit.
     """
-    blocks = samples.blocks
     sensor = _sensor_of(samples)
-    pass_of = np.array([b.pass_index for b in blocks])[samples.block]
+    pass_of = np.array([b.pass_index for b in samples.blocks])[samples.block]
     n_pass = int(pass_of.max()) + 1
+    pass_variance = np.zeros((n_pass, 6))
     if opt.nav_weighting:
-        raw, jn = samples.navigation(x)
         pass_variance = np.array([n.nav_variance() for n in problem.pass_noise])
-        variance = pass_variance[pass_of]
-        parts = [
-            navigation_covariance(jn[:, :, c], variance[:, c]) for c in (slice(0, 3), slice(3, 6))
-        ]
-        del jn
-    else:
-        raw = samples.raw_residual(x)
-        parts = [np.zeros((samples.n, 3, 3)) for _ in range(2)]
-    r2 = (raw**2).sum(axis=1)
-    traces = np.stack([np.trace(p, axis1=1, axis2=2) for p in parts], axis=1)  # (N, 2)
     known = np.array([n.nav_given for n in problem.pass_noise], bool).reshape(-1, 2)
     known |= not opt.nav_weighting
     estimated = [problem.sensor_reading_sigma(k) is None for k in range(len(sensor_sigma))]
     sigma, factor = list(sensor_sigma), np.ones((n_pass, 2))
-    v = traces.sum(axis=1) / 3
-    for k in np.flatnonzero(estimated):
-        mine = sensor == k
-        sigma[k] = robust_noise(r2[mine], v[mine])
-    if not known.all():
-        win = _windows(samples)
-        u = raw[win].sum(axis=1) / np.sqrt(WINDOW)  # (W, 3)
-        sigma, factor = variance_components(
-            (u**2).sum(axis=1),
-            sensor[win[:, 0]],
-            pass_of[win[:, 0]],
-            traces[win].mean(axis=1),
-            sigma=sigma,
-            estimated=estimated,
-            known=known,
-        )
-    # in place: the largest arrays of a solve (a 100-sensor solve's peak memory)
-    nav_cov = parts[0]
-    nav_cov *= factor[pass_of, 0, None, None]
-    nav_cov += factor[pass_of, 1, None, None] * parts[1]
-    del parts
-    w0 = reading_whitening(nav_cov, np.asarray(sigma)[sensor]).reshape(-1, 3, 3)
-    e = np.linalg.norm(np.einsum("nij,nj->ni", w0, raw), axis=1)
+
+    def noise():  # the kernel's residuals, traces, whitening and whitened norms at x
+        v = np.empty((samples.n, 7))
+        v[:, :6] = (pass_variance * np.repeat(factor, 3, axis=1))[pass_of]
+        v[:, 6] = np.square(np.asarray(sigma, float))[sensor]
+        return samples.noise(x, v)
+
+    raw, traces, w0, e = noise()  # the traces at factors 1
+    if any(estimated) or not known.all():
+        r2 = (raw**2).sum(axis=1)
+        v = traces.sum(axis=1) / 3
+        for k in np.flatnonzero(estimated):
+            mine = sensor == k
+            sigma[k] = robust_noise(r2[mine], v[mine])
+        if not known.all():
+            win = _windows(samples)
+            u = raw[win].sum(axis=1) / np.sqrt(WINDOW)  # (W, 3)
+            sigma, factor = variance_components(
+                (u**2).sum(axis=1),
+                sensor[win[:, 0]],
+                pass_of[win[:, 0]],
+                traces[win].mean(axis=1),
+                sigma=sigma,
+                estimated=estimated,
+                known=known,
+            )
+        raw, _, w0, e = noise()
     kept = np.ones_like(e)
     if robust if reject is None else reject:
         kept[isolated_wild(e, sensor, samples.block, len(sigma))] = 0.0
     omega = np.minimum(kept, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else kept
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
-    weights = (np.sqrt(omega)[:, None, None] * w0).reshape(-1, 9)
+    weights = np.sqrt(omega)[:, None] * w0
     # weights * unhuber[:, None] are the whitening without Huber's weights (kept is 0 or 1)
     unhuber = np.where(omega > 0, kept / np.sqrt(np.where(omega > 0, omega, 1.0)), 0.0)
     return weights, sigma, down, factor, unhuber
@@ -106,9 +99,13 @@ def isolated_wild(e, sensor, block, n_sensors):
     has at most WILD_SHARE of its samples (at least one) like them: one
     wild sample, left with Huber's weight, would add about ``huber_threshold * e`` to its
     sensor's chi-square and inflate every sigma by its square root."""
-    median = np.array(
-        [np.median(e[sensor == k]) if (sensor == k).any() else 0.0 for k in range(n_sensors)]
-    )
+    firsts = np.flatnonzero(np.r_[True, np.diff(block) != 0])  # each block's rows, in a run
+    mine = {}
+    for a, b in zip(firsts, np.r_[firsts[1:], block.size]):
+        mine.setdefault(int(sensor[a]), []).append(e[a:b])
+    median = np.zeros(n_sensors)
+    for k, parts in mine.items():
+        median[k] = np.median(np.concatenate(parts))
     wild = (e > WILD) & (e > WILD_MEDIANS * median[sensor])
     same = np.diff(block) == 0
     wild &= ~np.r_[False, wild[:-1] & same] & ~np.r_[wild[1:] & same, False]
@@ -121,7 +118,8 @@ def reading_whitening(nav_cov, sensor_sigma):
     """Whitening matrices (N, 9) of readings whose noise is the navigation noise propagated
     through the model, ``nav_cov`` (N, 3, 3) nT^2, plus the sensor (and monitor) noise,
     isotropic, of 1-sigma ``sensor_sigma`` (N,) or one for all, nT: the one per-sample
-    covariance of the estimator and the Fisher prediction."""
+    covariance of the estimator (the ``noise`` kernel's, ``Samples.noise``) and the Fisher
+    prediction."""
     s2 = np.square(np.asarray(sensor_sigma, float))
     return whitening(nav_cov + s2[..., None, None] * np.eye(3))
 

@@ -11,7 +11,7 @@ from arraycal.estimate import solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
 from arraycal.model import CoilGeometry
-from arraycal.nlp import N_BLOCK, Samples, kernels, whitening
+from arraycal.nlp import N_BLOCK, Samples, kernels, navigation_covariance, whitening
 from arraycal.prepare import prepare
 from arraycal.problem import Problem
 from arraycal.settings import SolveSettings
@@ -54,6 +54,7 @@ def test_compiled_kernels_equal_casadis_virtual_machine(vm):
         "residual": (z, block, *data, w),
         "linearised": (z, block, *data, w),
         "navigation": (z, block, *data),
+        "noise": (z, block, *data, rng.uniform(0.01, 1.0, size=(len(block), 7))),
         "field": (z[:, :3], block, data[0][:, :3], rng.normal(size=(len(block), 9)), *data[2:4]),
     }
     for name, args in cases.items():
@@ -201,3 +202,27 @@ def test_normals_a_chunk_at_a_time_are_those_of_the_whole_jacobian(monkeypatch):
         np.testing.assert_allclose(h[i], jb.T @ jb, rtol=1e-13, atol=1e-300)
         np.testing.assert_allclose(g[i], jb.T @ rb, rtol=1e-13, atol=1e-300)
         assert sq[i] == pytest.approx(rb @ rb, rel=1e-13)
+
+
+def test_the_noise_kernel_is_the_navigation_covariance_through_the_model_whitened():
+    # the reweighting's kernel against numpy: the navigation Jacobian's covariance (position
+    # and attitude parts) plus the sensor's, whitened by the inverse Cholesky factor
+    rng = np.random.default_rng(5)
+    z, block, data, _ = random_inputs(rng, n=300)
+    v = rng.uniform(0.01, 1.0, size=(len(block), 7)) * [1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6, 1]
+    k = kernels(COIL)
+    raw, traces, w, e = k.run("noise", z, block, *data, v)
+    raw_n, jn = k.run("navigation", z, block, *data)
+    jn = jn.reshape(-1, 3, 6)
+    parts = [navigation_covariance(jn[:, :, c], v[:, c]) for c in (slice(0, 3), slice(3, 6))]
+    cov = parts[0] + parts[1] + v[:, 6, None, None] * np.eye(3)
+    np.testing.assert_allclose(raw, raw_n, rtol=1e-12)
+    np.testing.assert_allclose(traces, np.trace(parts, axis1=2, axis2=3).T, rtol=1e-10)
+    np.testing.assert_allclose(w, whitening(cov), rtol=1e-9, atol=1e-12)
+    wm = w.reshape(-1, 3, 3)
+    np.testing.assert_allclose(
+        wm @ cov @ wm.transpose(0, 2, 1), np.tile(np.eye(3), (300, 1, 1)), atol=1e-9
+    )
+    np.testing.assert_allclose(
+        e[:, 0], np.linalg.norm(np.einsum("nij,nj->ni", wm, raw), axis=1), rtol=1e-10
+    )
