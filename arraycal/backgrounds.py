@@ -12,6 +12,7 @@ bridge: sqrt(q gap / 4) at mid-line), is reported as ``Drift.bridge_nT`` and car
 prior of the block's background error.
 """
 
+import functools
 from dataclasses import dataclass
 from statistics import NormalDist
 
@@ -53,11 +54,12 @@ def backgrounds(g, r, sigma):
     bg = np.empty_like(r)
     drifts, noise, knots = [], sigma.copy(), []
     for k in range(r.shape[0]):
-        kt = window_means(g.t, g.windows, r[k], g.offs[k])
-        e = r[k][g.offs[k]] - window_value(g.windows, g.offs[k], r[k])[g.offs[k]]
+        tm, vm, n = _window_sums(g.t, g.windows, r[k], g.offs[k])
+        e = r[k][g.offs[k]] - vm[g.windows[g.offs[k]]]  # the coil-off epochs are in windows
         if e.shape[0] > 10:
             noise[k] = max(np.sqrt(np.median(np.sum(e**2, axis=1)) / CHI2_3_MEDIAN), 1e-3)
-        knots.append(kt)
+        good = n >= MIN_BACKGROUND_SAMPLES
+        knots.append((tm[good], vm[good], n[good]))
     # the walk's intensity of the array, pooled (the sensors share their make and their
     # seabed); a sensor whose own is larger keeps its own
     ll = [likelihoods(tk, vk, noise[k] ** 2 / nk) for k, (tk, vk, nk) in enumerate(knots)]
@@ -151,6 +153,7 @@ def _rate_significant(t, v, var, false_alarm):
     return float(np.sum(beta[1] ** 2) / var_rate) > _chi2_3_point(false_alarm)
 
 
+@functools.lru_cache(maxsize=8)
 def _chi2_3_point(p):
     """The point chi-square(3) exceeds with probability ``p``: its survival function,
     2 (1 - Phi(sqrt x)) + sqrt(2 x / pi) exp(-x / 2), inverted by bisection."""
@@ -216,14 +219,20 @@ def window_labels(off):
 def window_means(t, labels, v, keep):
     """Per window with at least MIN_BACKGROUND_SAMPLES ``keep`` epochs: its mean time (W,),
     the mean of ``v`` (W, 3) and the number of epochs (W,)."""
+    tm, vm, n = _window_sums(t, labels, v, keep)
+    good = n >= MIN_BACKGROUND_SAMPLES
+    return tm[good], vm[good], n[good]
+
+
+def _window_sums(t, labels, v, keep):
+    """``window_means`` of every window, however few its ``keep`` epochs (means 0 with none)."""
     sel = keep & (labels >= 0)
     lab = labels[sel]
     n = np.bincount(lab, minlength=labels.max() + 1) if lab.size else np.zeros(0, int)
-    good = n >= MIN_BACKGROUND_SAMPLES
     den = np.where(n > 0, n, 1)
     tm = np.bincount(lab, t[sel], n.size) / den
     vm = np.stack([np.bincount(lab, v[sel, i], n.size) / den for i in range(3)], axis=1)
-    return tm[good], vm[good], n[good]
+    return tm, vm, n
 
 
 def piecewise(t, knot_t, knot_v):
