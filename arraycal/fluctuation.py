@@ -38,7 +38,7 @@ from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, r
 from .model import as_components, measurement
 from .noise import TransferPrior
 from .passgrid import at_windows, each_sensor, on_one_time_base
-from .prepare import MIN_BACKGROUND_SAMPLES, in_gap, interpolate_nav
+from .prepare import MIN_BACKGROUND_SAMPLES, in_gap, interpolate_nav, memory_key
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
 MIN_ARRAY = 6  # sensors, at least, for the array to be its own (benchmarks/own_monitor.py)
@@ -146,6 +146,7 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     model = _Model(p, g, poses) if poses else None
     for turn in range(2):
         u = g.y - bg
+        bg = None  # the arrays are (K, T, 3): 290 MB a pass for 400 sensors, freed early
         if p.monitor is None and k_n < MIN_ARRAY:
             f = _Fluct(
                 np.zeros_like(u),
@@ -164,11 +165,13 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
             f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag, split=split)
         else:
             f = _from_array(g, u, sigma)
+        del u
         bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
         if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
             break  # the maps fit departures from the window means: a constant changes none
     if f.slow is not None:  # the slow part through the maps, with the backgrounds (_from_monitor)
-        bg = bg + f.slow @ f.maps.transpose(0, 2, 1)
+        for k, m in enumerate(f.maps):
+            bg[k] += f.slow @ m.T
     return PassFluctuation(
         p.name,
         f.source,
@@ -262,9 +265,21 @@ def through(pf, transfer):
         pf,
         # the monitor's noise through it (rms over the axes, as ``_transfer``'s floor)
         noise_nT=pf.noise_nT * prior.gain * float(np.sqrt(np.mean(np.diag(a @ a.T)))),
-        enu={s: e @ turn for s, e in pf.enu.items()},
+        enu=_each_turned(pf.enu, turn),
         transfer=dataclasses.replace(transfer, lag_s=t.lag_s, lag_sigma_s=t.lag_sigma_s),
     )
+
+
+def _each_turned(enu, turn):
+    """{id: e @ turn} for the arrays ``enu`` (id -> (T, 3)), those that are views of the same
+    memory (the monitor's one record on one time base, ``_from_monitor``) turned once."""
+    done, out = {}, {}
+    for s, e in enu.items():
+        key = memory_key(e)
+        if key not in done:
+            done[key] = e @ turn
+        out[s] = done[key]
+    return out
 
 
 def _gain(gain_m, a_sd, prior):

@@ -96,6 +96,12 @@ def prepare(passes, sensor_ids=None, time_offsets=None, *, fluctuations=None, se
     return out
 
 
+def memory_key(a):
+    """What tells arrays that are views of the same memory, in the same shape (the same
+    values): its address, strides and shape."""
+    return a.__array_interface__["data"][0], a.strides, a.shape
+
+
 def interpolate_nav(nav, times):
     """Navigation pose (n, 6) linearly interpolated at ``times``; angles unwrapped first."""
     pose = nav.pose.copy()
@@ -168,6 +174,15 @@ class _Timebase:
     rate: np.ndarray = None
     current: np.ndarray = None
     rate_half_s: float = 0.0  # the rates' half window (s)
+    kept: dict = field(default_factory=dict)  # arrays its sensors share (``_shared``)
+
+    def shared(self, key, make):
+        """``make()``, made once for every sensor on this time base (the same values: one
+        array, not one per sensor: 400 sensors' observations took 1.3 GB, each its own copy
+        of the times, ampere-turns and geographic fluctuation)."""
+        if key not in self.kept:
+            self.kept[key] = make()
+        return self.kept[key]
 
 
 def _timebase(p, t, shared, own_clock=False):
@@ -270,10 +285,10 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
         sid,
         p.name,
         p.coil,
-        t[on],
+        tb.shared("t", lambda: t[on]),
         tb.pose,
         nav_rate,
-        p.coil.turns * tb.current,
+        tb.shared("at", lambda: p.coil.turns * tb.current),
         series.b_nT[on] - background,
         dmon,
         background,
@@ -303,16 +318,21 @@ def _corrected(p, sid, series, tb, *, fl, on, off, rates):
         extra = float(np.hypot(drift.bridge_nT / np.sqrt(3), drift.knot_nT))
         trend = float(drift.bridge_nT)
     n = int(on.sum())
+    enu = fl.enu.get(sid)
+    if enu is None:
+        enu = np.zeros((n, 3))
+    else:  # the monitor's record is every sensor's on one time base: one array
+        enu = tb.shared(("enu", memory_key(enu)), lambda: enu[on])
     return Observations(
         sid,
         p.name,
         p.coil,
-        tb.t[on],
+        tb.shared("t", lambda: tb.t[on]),
         tb.pose,
         rates[0],
-        p.coil.turns * tb.current,
+        tb.shared("at", lambda: p.coil.turns * tb.current),
         b[on],
-        fl.enu[sid][on] if sid in fl.enu else np.zeros((n, 3)),
+        enu,
         fl.background[sid][on].mean(axis=0),
         int(off.sum()),
         fl.source != "none",

@@ -23,15 +23,29 @@ MAX_COIL_SIDE_M = 100.0  # a boat's coil; larger is a unit error
 MAX_TURNS = 100_000
 
 
+# passes whose files together are larger are read one at a time (bytes): a parse holds the
+# file's text and its table, about twice the file, until its arrays are made
+TOGETHER_MAX_BYTES = 256 << 20
+
+
 def read_passes(directories, monitor=None):
     """``read_pass`` of each directory, in order: two at a time (pyarrow parses without the
     GIL, so one pass's checks run while the next is parsed: 0.4 s of 1.2 s for two 100-sensor
-    passes). A bad input raises the first directory's error, as reading them in turn would."""
+    passes) while their files come to at most TOGETHER_MAX_BYTES (two 400-sensor passes, 1.6
+    GB of text, read together peaked at 3.5 GB). A bad input raises the first directory's
+    error, as reading them in turn would."""
     directories = list(directories)
-    if len(directories) < 2:
+    if len(directories) < 2 or sum(map(_files_size, directories)) > TOGETHER_MAX_BYTES:
         return [read_pass(d, monitor) for d in directories]
     with ThreadPoolExecutor(2) as pool:
         return list(pool.map(lambda d: read_pass(d, monitor), directories))
+
+
+def _files_size(directory):
+    try:
+        return sum(f.stat().st_size for f in Path(directory).iterdir() if f.is_file())
+    except OSError:
+        return 0  # read_pass says what is wrong
 
 
 def read_pass(directory, monitor=None):

@@ -127,6 +127,9 @@ def read_sensors(path, dead=None):
     keys, codes = t.codes("sensor_id")
     time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
     within(time, t, "time_s", limit=(MAX_TIME_S, "s"))
+    # the parsed table goes before the rows are split (400 sensors: 0.5 GB of 1.9 at the peak)
+    where = Table(t.path, {}, t.lines)
+    del t
     # each sensor's rows in file order, the sensors in order of first appearance: one sort
     order = np.argsort(codes, kind="stable")
     ends = np.cumsum(np.bincount(codes, minlength=len(keys)))
@@ -134,7 +137,7 @@ def read_sensors(path, dead=None):
     sensors, problems = {}, {}
     for c in np.argsort(order[starts]):
         sid, rows = str(keys[c]), order[starts[c] : ends[c]]
-        sub = Table(t.path, {}, t.lines[rows])
+        sub = Table(where.path, {}, where.lines[rows])
         _increasing(time[rows], sub, f" for sensor '{sid}'")
         try:
             _plausible_field(b[rows], sub)
@@ -153,7 +156,9 @@ def read_sensors(path, dead=None):
 
 
 def _fields(t, columns):
-    b = t.numbers(columns)
+    b = np.empty((len(t), len(columns)))
+    for i, c in enumerate(columns):  # a column at a time: not three columns and their stack
+        b[:, i] = t.number(c)
     for i, c in enumerate(columns):
         within(b[:, i], t, c, limit=(MAX_FIELD_NT, "nT"))
     return b
