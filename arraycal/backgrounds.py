@@ -50,9 +50,10 @@ def backgrounds(g, r, sigma):
     straight line (the walk's intensity by restricted maximum likelihood, over the array's
     sensors together, or the sensor's own where larger, each only where significant and its
     bridge material: none, the line; a wild one, every window followed), joined by straight
-    lines; its ``Drift``; its noise."""
+    lines; its ``Drift``; its noise; and the knots (times (W,), values (W, 3)) it is the
+    piecewise-linear function through (``piecewise``: one knot, a constant)."""
     bg = np.empty_like(r)
-    drifts, noise, knots = [], sigma.copy(), []
+    drifts, noise, knots, curves = [], sigma.copy(), [], []
     for k in range(r.shape[0]):
         tm, vm, n = _window_sums(g.t, g.windows, r[k], g.offs[k])
         e = r[k][g.offs[k]] - vm[g.windows[g.offs[k]]]  # the coil-off epochs are in windows
@@ -69,7 +70,9 @@ def backgrounds(g, r, sigma):
     pooled = _walk(np.sum(usable, axis=0), FALSE_ALARM) if usable else 0.0
     for k, (tk, vk, nk) in enumerate(knots):
         if tk.size == 0:
-            bg[k] = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else 0.0
+            level = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else np.zeros(3)
+            curves.append((g.t[:1], level[None, :]))
+            bg[k] = piecewise(g.t, *curves[-1])
             drifts.append(Drift(np.zeros(3), 0.0, 0, np.nan, False))
             continue
         gaps = np.diff(tk)
@@ -78,12 +81,13 @@ def backgrounds(g, r, sigma):
         if not _bridge(q, gaps) > WALK_MATERIAL * knot:
             q = 0.0  # significant over many sensors, but lost in a window's noise
         level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q, false_alarm=each)
+        curves.append((tk, level))
         bg[k] = piecewise(g.t, tk, level)
         bridge = _bridge(q, gaps)
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
         followed = bool(not bridge > noise[k])
         drifts.append(Drift(rate, departure, int(tk.size), bridge, followed, knot))
-    return bg, drifts, noise
+    return bg, drifts, noise, curves
 
 
 def _bridge(q, gaps):

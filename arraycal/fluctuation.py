@@ -27,6 +27,7 @@ noise is then independent of it); its variance is carried into the weights as a 
 """
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,7 +38,7 @@ from .frames import world2body
 from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
 from .noise import TransferPrior
-from .passgrid import at_windows, each_sensor, on_one_time_base
+from .passgrid import at_windows, back_to, each_sensor, on_one_time_base
 from .prepare import MIN_BACKGROUND_SAMPLES, in_gap, interpolate_nav, memory_key
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
@@ -94,6 +95,29 @@ class PassFluctuation:
     transfer: Transfer | None = None
     note: str = ""
     maps: dict = field(default_factory=dict)  # per sensor id, (3, 3): the monitor in its axes
+
+
+class Backgrounds(Mapping):
+    """Each sensor's background (T, 3) at its own sample times, by id, made when asked for
+    from its knots (``backgrounds.backgrounds``' curves), with the monitor's slow part (T, 3)
+    through its map where given (``_from_monitor``): what ``estimate`` found, without a (T, 3)
+    array per sensor held from one round to the next."""
+
+    def __init__(self, g, curves, slow=None, maps=None):
+        self._t, self._times, self._curves = g.t, g.times, curves
+        self._slow, self._maps = slow, maps
+
+    def __getitem__(self, sid):
+        bg = piecewise(self._t, *self._curves[sid])
+        if self._slow is not None:  # the slow part through the maps, with the backgrounds
+            bg += self._slow @ self._maps[sid].T
+        return back_to(self._t, bg, self._times[sid])
+
+    def __iter__(self):
+        return iter(self._curves)
+
+    def __len__(self):
+        return len(self._curves)
 
 
 @dataclass
@@ -166,17 +190,16 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         else:
             f = _from_array(g, u, sigma)
         del u
-        bg, drift, sigma = backgrounds(g, g.y - f.local, sigma)
+        bg, drift, sigma, curves = backgrounds(g, g.y - f.local, sigma)
         if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
             break  # the maps fit departures from the window means: a constant changes none
-    if f.slow is not None:  # the slow part through the maps, with the backgrounds (_from_monitor)
-        for k, m in enumerate(f.maps):
-            bg[k] += f.slow @ m.T
+    del bg  # kept as its knots: 400 sensors' backgrounds held 0.6 GB through the solve
+    maps = None if f.slow is None else dict(zip(g.ids, f.maps))
     return PassFluctuation(
         p.name,
         f.source,
         f.noise_nT,
-        each_sensor(g, bg),
+        Backgrounds(g, dict(zip(g.ids, curves)), f.slow, maps),
         dict(zip(g.ids, drift)),
         enu={} if f.enu is None else each_sensor(g, f.enu),
         fluctuation={} if f.enu is not None or f.source == "none" else each_sensor(g, f.local),

@@ -74,7 +74,7 @@ def at_windows(g, offs):
 
 def each_sensor(g, a):
     """Per sensor id, the rows (T, 3) of ``a`` (K, T, 3) at its own sample times."""
-    return {s: _back(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
+    return {s: back_to(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
 
 
 def _on_grid(t, b, grid):
@@ -83,7 +83,8 @@ def _on_grid(t, b, grid):
     return np.stack([np.interp(grid, t, b[:, i]) for i in range(3)], axis=1)
 
 
-def _back(grid, v, t):
+def back_to(grid, v, t):
+    """``v`` (T, 3) on the pass's epochs ``grid`` at a sensor's own times ``t``."""
     if t.size == grid.size and np.array_equal(t, grid):
         return v
     return np.stack([np.interp(t, grid, v[:, i]) for i in range(3)], axis=1)

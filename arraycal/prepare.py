@@ -302,7 +302,8 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
 def _corrected(p, sid, series, tb, *, fl, on, off, rates):
     """The observations with the background and fluctuation of ``fl`` taken off the readings:
     no monitor term is left to the model; the fluctuation's error counts as a monitor's."""
-    b = series.b_nT - fl.background[sid]
+    background = fl.background[sid]  # made when asked for (``fluctuation.Backgrounds``)
+    b = series.b_nT - background
     local = fl.fluctuation.get(sid)
     if local is not None:
         b = b - local
@@ -333,7 +334,7 @@ def _corrected(p, sid, series, tb, *, fl, on, off, rates):
         tb.shared("at", lambda: p.coil.turns * tb.current),
         b[on],
         enu,
-        fl.background[sid][on].mean(axis=0),
+        background[on].mean(axis=0),
         int(off.sum()),
         fl.source != "none",
         noise,
