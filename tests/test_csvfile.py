@@ -34,13 +34,22 @@ def describe(t):
 
 
 def same_as_exact(path, text=()):
-    """Assert that the fast reader, if it answers, agrees with the exact one; return whether
-    it answered."""
+    """Assert that the fast reader, if it answers, agrees with the exact one, from the bytes
+    in memory and from the file (``FileText``: counted 5 bytes at a time, its head 64 bytes
+    or the whole file); return whether it answered from memory."""
     fast = fastcsv.fast_table(path, path.read_bytes(), text)
-    if fast is None:
-        return False
-    assert describe(fast) == describe(csvfile.exact_table(path))
-    return True
+    n = path.stat().st_size
+    streamed = [fastcsv.fast_table(path, fastcsv.FileText(path, 0, n), text)]
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(fastcsv.FileText, "CHUNK", 5)
+        m.setattr(fastcsv.FileText, "HEAD", 64)
+        streamed.append(fastcsv.fast_table(path, fastcsv.FileText(path, 0, n), text))
+    for t in (fast, *streamed):
+        if t is not None:
+            assert describe(t) == describe(csvfile.exact_table(path))
+    if fast is not None and b"\n\n" not in path.read_bytes().replace(b"\r\n", b"\n"):
+        assert streamed[0] is not None  # what it takes from memory it takes from the file
+    return fast is not None
 
 
 CELLS = [

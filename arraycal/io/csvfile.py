@@ -113,11 +113,17 @@ def read_table(path, required=(), text=(), *, logged=False):
     path = Path(path)
     size = complete_size(path) if logged else None
     table = None
-    if _size(path) >= FAST_MIN_BYTES:
-        from .fastcsv import fast_table
+    n = _size(path)
+    if n >= FAST_MIN_BYTES:
+        from .fastcsv import STREAM_MIN_BYTES, FileText, fast_table
 
-        data = read_bytes(path)[:size]
-        table = fast_table(path, data[len(BOM) :] if data.startswith(BOM) else data, text)
+        if n >= STREAM_MIN_BYTES:  # counted and parsed from the file, never all in memory
+            with open(path, "rb") as f:
+                start = len(BOM) if f.read(len(BOM)) == BOM else 0
+            table = fast_table(path, FileText(path, start, n if size is None else size), text)
+        if table is None:  # small, or what the streamed reader cannot vouch for
+            data = read_bytes(path)[:size]
+            table = fast_table(path, data[len(BOM) :] if data.startswith(BOM) else data, text)
     if table is None:
         table = exact_table(path, size)
     table.size = size

@@ -9,6 +9,7 @@ it accepts it reads as the csv module does; what it refuses goes to the row-by-r
 
 import csv
 import weakref
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -19,6 +20,7 @@ from ..errors import InputError
 from .csvfile import Table, exact_table, header_names, is_preamble
 
 _NUMBER_CHARS = frozenset("0123456789+-.eE")
+STREAM_MIN_BYTES = 64 << 20  # files this large are read from the file (``FileText``)
 
 
 class FastTable(Table):
@@ -86,13 +88,110 @@ class _Columns(dict):
         return [(n, self[n]) for n in self]
 
 
-def fast_table(path, data, text=()):
-    """``Table`` of contract CSV file ``path`` (its bytes ``data``) by pyarrow, or None where
-    the row-by-row reader must read it (its answer, or error, then stands). ``text`` names
-    columns read as text whatever their first cell."""
-    if b"\x00" in data or (b"\r" in data and data.count(b"\r") != data.count(b"\r\n")):
+class Text:
+    """A file's bytes in memory, as ``fast_table`` reads them."""
+
+    def __init__(self, data):
+        self.data = self.head = data
+
+    def count(self, sub, start=0):
+        return self.data.count(sub, start)
+
+    def endswith(self, sub):
+        return self.data.endswith(sub)
+
+    def reader(self, offset):
+        return pa.BufferReader(pa.py_buffer(self.data)[offset:])
+
+    def changed(self):
+        return False
+
+
+class FileText:
+    """Bytes ``start`` to ``stop`` of a large file, as ``fast_table`` reads them, never all
+    in memory: counted a CHUNK at a time, its first HEAD bytes (to a line end) at hand for the
+    header, parsed from the file (a 400-sensor pass's 0.8 GB sensors.csv held whole beside
+    its parsed table peaked at 1.75 GB)."""
+
+    HEAD, CHUNK = 1 << 20, 16 << 20
+
+    def __init__(self, path, start, stop):
+        self.path, self.start, self.stop, self.data = path, start, stop, None
+        self._counts, self._stat = {}, _stat(path)
+        with open(path, "rb") as f:
+            f.seek(start)
+            head = f.read(min(self.HEAD, stop - start))
+        cut = head.rfind(b"\n") + 1 if start + len(head) < stop else len(head)
+        self.head = head[:cut]
+
+    def _scan(self):
+        """Each byte pattern's count (and the first quote's place) over the whole text."""
+        if self._counts:
+            return self._counts
+        c = dict.fromkeys((b"\x00", b"\r", b"\r\n", b"\n", b'"'), 0)
+        last, pos = b"", 0
+        with open(self.path, "rb") as f:
+            f.seek(self.start)
+            while pos < self.stop - self.start:
+                chunk = f.read(min(self.CHUNK, self.stop - self.start - pos))
+                if not chunk:
+                    break
+                for k in c:
+                    c[k] += chunk.count(k)
+                c[b"\r\n"] += last == b"\r" and chunk[:1] == b"\n"  # across two chunks
+                last, pos = chunk[-1:], pos + len(chunk)
+        self._counts, self._last = c, last
+        return c
+
+    def count(self, sub, start=0):  # of the patterns above, from ``start`` within the head
+        return self._scan()[sub] - self.head.count(sub, 0, start)
+
+    def endswith(self, sub):
+        self._scan()
+        return self._last == sub
+
+    def changed(self):
+        """Whether the file changed while it was read (a logger writing it): its bytes in
+        memory, a snapshot, are then read instead."""
+        return _stat(self.path) != self._stat
+
+    def reader(self, offset):
+        f = pa.OSFile(str(self.path))
+        f.seek(self.start + offset)
+        return _Window(f, self.stop)
+
+
+def _stat(path):
+    st = Path(path).stat()
+    return st.st_size, st.st_mtime_ns
+
+
+class _Window:
+    """A pyarrow file read up to byte ``stop``."""
+
+    def __init__(self, f, stop):
+        self._f, self._stop = f, stop
+
+    def read(self, n=-1):
+        left = self._stop - self._f.tell()
+        return self._f.read(left if n is None or n < 0 else min(n, left))
+
+    def close(self):
+        self._f.close()
+
+    @property
+    def closed(self):
+        return self._f.closed
+
+
+def fast_table(path, text_or_data, text=()):
+    """``Table`` of contract CSV file ``path`` (its bytes, a ``Text`` or a ``FileText``) by
+    pyarrow, or None where the row-by-row reader must read it (its answer, or error, then
+    stands). ``text`` names columns read as text whatever their first cell."""
+    src = text_or_data if isinstance(text_or_data, (Text, FileText)) else Text(text_or_data)
+    if src.count(b"\x00") or (src.count(b"\r") and src.count(b"\r") != src.count(b"\r\n")):
         return None  # NUL bytes and lone carriage returns: the csv module's business
-    head = _first_row(data, 0, is_preamble)
+    head = _first_row(src.head, 0, is_preamble)
     if head is None:
         return None
     row, header_line, offset = head
@@ -100,28 +199,29 @@ def fast_table(path, data, text=()):
         names = header_names(row, path, header_line)
     except InputError:
         return None
-    first = _first_row(data, offset, lambda r: not r or not "".join(r).strip())
+    first = _first_row(src.head, offset, lambda r: not r or not "".join(r).strip())
     if first is None or len(first[0]) != len(names):
         return None
     numeric = [n not in text and _plain_number(c) for n, c in zip(names, first[0])]
-    if not any(numeric) or data.startswith(b"\xef\xbb\xbf", offset):
+    if not any(numeric) or src.head.startswith(b"\xef\xbb\xbf", offset):
         return None  # a float column proves that no row is blank; pyarrow drops a BOM
-    quoted = data.find(b'"', offset) >= 0
-    buf = pa.py_buffer(data)[offset:]
+    quoted = src.count(b'"', offset) > 0
     # first as if every line held a row (an empty line then fails as a short row)
-    table = _parse(buf, numeric, quoted, skip_empty=False)
+    table = _parse(src.reader(offset), numeric, quoted, skip_empty=False)
     if table is not None:
         lines = np.arange(1, table.num_rows + 1)
         # with quotes a row may run over lines: then there are fewer rows than lines
-        if quoted and table.num_rows != data.count(b"\n", offset) + (not data.endswith(b"\n")):
+        if quoted and table.num_rows != src.count(b"\n", offset) + (not src.endswith(b"\n")):
             return None
-    elif quoted:
-        return None
+    elif quoted or src.data is None:
+        return None  # (empty lines in a large file: the caller reads it whole)
     else:  # empty lines, left out by both readers
-        table = _parse(buf, numeric, quoted, skip_empty=True)
-        lines = None if table is None else _nonempty_lines(data, offset, table.num_rows)
+        table = _parse(src.reader(offset), numeric, quoted, skip_empty=True)
+        lines = None if table is None else _nonempty_lines(src.data, offset, table.num_rows)
         if lines is None:
             return None
+    if src.changed():
+        return None
     arrays = {n: table.column(i) for i, n in enumerate(names)}
     return FastTable(path, arrays, header_line + lines)
 
@@ -161,12 +261,12 @@ def _plain_number(cell):
     return True
 
 
-def _parse(buf, numeric, quoted, skip_empty):
+def _parse(source, numeric, quoted, skip_empty):
     names = [f"c{i}" for i in range(len(numeric))]
     types = {c: pa.float64() if num else pa.string() for c, num in zip(names, numeric)}
     try:
         return pacsv.read_csv(
-            pa.BufferReader(buf),
+            source,
             read_options=pacsv.ReadOptions(column_names=names),
             parse_options=pacsv.ParseOptions(
                 newlines_in_values=quoted, ignore_empty_lines=skip_empty
