@@ -106,9 +106,12 @@ def picture(layout, solution, passes, *, survey, settings, short):
         for k, sid in enumerate(ids)
         if sid in short and getattr(by_id.get(sid), "status", None) != "misfit"
     ]
-    # short with its sigma inside the target: not solved yet, or ambiguous or failed
+    # short with its sigma inside the target (ambiguous or failed), or not solved yet: the
+    # update solves a sensor only once the coil has passed close (``nextline.reached``), so
+    # lines farther off that would bring its bound inside do not
     meets = target_deficit(bound, settings, scale) == 0
-    close = {k for k in need if meets[k]}
+    unsolved = {k for k in need if getattr(by_id.get(ids[k]), "status", None) not in DETERMINED}
+    close = {k for k in need if meets[k]} | unsolved
     return Picture(ids, poses, information, scale, need, close)
 
 
@@ -129,9 +132,12 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     if left:
         spent = sailing_time_s(lines, 0.0, survey, settings)
         budget = settings.budget_s and max(settings.budget_s - spent, 1e-9)  # 0: none
+        # a close sensor whose bound the lines bring inside needs only a line within reach;
+        # one still short of it needs the information as well
+        bound = target_deficit(quick_cov(state), settings, pic.scale)
         extra = top_up(
             left,
-            {k for k in pic.close if k in left},
+            {k for k in pic.close if k in left and bound[k] == 0},
             state,
             pic.ids,
             poses=pic.poses,

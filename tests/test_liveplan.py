@@ -2,13 +2,15 @@
 judged within the pass against a solve after one more line (a twin experiment on the small
 replay pass), the cut of a line, the pruning and the order from the boat."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from arraycal.data import Nav
 from arraycal.fisher import line_information, quick_cov, sensor_prior_information
 from arraycal.geometry import PlanLine, SurveyArea
-from arraycal.greedy import sensor_information
+from arraycal.greedy import sensor_information, sensors_served
 from arraycal.io.passdir import read_layout, read_pass
 from arraycal.io.planfile import read_plan_config
 from arraycal.live import cut_pass
@@ -127,6 +129,36 @@ def test_rolling_plan_drops_a_line_far_from_every_sensor_short(two_lines_then_th
     )
     assert plan.kind == "rolling" and plan.lines
     assert "away" not in {ln.track_id for ln in plan.lines}
+
+
+def test_rolling_plan_takes_a_sensor_not_solved_yet_within_reach(two_lines_then_three):
+    """A sensor the update has not solved (the coil has not passed close) needs a line within
+    reach, even where a line farther off would bring its bound inside the target: the update
+    solves a sensor only once the coil has passed close (``nextline.reached``)."""
+    layout, config, two, after2, _ = two_lines_then_three
+    sid = "A015"
+    unsolved = dataclasses.replace(
+        after2, sensors=[s for s in after2.sensors if s.sensor_id != sid]
+    )
+    survey = config.survey
+    pic0 = picture(layout, unsolved, [two], survey=survey, settings=config.settings, short=[sid])
+    k = pic0.ids.index(sid)
+    depth = survey.coil_z_m - pic0.poses[:, 2]
+    x, y = pic0.poses[k, :2]
+    far = PlanLine("far", (x + depth[k], y - 60.0), (x + depth[k], y + 60.0))  # a depth off
+    info = line_information([far.xy], pic0.ids, pic0.poses, survey, pass_name="live")
+    now = _sigmas(quick_cov(pic0.information[k]))
+    after = _sigmas(quick_cov(sensor_information(info, list(pic0.information))[k]))
+    # the target between the bound now and after the far line: that line alone brings it inside
+    position_m, attitude_deg = np.sqrt(np.multiply(now, after))
+    settings = dataclasses.replace(
+        config.settings, target_position_m=position_m, target_attitude_deg=attitude_deg
+    )
+    assert not sensors_served(far, [k], pic0.poses, depth, settings=settings)
+    pic = picture(layout, unsolved, [two], survey=survey, settings=settings, short=[sid])
+    assert k in pic.need and k in pic.close
+    plan = rolling_plan(pic, [far], survey, area=config.area, settings=settings, boat=LINES[1][1])
+    assert any(sensors_served(ln, [k], pic.poses, depth, settings=settings) for ln in plan.lines)
 
 
 def test_tour_sails_no_longer_than_nearest_neighbour_from_the_boat():
