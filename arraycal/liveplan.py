@@ -22,7 +22,9 @@ criterion) where those leave a sensor short; then the order to sail them from th
 (``tour``): every line and direction tried first, the rest nearest-neighbour, the least time.
 Tried and not kept (benchmarks/README.md): the next line by its deficit fall per second from
 the boat (it takes short lines that first reach a few sensors), the tour improved by 2-opt,
-the initial design's top-up lines sailed last, the run-in cut to one depth.
+the initial design's top-up lines sailed last, the run-in cut to one depth, the initial design
+within the window, a sensor not solved yet taken at the solved ones' median scale, the next line
+among the tours within a turn of the least time the one that lowers the deficit most.
 
 Units: metres, site ENU (x east, y north); times in seconds.
 """
