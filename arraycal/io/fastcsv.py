@@ -94,6 +94,9 @@ class Text:
     def __init__(self, data):
         self.data = self.head = data
 
+    def has(self, sub, start=0):
+        return self.data.find(sub, start) >= 0
+
     def count(self, sub, start=0):
         return self.data.count(sub, start)
 
@@ -109,46 +112,58 @@ class Text:
 
 class FileText:
     """Bytes ``start`` to ``stop`` of a large file, as ``fast_table`` reads them, never all
-    in memory: counted a CHUNK at a time, its first HEAD bytes (to a line end) at hand for the
-    header, parsed from the file (a 400-sensor pass's 0.8 GB sensors.csv held whole beside
-    its parsed table peaked at 1.75 GB)."""
+    in memory: searched a CHUNK at a time, its first HEAD bytes (to a line end) at hand for
+    the header, parsed from the file (a 400-sensor pass's 0.8 GB sensors.csv held whole
+    beside its parsed table peaked at 1.75 GB)."""
 
     HEAD, CHUNK = 1 << 20, 16 << 20
 
     def __init__(self, path, start, stop):
         self.path, self.start, self.stop, self.data = path, start, stop, None
-        self._counts, self._stat = {}, _stat(path)
+        self._stat, self._seen = _stat(path), None
         with open(path, "rb") as f:
             f.seek(start)
             head = f.read(min(self.HEAD, stop - start))
         cut = head.rfind(b"\n") + 1 if start + len(head) < stop else len(head)
         self.head = head[:cut]
 
-    def _scan(self):
-        """Each byte pattern's count (and the first quote's place) over the whole text."""
-        if self._counts:
-            return self._counts
-        c = dict.fromkeys((b"\x00", b"\r", b"\r\n", b"\n", b'"'), 0)
-        last, pos = b"", 0
+    def _chunks(self):
+        """(position, the byte before, bytes) of the text a CHUNK at a time."""
         with open(self.path, "rb") as f:
             f.seek(self.start)
+            pos, last = 0, b""
             while pos < self.stop - self.start:
                 chunk = f.read(min(self.CHUNK, self.stop - self.start - pos))
                 if not chunk:
                     break
-                for k in c:
-                    c[k] += chunk.count(k)
-                c[b"\r\n"] += last == b"\r" and chunk[:1] == b"\n"  # across two chunks
-                last, pos = chunk[-1:], pos + len(chunk)
-        self._counts, self._last = c, last
-        return c
+                yield pos, last, chunk
+                pos, last = pos + len(chunk), chunk[-1:]
 
-    def count(self, sub, start=0):  # of the patterns above, from ``start`` within the head
-        return self._scan()[sub] - self.head.count(sub, 0, start)
+    def has(self, sub, start=0):
+        """Whether ``sub`` (NUL, a carriage return or a quote) is in the text from ``start``
+        (within the head): from its last place, found in one pass for the three."""
+        if self._seen is None:
+            self._seen = dict.fromkeys((b"\x00", b"\r", b'"'), -1)
+            for pos, _, chunk in self._chunks():
+                for k in self._seen:
+                    at = chunk.rfind(k)
+                    if at >= 0:
+                        self._seen[k] = pos + at
+        return self._seen[sub] >= start
+
+    def count(self, sub, start=0):
+        """How often ``sub`` (one or two bytes) is in the text from ``start`` (within the
+        head): a pass of its own, a pair across two chunks counted once."""
+        total = sum(
+            ((last if len(sub) > 1 else b"") + chunk).count(sub)
+            for _, last, chunk in self._chunks()
+        )
+        return total - self.head.count(sub, 0, start)
 
     def endswith(self, sub):
-        self._scan()
-        return self._last == sub
+        with open(self.path, "rb") as f:
+            f.seek(self.stop - len(sub))
+            return f.read(len(sub)) == sub
 
     def changed(self):
         """Whether the file changed while it was read (a logger writing it): its bytes in
@@ -189,7 +204,7 @@ def fast_table(path, text_or_data, text=()):
     pyarrow, or None where the row-by-row reader must read it (its answer, or error, then
     stands). ``text`` names columns read as text whatever their first cell."""
     src = text_or_data if isinstance(text_or_data, (Text, FileText)) else Text(text_or_data)
-    if src.count(b"\x00") or (src.count(b"\r") and src.count(b"\r") != src.count(b"\r\n")):
+    if src.has(b"\x00") or (src.has(b"\r") and src.count(b"\r") != src.count(b"\r\n")):
         return None  # NUL bytes and lone carriage returns: the csv module's business
     head = _first_row(src.head, 0, is_preamble)
     if head is None:
@@ -205,7 +220,7 @@ def fast_table(path, text_or_data, text=()):
     numeric = [n not in text and _plain_number(c) for n, c in zip(names, first[0])]
     if not any(numeric) or src.head.startswith(b"\xef\xbb\xbf", offset):
         return None  # a float column proves that no row is blank; pyarrow drops a BOM
-    quoted = src.count(b'"', offset) > 0
+    quoted = src.has(b'"', offset)
     # first as if every line held a row (an empty line then fails as a short row)
     table = _parse(src.reader(offset), numeric, quoted, skip_empty=False)
     if table is not None:
