@@ -356,3 +356,23 @@ def test_the_monitor_s_lag_and_maps_come_from_the_coil_off_windows_alone(tmp_pat
     for s in a.maps:
         assert np.allclose(a.maps[s], b.maps[s], atol=1e-9)
         assert a.background[s].shape == p.sensors[s].b_nT.shape
+
+
+def test_observations_on_one_time_base_share_arrays_and_equal_those_prepared_alone(tmp_path):
+    # prepare makes one array of the times, ampere-turns and the monitor's geographic record
+    # for all the sensors of a time base (400 sensors: 1.3 GB as copies); the backgrounds are
+    # made from their knots when asked for: the same observations as one sensor at a time
+    from arraycal.prepare import prepare
+
+    passes, _, _ = simulate(array24(tmp_path), seed=SEED, noise_seed=1)
+    p = passes[0]
+    fl = {p.name: fluctuation.estimate(p)}
+    assert isinstance(fl[p.name].background, fluctuation.Backgrounds)
+    obs = prepare([p], fluctuations=fl)
+    assert len(obs) > 2
+    for o in obs[1:]:
+        for name in ("time_s", "ampere_turns", "dmon_nT", "coil_pose"):
+            assert getattr(o, name) is getattr(obs[0], name)
+    alone = prepare([p], [obs[5].sensor_id], fluctuations=fl)[0]
+    for name in ("time_s", "ampere_turns", "dmon_nT", "coil_pose", "b_nT", "background_nT"):
+        assert np.array_equal(getattr(alone, name), getattr(obs[5], name))
