@@ -7,6 +7,7 @@ doubles as Python's ``float``), and its CSV dialect is Python's (RFC 4180 quotin
 it accepts it reads as the csv module does; what it refuses goes to the row-by-row reader.
 """
 
+import contextlib
 import csv
 import weakref
 from pathlib import Path
@@ -222,7 +223,7 @@ def fast_table(path, text_or_data, text=()):
         return None  # a float column proves that no row is blank; pyarrow drops a BOM
     quoted = src.has(b'"', offset)
     # first as if every line held a row (an empty line then fails as a short row)
-    table = _parse(src.reader(offset), numeric, quoted, skip_empty=False)
+    table = _parse(src, offset, numeric, quoted, skip_empty=False)
     if table is not None:
         lines = np.arange(1, table.num_rows + 1)
         # with quotes a row may run over lines: then there are fewer rows than lines
@@ -231,7 +232,7 @@ def fast_table(path, text_or_data, text=()):
     elif quoted or src.data is None:
         return None  # (empty lines in a large file: the caller reads it whole)
     else:  # empty lines, left out by both readers
-        table = _parse(src.reader(offset), numeric, quoted, skip_empty=True)
+        table = _parse(src, offset, numeric, quoted, skip_empty=True)
         lines = None if table is None else _nonempty_lines(src.data, offset, table.num_rows)
         if lines is None:
             return None
@@ -276,26 +277,27 @@ def _plain_number(cell):
     return True
 
 
-def _parse(source, numeric, quoted, skip_empty):
+def _parse(src, offset, numeric, quoted, skip_empty):
     names = [f"c{i}" for i in range(len(numeric))]
     types = {c: pa.float64() if num else pa.string() for c, num in zip(names, numeric)}
     try:
-        return pacsv.read_csv(
-            source,
-            read_options=pacsv.ReadOptions(column_names=names),
-            parse_options=pacsv.ParseOptions(
-                newlines_in_values=quoted, ignore_empty_lines=skip_empty
-            ),
-            convert_options=pacsv.ConvertOptions(
-                column_types=types,
-                null_values=[],
-                true_values=[],
-                false_values=[],
-                strings_can_be_null=False,
-                quoted_strings_can_be_null=False,
-                check_utf8=True,
-            ),
-        )
+        with contextlib.closing(src.reader(offset)) as source:
+            return pacsv.read_csv(
+                source,
+                read_options=pacsv.ReadOptions(column_names=names),
+                parse_options=pacsv.ParseOptions(
+                    newlines_in_values=quoted, ignore_empty_lines=skip_empty
+                ),
+                convert_options=pacsv.ConvertOptions(
+                    column_types=types,
+                    null_values=[],
+                    true_values=[],
+                    false_values=[],
+                    strings_can_be_null=False,
+                    quoted_strings_can_be_null=False,
+                    check_utf8=True,
+                ),
+            )
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         return None
 
