@@ -223,7 +223,7 @@ def fast_table(path, text_or_data, text=()):
         return None  # a float column proves that no row is blank; pyarrow drops a BOM
     quoted = src.has(b'"', offset)
     # first as if every line held a row (an empty line then fails as a short row)
-    table = _parse(src, offset, numeric, quoted, skip_empty=False)
+    table = _parse(src, offset, numeric=numeric, quoted=quoted, skip_empty=False)
     if table is not None:
         lines = np.arange(1, table.num_rows + 1)
         # with quotes a row may run over lines: then there are fewer rows than lines
@@ -232,7 +232,7 @@ def fast_table(path, text_or_data, text=()):
     elif quoted or src.data is None:
         return None  # (empty lines in a large file: the caller reads it whole)
     else:  # empty lines, left out by both readers
-        table = _parse(src, offset, numeric, quoted, skip_empty=True)
+        table = _parse(src, offset, numeric=numeric, quoted=quoted, skip_empty=True)
         lines = None if table is None else _nonempty_lines(src.data, offset, table.num_rows)
         if lines is None:
             return None
@@ -277,7 +277,7 @@ def _plain_number(cell):
     return True
 
 
-def _parse(src, offset, numeric, quoted, skip_empty):
+def _parse(src, offset, *, numeric, quoted, skip_empty):
     names = [f"c{i}" for i in range(len(numeric))]
     types = {c: pa.float64() if num else pa.string() for c, num in zip(names, numeric)}
     try:
