@@ -174,7 +174,7 @@ class _Timebase:
     rate: np.ndarray = None
     current: np.ndarray = None
     rate_half_s: float = 0.0  # the rates' half window (s)
-    kept: dict = field(default_factory=dict)  # arrays its sensors share (``_shared``)
+    kept: dict = field(default_factory=dict)  # arrays its sensors share (``shared``)
 
     def shared(self, key, make):
         """``make()``, made once for every sensor on this time base (the same values: one
