@@ -56,7 +56,9 @@ def search_start(observations, **kwargs):
 
 DEPTH_STEPS = 5  # grid steps per depth below the coil, where that is coarser than ``step_m``
 # the grid is costed on this many of the strongest samples first, and its best twentieth (at
-# least GRID_KEEP points) again on all of them: 3 times fewer evaluations, the same minima
+# least GRID_KEEP points) again on all of them: the same minima, and for the 100-sensor files
+# of benchmarks/bench_command.py the grid's evaluations 8.8 M -> 3.6 M (the search's 10.4 M
+# -> 5.2 M)
 GRID_SAMPLES, GRID_KEEP = 32, 64
 
 
@@ -84,8 +86,11 @@ def search_minima(
     order = np.argsort(np.where(spikes, -1.0, mag))[::-1][: int((~spikes).sum())]
     strong = order[: max_samples * 3 // 4]
     pick, few = _picked(order, max_samples), _picked(order, GRID_SAMPLES)
-    data = (coil_pose[pick], at[pick], w[pick])
-    extra = {"dmon": dmon[pick], "coil": coil}
+
+    def samples(rows):  # ``_costs``' data and keywords of the samples ``rows``
+        return (coil_pose[rows], at[rows], w[rows]), {"dmon": dmon[rows], "coil": coil}
+
+    data, extra = samples(pick)
     if depths_m is None:
         depths_m = np.geomspace(3.0, 150.0, 16)
     z0 = float(np.mean(coil_pose[:, 2]))
@@ -109,12 +114,11 @@ def search_minima(
         levels.append(np.column_stack([xy, np.full(len(xy), z0 - depth), np.full(len(xy), st)]))
     cand, cstep = np.vstack(levels)[:, :3], np.vstack(levels)[:, 3]
     # the grid on the strongest few samples first; its best share on them all
-    rough, _ = _costs(
-        cand, coil_pose[few], at[few], w[few], dmon=dmon[few], coil=coil, rotations=False
-    )
-    best = np.argsort(rough)[: max(GRID_KEEP, len(cand) // 20)] if len(few) < len(pick) else None
-    cost = rough if best is None else np.full(len(cand), np.inf)
-    if best is not None:
+    few_data, few_extra = samples(few)
+    cost, _ = _costs(cand, *few_data, **few_extra, rotations=False)
+    if len(few) < len(pick):
+        best = np.argsort(cost)[: max(GRID_KEEP, len(cand) // 20)]
+        cost = np.full(len(cand), np.inf)
         cost[best] = _costs(cand[best], *data, **extra, rotations=False)[0]
     seeds = []
     for j in np.argsort(cost):

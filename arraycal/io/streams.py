@@ -128,7 +128,7 @@ def read_sensors(path, dead=None):
     time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
     within(time, t, "time_s", limit=(MAX_TIME_S, "s"))
     # the parsed table goes before the rows are split (400 sensors: 0.5 GB of 1.9 at the peak)
-    where = Table(t.path, {}, t.lines)
+    lines = t.lines
     del t
     # each sensor's rows in file order, the sensors in order of first appearance: one sort
     order = np.argsort(codes, kind="stable")
@@ -137,7 +137,7 @@ def read_sensors(path, dead=None):
     sensors, problems = {}, {}
     for c in np.argsort(order[starts]):
         sid, rows = str(keys[c]), order[starts[c] : ends[c]]
-        sub = Table(where.path, {}, where.lines[rows])
+        sub = Table(path, {}, lines[rows])
         _increasing(time[rows], sub, f" for sensor '{sid}'")
         try:
             _plausible_field(b[rows], sub)
