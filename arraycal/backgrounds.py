@@ -44,15 +44,18 @@ class Drift:
     knot_nT: float = 0.0
 
 
-def backgrounds(g, r, sigma):
-    """Each sensor's background (K, T, 3) from its readings less the fluctuation ``r`` (K, T,
-    3): the means of its coil-off windows smoothed as a level that random-walks about a
-    straight line (the walk's intensity by restricted maximum likelihood, over the array's
-    sensors together, or the sensor's own where larger, each only where significant and its
-    bridge material: none, the line; a wild one, every window followed), joined by straight
-    lines; its ``Drift``; its noise; and the knots (times (W,), values (W, 3)) it is the
-    piecewise-linear function through (``piecewise``: one knot, a constant)."""
-    bg = np.empty_like(r)
+def backgrounds(g, r, sigma, constant=None):
+    """Each sensor's background from its readings less the fluctuation ``r`` (K, T, 3) on the
+    pass ``g`` (``arraycal.passgrid.Grid``; its coil-off epochs are all that is read, so ``g``
+    may be the pass at its windows' epochs alone, ``passgrid.at_windows``): the means of its
+    coil-off windows smoothed as a level that random-walks about a straight line (the walk's
+    intensity by restricted maximum likelihood, over the array's sensors together, or the
+    sensor's own where larger, each only where significant and its bridge material: none, the
+    line; a wild one, every window followed), joined by straight lines. Returns each sensor's
+    ``Drift``, its noise, and the knots (times (W,), values (W, 3)) its background is the
+    piecewise-linear function through (``piecewise``; one knot, a constant: for a sensor with
+    no window of enough epochs ``constant(k)`` (3,), by default the mean of ``r`` where it
+    has data, zero without)."""
     drifts, noise, knots, curves = [], sigma.copy(), [], []
     for k in range(r.shape[0]):
         tm, vm, n = _window_sums(g.t, g.windows, r[k], g.offs[k])
@@ -70,9 +73,11 @@ def backgrounds(g, r, sigma):
     pooled = _walk(np.sum(usable, axis=0), FALSE_ALARM) if usable else 0.0
     for k, (tk, vk, nk) in enumerate(knots):
         if tk.size == 0:
-            level = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else np.zeros(3)
-            curves.append((g.t[:1], level[None, :]))
-            bg[k] = piecewise(g.t, *curves[-1])
+            if constant is not None:
+                const = constant(k)
+            else:
+                const = r[k][g.have[k]].mean(axis=0) if g.have[k].any() else np.zeros(3)
+            curves.append((g.t[:1], const[None, :]))
             drifts.append(Drift(np.zeros(3), 0.0, 0, np.nan, False))
             continue
         gaps = np.diff(tk)
@@ -82,12 +87,11 @@ def backgrounds(g, r, sigma):
             q = 0.0  # significant over many sensors, but lost in a window's noise
         level, rate, q = smooth(tk, vk, noise[k] ** 2 / nk, q, false_alarm=each)
         curves.append((tk, level))
-        bg[k] = piecewise(g.t, tk, level)
         bridge = _bridge(q, gaps)
         departure = float(np.max(np.linalg.norm(level - level.mean(axis=0), axis=1)))
         followed = bool(not bridge > noise[k])
         drifts.append(Drift(rate, departure, int(tk.size), bridge, followed, knot))
-    return bg, drifts, noise, curves
+    return drifts, noise, curves
 
 
 def _bridge(q, gaps):
@@ -247,11 +251,12 @@ def piecewise(t, knot_t, knot_v):
     return np.stack([np.interp(t, knot_t, knot_v[:, i]) for i in range(3)], axis=1)
 
 
-def first_noise(u, use):
+def first_noise(u, use, adjacent=True):
     """(K,) a first guess of each sensor's noise (nT): its epoch-to-epoch differences where
-    ``use`` (K, T)."""
+    ``use`` (K, T), of the epochs that follow one another (``adjacent`` (T - 1,), by default
+    every one: ``u`` may be a pass's windows' epochs alone)."""
     d = np.diff(u, axis=1)
-    both = use[:, 1:] & use[:, :-1]
+    both = use[:, 1:] & use[:, :-1] & adjacent
     out = np.ones(u.shape[0])
     for k in range(u.shape[0]):
         dk = d[k][both[k]]

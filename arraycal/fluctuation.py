@@ -122,7 +122,7 @@ class Backgrounds(Mapping):
 
 @dataclass
 class _Fluct:
-    local: np.ndarray  # (K, T, 3) the fluctuation in each sensor's axes (for its background)
+    local: np.ndarray | None  # (K, T, 3) the fluctuation in each sensor's axes (``local_at``)
     source: str
     noise_nT: float
     enu: np.ndarray | None = None  # (K, T, 3) geographic, for the model to turn
@@ -130,6 +130,21 @@ class _Fluct:
     note: str = ""
     maps: np.ndarray | None = None  # (K, 3, 3) the monitor's record in each sensor's axes
     slow: np.ndarray | None = None  # (T, 3) the monitor's record that a background follows
+    ref: np.ndarray | None = None  # (T, 3) the monitor's record at the lag, through ``maps``
+
+    def local_at(self, at, k=None):
+        """The fluctuation in the axes of sensor k (n, 3), or of every sensor (K, n, 3), at
+        the epochs ``at`` (n,): ``local``'s, else the monitor's record through the maps, made
+        where asked (the backgrounds read the windows' epochs alone: at every epoch, 400
+        sensors' took 0.9 s and 290 MB a pass), else zero (none removed)."""
+        if self.local is not None:
+            return self.local[:, at] if k is None else self.local[k, at]
+        if self.maps is None:
+            return 0.0
+        maps = self.maps if k is None else self.maps[k : k + 1]
+        out = self.ref[at] @ maps.transpose(2, 0, 1).reshape(3, -1)  # (n, 3 K): one product
+        out = out.reshape(len(out), -1, 3).swapaxes(0, 1)
+        return out if k is None else out[0]
 
 
 def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
@@ -166,14 +181,14 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         if not enough:  # left to prepare to say
             return PassFluctuation(p.name, "none", 0.0, {}, {}, note="")
         g.offs = offs
-    bg, sigma = _window_means(g, g.offs)
+    gw, cols = at_windows(g, g.offs)  # what the backgrounds and the monitor's maps read
+    level, sigma = _window_means(gw, gw.offs, adjacent=np.diff(cols) == 1)
+    curves = None  # the backgrounds: the window means (``level``), then their knots
     model = _Model(p, g, poses) if poses else None
     for turn in range(2):
-        u = g.y - bg
-        bg = None  # the arrays are (K, T, 3): 290 MB a pass for 400 sensors, freed early
         if p.monitor is None and k_n < MIN_ARRAY:
             f = _Fluct(
-                np.zeros_like(u),
+                None,
                 "none",
                 0.0,
                 note=(
@@ -183,17 +198,26 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
                 ),
             )
         elif poses:
-            f, lag = _with_poses(p, g, u, sigma=sigma, model=model, lag=lag)
+            f, lag = _with_poses(
+                p, g, _departures(g, level, curves), sigma=sigma, model=model, lag=lag
+            )
         elif p.monitor is not None:
             split = not clocks and k_n >= MIN_ARRAY
-            f, lag = _from_monitor(p, g, u, sigma=sigma, lag=lag, split=split)
+            f, lag = _from_monitor(
+                p,
+                g,
+                _departures(gw, level, curves),
+                windows=(gw, cols),
+                sigma=sigma,
+                lag=lag,
+                split=split,
+            )
         else:
-            f = _from_array(g, u, sigma)
-        del u
-        bg, drift, sigma, curves = backgrounds(g, g.y - f.local, sigma)
+            f = _from_array(g, _departures(g, level, curves), sigma)
+        r = gw.y - f.local_at(cols)
+        drift, sigma, curves = backgrounds(gw, r, sigma, constant=_where_it_has_data(g, f))
         if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
             break  # the maps fit departures from the window means: a constant changes none
-    del bg  # kept as its knots: 400 sensors' backgrounds held 0.6 GB through the solve
     maps = None if f.slow is None else dict(zip(g.ids, f.maps))
     return PassFluctuation(
         p.name,
@@ -209,29 +233,49 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
     )
 
 
-def _window_means(g, offs):
-    """Each sensor's mean over its epochs ``offs`` (K, 1, 3), and its first noise (K,)."""
+def _departures(g, level, curves):
+    """(K, T, 3) the readings of ``g`` (the pass, or at its windows' epochs) less their
+    backgrounds: the window means ``level`` (K, 1, 3), or the curves through their knots."""
+    if curves is None:
+        return g.y - level
+    return g.y - np.stack([piecewise(g.t, *c) for c in curves])
+
+
+def _where_it_has_data(g, f):
+    """For ``backgrounds``, a sensor k's constant background where none of its windows has
+    epochs enough: the mean of its readings less the fluctuation ``f`` where it has data."""
+
+    def constant(k):
+        at = np.flatnonzero(g.have[k])
+        return (g.y[k, at] - f.local_at(at, k)).mean(axis=0) if at.size else np.zeros(3)
+
+    return constant
+
+
+def _window_means(g, offs, adjacent=True):
+    """Each sensor's mean over its epochs ``offs`` (K, 1, 3), and its first noise (K,), from
+    the differences of its epochs that follow one another (``adjacent``, ``first_noise``)."""
     bg = np.stack([g.y[k][offs[k]].mean(axis=0) for k in range(len(g.ids))])[:, None, :]
-    return bg, first_noise(g.y, offs)
+    return bg, first_noise(g.y, offs, adjacent)
 
 
 def _constant(d):
     return not np.any(d.rate_nT_per_h) and not d.bridge_nT > 0
 
 
-def _from_monitor(p, g, u, *, sigma, lag, split=True):
+def _from_monitor(p, g, u, *, windows, sigma, lag, split=True):
     """Before any pose is known: the monitor's record through the prior gain, at the ``lag``
     (s, and its sigma) that fits the sensors' coil-off epochs best (``estimate`` searches it);
-    each sensor's map of it fitted to the departures from their window means (free of any slow
-    drift)."""
+    each sensor's map of it fitted to the departures ``u`` (K, C, 3) of its readings from their
+    backgrounds at the coil-off windows' epochs (``windows``: the pass there and their indices,
+    ``passgrid.at_windows``), less their window means (free of any slow drift)."""
     prior = p.monitor_prior
     ok = _monitor_ok(p, g, lag[0])
-    gw, cols = at_windows(g, g.offs)
-    base, fast = _coil_off(gw, u[:, cols], sigma, ok[cols])
+    gw, cols = windows
+    base, fast = _coil_off(gw, u, sigma, ok[cols])
     ref = monitor_ref(p, g, ok, lag[0])
     ref_fast = np.nan_to_num(ref[cols] - window_value(gw.windows, ok[cols], ref[cols]))
     maps = maps_fit(fast, base, ref_fast)
-    local = ref @ maps.transpose(0, 2, 1)
     misfit = maps_misfit(fast, base, ref_fast, maps) if len(g.ids) >= MIN_ARRAY else np.nan
     # what a background would follow of the record (the line through its window means) goes
     # with the backgrounds, through the maps; the model turns the rest by each attitude. Turned
@@ -244,13 +288,14 @@ def _from_monitor(p, g, u, *, sigma, lag, split=True):
     # 5-10 % through their maps (benchmarks/contract_only.py, one sensor)
     slow = piecewise(g.t, *window_means(g.t, g.windows, ref, ok)[:2]) if split else None
     f = _Fluct(
-        local,
+        None,
         "monitor",
         float(p.noise.monitor_nT / prior.gain),
-        enu=np.broadcast_to((ref if slow is None else ref - slow) / prior.gain, u.shape),
+        enu=np.broadcast_to((ref if slow is None else ref - slow) / prior.gain, g.y.shape),
         transfer=Transfer(lag[0], lag[1], prior, misfit_nT=misfit),
         maps=maps,
         slow=slow,
+        ref=ref,
     )
     return f, lag
 

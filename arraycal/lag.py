@@ -4,7 +4,7 @@ regressions of its transfer.
 Before any pose is known, the sensors' coil-off epochs (their departures from their window
 means: free of drift and coil) are fitted by the monitor at a trial lag, each sensor through its
 own 3 x 3 map (its attitude and axis errors over the monitor's gain): the cost is the chi-square
-left. The lag is searched on every sample interval by FFT cross-correlation (a white fluctuation,
+left. The lag is searched on every sample interval by cross-correlation (a white fluctuation,
 the paper's, fits at one sample only), refined on two finer grids by the exact cost, and its
 sigma read off a parabola through the last (the cost a chi-square, its prior's term added).
 """
@@ -79,9 +79,8 @@ def lag_fit(p, g, ok, u, *, w, cols, prior):
         chi2 = total - _normal_maps(*_normals(wus, ws, at_windows(lag)[sub]))[1]
         return chi2 * cols.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
 
-    x = np.zeros((len(u), g.t.size, 3))
-    x[:, cols] = w[:, :, None] * u
-    coarse = _coarse(p, g, ok, x, a=_moments(w, at_windows(0.0)), prior=prior)
+    a = _moments(w, at_windows(0.0))
+    coarse = _coarse(p, g, ok, w[:, :, None] * u, cols, a=a, prior=prior)
     return _search(cost, g, prior, coarse)
 
 
@@ -109,46 +108,37 @@ def _search(cost, g, prior, coarse=None):
     return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))
 
 
-def _coarse(p, g, ok, x, *, a, prior):
+def _coarse(p, g, ok, x, cols, *, a, prior):
     """``_search``'s coarse costs (less a constant) at lags on whole sample intervals: the
-    maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_t x_k(t)
-    m(t - L)^T by FFT cross-correlation of the weighted data ``x`` (K, T, 3) with the monitor
-    at lag 0 (its departures from its window means), A_k (K, 3, 3) held at lag 0."""
+    maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_c x_k(c)
+    m(t_c - L)^T over the coil-off epochs ``cols`` (C,) of the pass ``g``, ``x`` (K, C, 3)
+    the weighted data there and m the monitor at lag 0 (its departures from its window means,
+    zero outside the pass), A_k (K, 3, 3) held at lag 0. B is one matrix product (3K, C) x
+    (C, 3 lags), ``LAG_BLOCK`` lags at a time: the FFT cross-correlation of the whole pass it
+    replaces took 3.4 s a pass at 400 sensors, most of the fluctuation stage's growth."""
     interval = float(np.median(np.diff(g.t)))
     m = monitor_ref(p, g, ok, 0.0)
     m = np.nan_to_num(m - window_value(g.windows, ok, m)) * ok[:, None]
-    reach = int(np.ceil((abs(prior.lag_s) + min(4 * prior.lag_sigma_s, MAX_LAG_S)) / interval))
-    nfft = _fast_len(g.t.size + reach + 1)  # circular correlation, no wrap within reach
-    spec_m = np.conj(np.fft.rfft(m, nfft, axis=0))  # (F, 3)
     a = a + (1e-9 * np.trace(a, axis1=1, axis2=2) + 1e-300)[:, None, None] * np.eye(3)
-    a_inv = np.linalg.inv(a)
+    a_inv = np.linalg.inv(a)[:, None]  # (K, 1, 3, 3)
+    k_n, c_n = x.shape[:2]
+    xt = x.transpose(0, 2, 1).reshape(3 * k_n, c_n)
 
     def costs(lags):
-        n = np.rint(lags / interval).astype(int) % nfft
-        out = np.zeros(lags.size)
-        for k0 in range(0, x.shape[0], 8):
-            spec_x = np.fft.rfft(x[k0 : k0 + 8], nfft, axis=1)  # (k, F, 3)
-            b = np.fft.irfft(spec_x[..., :, None] * spec_m[None, :, None, :], nfft, axis=1)
-            b = b[:, n]  # (k, L, 3, 3)
-            out -= np.einsum("klij,kjm,klim->l", b, a_inv[k0 : k0 + 8], b)
+        n = np.rint(lags / interval).astype(int)
+        out = np.empty(lags.size)
+        for i in range(0, n.size, LAG_BLOCK):
+            at = cols[:, None] - n[None, i : i + LAG_BLOCK]  # (C, l) the monitor's epochs
+            inside = (at >= 0) & (at < m.shape[0])
+            mg = m[np.clip(at, 0, m.shape[0] - 1)] * inside[..., None]  # (C, l, 3)
+            b = (xt @ mg.reshape(c_n, -1)).reshape(k_n, 3, -1, 3).swapaxes(1, 2)  # (K, l, 3, 3)
+            out[i : i + LAG_BLOCK] = -np.sum((b @ a_inv) * b, axis=(0, 2, 3))
         return out + ((lags - prior.lag_s) / prior.lag_sigma_s) ** 2
 
     return costs
 
 
-def _fast_len(n):
-    """The smallest 2^a 3^b 5^c at least ``n`` (a length the FFT takes fast: scipy.fft's
-    next_fast_len, without its 0.2 s import in the command)."""
-    best = 1 << int(np.ceil(np.log2(n)))
-    p5 = 1
-    while p5 < best:
-        p35 = p5
-        while p35 < best:
-            v = p35 * (1 << max(int(np.ceil(np.log2(n / p35))), 0))
-            best = min(best, v)
-            p35 *= 3
-        p5 *= 5
-    return best
+LAG_BLOCK = 128  # lags of ``_coarse`` a product: (C, 128, 3) of the monitor at a time
 
 
 def maps_misfit(fast, base, ref_fast, maps):

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .backgrounds import window_labels
-from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, not_spike
+from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, spike_free
 
 
 @dataclass
@@ -47,13 +47,15 @@ def on_one_time_base(p, tau, clocks=None):
     offs = have & (windows >= 0)[None, :]
     for k in range(len(ids)):
         if offs[k].sum() >= MIN_BACKGROUND_SAMPLES:
-            offs[k] &= not_spike(y[k], offs[k])
+            offs[k] = spike_free(y[k], offs[k])
     keep = offs.sum(axis=1) >= MIN_BACKGROUND_SAMPLES
     if not keep.any():
         return None
-    ids = [s for s, k in zip(ids, keep) if k]
-    times = {s: times[s] for s in ids}
-    return Grid(ids, times, t, state, windows, y[keep], have[keep], offs[keep])
+    if not keep.all():  # (a copy of y: 290 MB a pass at 400 sensors)
+        ids = [s for s, k in zip(ids, keep) if k]
+        times = {s: times[s] for s in ids}
+        y, have, offs = y[keep], have[keep], offs[keep]
+    return Grid(ids, times, t, state, windows, y, have, offs)
 
 
 def at_windows(g, offs):

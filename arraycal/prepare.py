@@ -135,13 +135,17 @@ def classify_coil(nav, times, interval):
     return state
 
 
-def not_spike(b, off, k=6.0):
-    """Coil-off samples whose reading lies within k robust deviations (MAD) of the coil-off
-    median on every axis: one 100 nT spike would otherwise shift the background of every
-    coil-on sample. The monitor's background is taken over the same samples."""
-    med = np.median(b[off], axis=0)
-    mad = 1.4826 * np.median(np.abs(b[off] - med), axis=0) + 0.05
-    return np.all(np.abs(b - med) <= k * mad, axis=1)
+def spike_free(b, off, k=6.0):
+    """The coil-off samples ``off`` (mask) whose reading ``b`` lies within k robust deviations
+    (MAD) of the coil-off median on every axis (mask): one 100 nT spike would otherwise shift
+    the background of every coil-on sample. The monitor's background is taken over the same
+    samples."""
+    at = np.flatnonzero(off)
+    dev = np.abs(b[at] - np.median(b[at], axis=0))
+    mad = 1.4826 * np.median(dev, axis=0) + 0.05
+    out = np.zeros(np.shape(off), bool)
+    out[at] = np.all(dev <= k * mad, axis=1)
+    return out
 
 
 def in_gap(times, stream, factor=5.0):
@@ -246,7 +250,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
             f"its background needs at least {MIN_BACKGROUND_SAMPLES}",
             where,
         )
-    off = off & not_spike(series.b_nT, off)
+    off = spike_free(series.b_nT, off)
     if p.monitor is not None:
         mt, cover = p.monitor.time_s, tb.cover
         if not cover[on].any():

@@ -376,3 +376,35 @@ def test_observations_on_one_time_base_share_arrays_and_equal_those_prepared_alo
     alone = prepare([p], [obs[5].sensor_id], fluctuations=fl)[0]
     for name in ("time_s", "ampere_turns", "dmon_nT", "coil_pose", "b_nT", "background_nT"):
         assert np.array_equal(getattr(alone, name), getattr(obs[5], name))
+
+
+def test_the_lag_s_coarse_costs_are_the_cross_correlation_of_every_lag():
+    # lag._coarse: -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), B_k(L) = sum_c x_k(c) m(t_c - L)^T over
+    # the coil-off epochs, m zero outside the pass: against a loop over lags and epochs
+    from arraycal.lag import _coarse, monitor_ref
+    from arraycal.noise import TransferPrior
+
+    rng = np.random.default_rng(5)
+    t = np.arange(300) * 0.2
+    windows = np.full(t.size, -1)
+    windows[:40], windows[130:170], windows[260:] = 0, 1, 2
+    g = SimpleNamespace(t=t, windows=windows)
+    ok = rng.random(t.size) > 0.1
+    p = SimpleNamespace(monitor=SimpleNamespace(time_s=t - 1.0, b_nT=rng.normal(size=(300, 3))))
+    cols = np.flatnonzero(windows >= 0)
+    x = rng.normal(size=(4, cols.size, 3))
+    a = rng.normal(size=(4, 3, 5))
+    a = a @ a.swapaxes(1, 2)
+    prior = TransferPrior(lag_s=0.0, lag_sigma_s=10.0)
+    m = monitor_ref(p, g, ok, 0.0)
+    m = np.nan_to_num(m - window_value(windows, ok, m)) * ok[:, None]
+    lags = np.arange(-45, 46) * 0.2  # reaching beyond the pass's ends (300 epochs: 60 s)
+    want = []
+    for n in range(-45, 46):
+        b = np.zeros((4, 3, 3))
+        for c, tc in enumerate(cols):
+            if 0 <= tc - n < t.size:
+                b += x[:, c, :, None] * m[tc - n][None, None, :]
+        want.append(-sum(np.trace(bk @ np.linalg.inv(ak) @ bk.T) for bk, ak in zip(b, a)))
+    got = _coarse(p, g, ok, x, cols, a=a, prior=prior)(lags)
+    np.testing.assert_allclose(got - (lags / 10.0) ** 2, want, rtol=1e-6)  # A regularised 1e-9
