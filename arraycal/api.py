@@ -1,5 +1,6 @@
 """The jobs the command line runs, as library functions: read, compute, write. Nothing prints."""
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import json
@@ -158,12 +159,17 @@ def solve_dirs(
         save_figure(survey_map(passes, drawn, layout, area=area), out / "survey_map.png")
 
     with aside(draw, start=_import_plots) if figures else contextlib.nullcontext(Job()) as fig:
-        solution = solve_passes(passes, settings, layout, progress=progress)
+        # the inputs' SHA-256 for solution.json beside the solve (1.6 GB of CSV: 2 s), its
+        # thread ended before the next child is forked
+        with concurrent.futures.ThreadPoolExecutor(1) as hashing:
+            inputs = hashing.submit(_inputs, passes, layout_path, monitor)
+            solution = solve_passes(passes, settings, layout, progress=progress)
         fig.send([_as_drawn(s) for s in solution.sensors])
-        inputs = _inputs(passes, layout_path, monitor)
         # fits.csv.gz in a child of its own (formatting 100k rows: 0.5 s), beside solution.csv
         with aside(lambda: write_fit_series(solution, out)) as fits:
-            write_solution(solution, out, inputs, site=site, before_json=lambda: (fits(), fig()))
+            write_solution(
+                solution, out, inputs.result(), site=site, before_json=lambda: (fits(), fig())
+            )
     if report:
         write_report(out)
     return solution
@@ -209,20 +215,25 @@ def _as_drawn(s):
 
 def _distinct(pass_dirs):
     """InputError if a pass directory is given twice (by path or as a copy: its data counted
-    twice would shrink every sigma by 1/sqrt(2))."""
-    seen = {}
-    for d in pass_dirs:
-        d = Path(d)
-        key = [d.resolve()]
-        if (d / "sensors.csv").is_file() and (d / "nav.csv").is_file():
-            key.append(tuple(file_digest(d / f) for f in ("sensors.csv", "nav.csv")))
-        for k in key:
-            if k in seen:
-                how = "the same directory" if k == key[0] else "a copy of its data"
-                raise InputError(
-                    f"pass given twice ({how} as {seen[k]}): its data would count twice", d
-                )
-            seen[k] = d
+    twice would shrink every sigma by 1/sqrt(2)). A copy is looked for by its files' sizes, and
+    by their SHA-256 only where the sizes agree (400 sensors' passes: 1.8 s of hashing)."""
+    given = []
+    for d in map(Path, pass_dirs):
+        for e in given:
+            if d.resolve() == e.resolve() or _copies(d, e):
+                how = "the same directory" if d.resolve() == e.resolve() else "a copy of its data"
+                raise InputError(f"pass given twice ({how} as {e}): its data would count twice", d)
+        given.append(d)
+
+
+def _copies(a, b):
+    """Whether pass directories ``a`` and ``b`` hold the same sensors.csv and nav.csv."""
+    files = [(a / f, b / f) for f in ("sensors.csv", "nav.csv")]
+    if not all(x.is_file() and y.is_file() for x, y in files):
+        return False
+    if any(x.stat().st_size != y.stat().st_size for x, y in files):
+        return False
+    return all(file_digest(x) == file_digest(y) for x, y in files)
 
 
 def plan_to_dir(
