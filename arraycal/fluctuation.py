@@ -27,7 +27,6 @@ noise is then independent of it); its variance is carried into the weights as a 
 """
 
 import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +37,7 @@ from .frames import world2body
 from .lag import excess_variance, lag_fit, maps_fit, maps_misfit, monitor_ref, regress
 from .model import as_components, measurement
 from .noise import TransferPrior
-from .passgrid import at_windows, back_to, each_sensor, on_one_time_base
+from .passgrid import Backgrounds, at_windows, departures, each_sensor, on_one_time_base
 from .prepare import MIN_BACKGROUND_SAMPLES, in_gap, interpolate_nav, memory_key
 
 COIL_MODEL_REL = 0.02  # share of the modelled coil field counted as noise in the array's estimate
@@ -95,29 +94,6 @@ class PassFluctuation:
     transfer: Transfer | None = None
     note: str = ""
     maps: dict = field(default_factory=dict)  # per sensor id, (3, 3): the monitor in its axes
-
-
-class Backgrounds(Mapping):
-    """Each sensor's background (T, 3) at its own sample times, by id, made when asked for
-    from its knots (``backgrounds.backgrounds``' curves), with the monitor's slow part (T, 3)
-    through its map where given (``_from_monitor``): what ``estimate`` found, without a (T, 3)
-    array per sensor held from one round to the next."""
-
-    def __init__(self, g, curves, slow=None, maps=None):
-        self._t, self._times, self._curves = g.t, g.times, curves
-        self._slow, self._maps = slow, maps
-
-    def __getitem__(self, sid):
-        bg = piecewise(self._t, *self._curves[sid])
-        if self._slow is not None:  # the slow part through the maps, with the backgrounds
-            bg += self._slow @ self._maps[sid].T
-        return back_to(self._t, bg, self._times[sid])
-
-    def __iter__(self):
-        return iter(self._curves)
-
-    def __len__(self):
-        return len(self._curves)
 
 
 @dataclass
@@ -199,21 +175,21 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
             )
         elif poses:
             f, lag = _with_poses(
-                p, g, _departures(g, level, curves), sigma=sigma, model=model, lag=lag
+                p, g, departures(g, level, curves), sigma=sigma, model=model, lag=lag
             )
         elif p.monitor is not None:
             split = not clocks and k_n >= MIN_ARRAY
             f, lag = _from_monitor(
                 p,
                 g,
-                _departures(gw, level, curves),
+                departures(gw, level, curves),
                 windows=(gw, cols),
                 sigma=sigma,
                 lag=lag,
                 split=split,
             )
         else:
-            f = _from_array(g, _departures(g, level, curves), sigma)
+            f = _from_array(g, departures(g, level, curves), sigma)
         r = gw.y - f.local_at(cols)
         drift, sigma, curves = backgrounds(gw, r, sigma, constant=_where_it_has_data(g, f))
         if turn == 0 and f.source == "monitor" and not poses and all(map(_constant, drift)):
@@ -231,14 +207,6 @@ def estimate(p, *, tau=0.0, poses=None, clocks=None, lag=None):
         note=f.note,
         maps={} if f.maps is None else dict(zip(g.ids, f.maps)),
     )
-
-
-def _departures(g, level, curves):
-    """(K, T, 3) the readings of ``g`` (the pass, or at its windows' epochs) less their
-    backgrounds: the window means ``level`` (K, 1, 3), or the curves through their knots."""
-    if curves is None:
-        return g.y - level
-    return g.y - np.stack([piecewise(g.t, *c) for c in curves])
 
 
 def _where_it_has_data(g, f):

@@ -80,7 +80,7 @@ def lag_fit(p, g, ok, u, *, w, cols, prior):
         return chi2 * cols.size / sub.size + ((lag - prior.lag_s) / prior.lag_sigma_s) ** 2
 
     a = _moments(w, at_windows(0.0))
-    coarse = _coarse(p, g, ok, w[:, :, None] * u, cols, a=a, prior=prior)
+    coarse = _coarse(p, g, ok, w[:, :, None] * u, cols=cols, a=a, prior=prior)
     return _search(cost, g, prior, coarse)
 
 
@@ -108,7 +108,7 @@ def _search(cost, g, prior, coarse=None):
     return float(best + np.clip(-c[1] / (2 * c[0]), -step, step)), float(1.0 / np.sqrt(c[0]))
 
 
-def _coarse(p, g, ok, x, cols, *, a, prior):
+def _coarse(p, g, ok, x, *, cols, a, prior):
     """``_search``'s coarse costs (less a constant) at lags on whole sample intervals: the
     maps' chi-square taken off, -sum_k tr(B_k(L) A_k^-1 B_k(L)^T), with B_k(L) = sum_c x_k(c)
     m(t_c - L)^T over the coil-off epochs ``cols`` (C,) of the pass ``g``, ``x`` (K, C, 3)

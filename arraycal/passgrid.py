@@ -5,11 +5,12 @@ spikes; the same at the windows' epochs alone (what the monitor's maps and lag a
 and results on that time base taken back to each sensor's own sample times."""
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from .backgrounds import window_labels
+from .backgrounds import piecewise, window_labels
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, spike_free
 
 
@@ -90,3 +91,34 @@ def back_to(grid, v, t):
     if t.size == grid.size and np.array_equal(t, grid):
         return v
     return np.stack([np.interp(t, grid, v[:, i]) for i in range(3)], axis=1)
+
+
+def departures(g, level, curves):
+    """(K, T, 3) the readings of ``g`` (the pass, or at its windows' epochs) less their
+    backgrounds: the window means ``level`` (K, 1, 3), or the curves through their knots."""
+    if curves is None:
+        return g.y - level
+    return g.y - np.stack([piecewise(g.t, *c) for c in curves])
+
+
+class Backgrounds(Mapping):
+    """Each sensor's background (T, 3) at its own sample times, by id, made when asked for
+    from its knots (``backgrounds.backgrounds``' curves), with the monitor's slow part (T, 3)
+    through its map where given (``_from_monitor``): what ``estimate`` found, without a (T, 3)
+    array per sensor held from one round to the next."""
+
+    def __init__(self, g, curves, slow=None, maps=None):
+        self._t, self._times, self._curves = g.t, g.times, curves
+        self._slow, self._maps = slow, maps
+
+    def __getitem__(self, sid):
+        bg = piecewise(self._t, *self._curves[sid])
+        if self._slow is not None:  # the slow part through the maps, with the backgrounds
+            bg += self._slow @ self._maps[sid].T
+        return back_to(self._t, bg, self._times[sid])
+
+    def __iter__(self):
+        return iter(self._curves)
+
+    def __len__(self):
+        return len(self._curves)

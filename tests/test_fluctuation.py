@@ -406,5 +406,5 @@ def test_the_lag_s_coarse_costs_are_the_cross_correlation_of_every_lag():
             if 0 <= tc - n < t.size:
                 b += x[:, c, :, None] * m[tc - n][None, None, :]
         want.append(-sum(np.trace(bk @ np.linalg.inv(ak) @ bk.T) for bk, ak in zip(b, a)))
-    got = _coarse(p, g, ok, x, cols, a=a, prior=prior)(lags)
+    got = _coarse(p, g, ok, x, cols=cols, a=a, prior=prior)(lags)
     np.testing.assert_allclose(got - (lags / 10.0) ** 2, want, rtol=1e-6)  # A regularised 1e-9
