@@ -117,6 +117,9 @@ class Backgrounds(Mapping):
             bg += self._slow @ self._maps[sid].T
         return back_to(self._t, bg, self._times[sid])
 
+    def __contains__(self, sid):  # (Mapping's would make the background to find out)
+        return sid in self._curves
+
     def __iter__(self):
         return iter(self._curves)
 

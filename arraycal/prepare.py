@@ -270,9 +270,6 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
             )
         on = on & cover
         off = off & cover
-        dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
-    else:
-        dmon = np.zeros((int(on.sum()), 3))
     nav_rate, rate = tb.rate, None
     if clock is not None:  # rates as their noise leaves them (``calibrated_rates``)
         nav_noise = 2 * p.noise.nav_variance() / (2 * tb.rate_half_s) ** 2
@@ -285,6 +282,10 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
     if fl is not None and sid in fl.background:
         return _corrected(p, sid, series, tb, fl=fl, on=on, off=off, rates=(nav_rate, rate))
     background = series.b_nT[off].mean(axis=0)
+    if p.monitor is not None:
+        dmon = tb.mon[on] - tb.mon[off].mean(axis=0)
+    else:
+        dmon = np.zeros((int(on.sum()), 3))
     return Observations(
         sid,
         p.name,
