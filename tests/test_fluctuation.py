@@ -408,3 +408,20 @@ def test_the_lag_s_coarse_costs_are_the_cross_correlation_of_every_lag():
         want.append(-sum(np.trace(bk @ np.linalg.inv(ak) @ bk.T) for bk, ak in zip(b, a)))
     got = _coarse(p, g, ok, x, cols=cols, a=a, prior=prior)(lags)
     np.testing.assert_allclose(got - (lags / 10.0) ** 2, want, rtol=1e-6)  # A regularised 1e-9
+
+
+def test_the_first_noise_at_the_windows_epochs_alone_is_the_whole_pass_s():
+    # fluctuation.estimate takes it from the windows' epochs alone (passgrid.at_windows):
+    # differences only between epochs that follow one another, as on the whole pass; without
+    # ``adjacent`` the jumps between windows (a drifting background) would count
+    from arraycal.backgrounds import first_noise
+
+    rng = np.random.default_rng(2)
+    t = np.arange(500.0)
+    windows = window_labels((t % 100) < 30)
+    u = rng.normal(size=(3, 500, 3)) + 50.0 * (t // 100)[None, :, None]  # steps between
+    use = (windows >= 0)[None, :] & (rng.random((3, 500)) > 0.2)
+    cols = np.flatnonzero(windows >= 0)
+    whole = first_noise(u, use)
+    np.testing.assert_array_equal(first_noise(u[:, cols], use[:, cols], np.diff(cols) == 1), whole)
+    assert np.all(first_noise(u[:, cols], use[:, cols]) > whole)
