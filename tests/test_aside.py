@@ -82,3 +82,24 @@ def test_with_start_in_place_both_run_when_the_value_is_sent(monkeypatch):
         assert seen == []
         job.send(1)
         assert seen == ["start", 1]
+
+
+def test_a_child_that_swallows_its_stop_still_ends_and_does_nothing(tmp_path):
+    # the stop (SIGTERM, raised as SystemExit in the child) lost in a library's bare except
+    # while the child starts: it then reads an empty message and ends (a CI run hung here)
+    target = tmp_path / "figure.txt"
+
+    def start():
+        try:
+            time.sleep(1)
+        except BaseException:  # noqa: BLE001, S110  (what the test is about)
+            pass
+
+    begin = time.perf_counter()
+    with pytest.raises(KeyError):
+        with aside(lambda v: write_text(target, v), start=start):
+            time.sleep(0.3)  # the child is in its start
+            raise KeyError("the caller failed")
+    assert time.perf_counter() - begin < 4
+    time.sleep(0.2)
+    assert not list(tmp_path.iterdir())

@@ -23,9 +23,11 @@ import os
 import pickle
 import signal
 import sys
+import time
 import warnings
 
 _NOTHING = object()
+STOP_S = 5.0  # a stopped child's time to end before it is killed
 
 
 class Job:
@@ -63,10 +65,19 @@ class Job:
         self.done = True
         with contextlib.suppress(ProcessLookupError):
             os.kill(self.pid, signal.SIGTERM)
-        os.waitpid(self.pid, 0)
+        # a child whose stop was swallowed (a library's bare ``except`` around its import)
+        # reads an empty message and ends; one that still runs after STOP_S is killed
         for fd in (self._read, self._write):
             if fd is not None:
                 os.close(fd)
+        deadline = time.monotonic() + STOP_S
+        while os.waitpid(self.pid, os.WNOHANG) == (0, 0):
+            if time.monotonic() > deadline:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.pid, signal.SIGKILL)
+                os.waitpid(self.pid, 0)
+                break
+            time.sleep(0.01)
 
 
 @contextlib.contextmanager
