@@ -138,16 +138,17 @@ def read_sensors(path, dead=None):
     for c in np.argsort(order[starts]):
         sid, rows = str(keys[c]), order[starts[c] : ends[c]]
         sub = Table(path, {}, lines[rows])
-        _increasing(time[rows], sub, f" for sensor '{sid}'")
+        mine, field = time[rows], b[rows]
+        _increasing(mine, sub, f" for sensor '{sid}'")
         try:
-            _plausible_field(b[rows], sub)
+            _plausible_field(field, sub)
         except InputError as err:
             problems[sid] = str(err)
             continue
-        if len(rows) > 2 and np.all(np.ptp(b[rows], axis=0) == 0):
+        if len(rows) > 2 and np.all(np.ptp(field, axis=0) == 0):
             problems[sid] = f"{path}: sensor '{sid}' output is constant: a dead channel"
             continue
-        sensors[sid] = Series(time[rows], b[rows])
+        sensors[sid] = Series(mine, field)
     if not sensors:
         raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
     if dead is not None:
