@@ -31,7 +31,9 @@
    line 5 (its plan the lines left of line 5's, as ``watch`` carries them).
 
 Run: ``python benchmarks/adaptive.py --seeds 3`` (about 15 s a seed, plus half a minute for the
-100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out.
+100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out; ``--first
+13`` starts at seed 13 (seeds 3-12 are those the planner's choices were judged on: 13 on is a
+fresh set).
 """
 
 import argparse
@@ -198,7 +200,14 @@ def large_array_update():
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3, help="seeds 3, 4, ... (3 is the demo's)")
+    ap.add_argument("--seeds", type=int, default=3, help="how many seeds, from --first on")
+    ap.add_argument(
+        "--first",
+        type=int,
+        default=3,
+        help="the first seed (3, the demo's; seeds 3-12 are those the planner was tuned on, "
+        "13 on a fresh set)",
+    )
     ap.add_argument("--skip-100", action="store_true", help="leave the 100-sensor timing out")
     ap.add_argument(
         "--window",
@@ -211,7 +220,7 @@ def main():
     ratios, updates = [], []
     print("1. the demo's array: line by line (watch's planner) against two passes")
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(3, 3 + args.seeds):
+        for seed in range(args.first, args.first + args.seeds):
             t0 = time.perf_counter()
             a = line_by_line(seed, window=args.window)
             b = two_passes(seed, Path(tmp) / f"loop{seed}")
