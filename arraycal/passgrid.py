@@ -104,8 +104,8 @@ def departures(g, level, curves):
 class Backgrounds(Mapping):
     """Each sensor's background (T, 3) at its own sample times, by id, made when asked for
     from its knots (``backgrounds.backgrounds``' curves), with the monitor's slow part (T, 3)
-    through its map where given (``_from_monitor``): what ``estimate`` found, without a (T, 3)
-    array per sensor held from one round to the next."""
+    through its map where given (``fluctuation._from_monitor``): what ``fluctuation.estimate``
+    found, without a (T, 3) array per sensor held from one round to the next."""
 
     def __init__(self, g, curves, slow=None, maps=None):
         self._t, self._times, self._curves = g.t, g.times, curves
