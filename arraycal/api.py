@@ -220,8 +220,9 @@ def _distinct(pass_dirs):
     given = []
     for d in map(Path, pass_dirs):
         for e in given:
-            if d.resolve() == e.resolve() or _copies(d, e):
-                how = "the same directory" if d.resolve() == e.resolve() else "a copy of its data"
+            same = d.resolve() == e.resolve()
+            if same or _copies(d, e):
+                how = "the same directory" if same else "a copy of its data"
                 raise InputError(f"pass given twice ({how} as {e}): its data would count twice", d)
         given.append(d)
 

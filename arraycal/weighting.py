@@ -65,8 +65,9 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     if any(estimated) or not known.all():
         r2 = (raw**2).sum(axis=1)
         v = traces.sum(axis=1) / 3
+        rows = rows_by_sensor(sensor, samples.block)
         for k in np.flatnonzero(estimated):
-            mine = sensor == k
+            mine = rows.get(int(k), np.zeros(0, int))
             sigma[k] = robust_noise(r2[mine], v[mine])
         if not known.all():
             win = _windows(samples)
@@ -99,19 +100,26 @@ def isolated_wild(e, sensor, block, n_sensors):
     has at most WILD_SHARE of its samples (at least one) like them: one
     wild sample, left with Huber's weight, would add about ``huber_threshold * e`` to its
     sensor's chi-square and inflate every sigma by its square root."""
-    firsts = np.flatnonzero(np.r_[True, np.diff(block) != 0])  # each block's rows, in a run
-    mine = {}
-    for a, b in zip(firsts, np.r_[firsts[1:], block.size]):
-        mine.setdefault(int(sensor[a]), []).append(e[a:b])
     median = np.zeros(n_sensors)
-    for k, parts in mine.items():
-        median[k] = np.median(np.concatenate(parts))
+    for k, mine in rows_by_sensor(sensor, block).items():
+        median[k] = np.median(e[mine])
     wild = (e > WILD) & (e > WILD_MEDIANS * median[sensor])
     same = np.diff(block) == 0
     wild &= ~np.r_[False, wild[:-1] & same] & ~np.r_[wild[1:] & same, False]
     count = np.bincount(sensor, wild, n_sensors)
     allowed = np.maximum(1.0, WILD_SHARE * np.bincount(sensor, None, n_sensors))
     return wild & (count <= allowed)[sensor]
+
+
+def rows_by_sensor(sensor, block):
+    """{sensor: its samples' rows (array)}, from the runs of ``block`` (N,) (each block's rows
+    in a run, ``Samples``' order) and each sample's ``sensor`` (N,): not one (N,) mask a
+    sensor."""
+    firsts = np.flatnonzero(np.r_[True, np.diff(block) != 0])
+    runs = {}
+    for a, b in zip(firsts, np.r_[firsts[1:], block.size]):
+        runs.setdefault(int(sensor[a]), []).append(np.arange(a, b))
+    return {k: np.concatenate(r) for k, r in runs.items()}
 
 
 def reading_whitening(nav_cov, sensor_sigma):
