@@ -13,7 +13,7 @@ from arraycal.api import solve_passes
 from arraycal.data import Series
 from arraycal.errors import InputError
 from arraycal.io.passdir import read_layout, read_pass, write_pass
-from arraycal.io.streams import read_nav
+from arraycal.io.streams import read_nav, read_sensors
 from arraycal.reproduce import pose_errors
 from arraycal.simulate import simulate
 
@@ -262,3 +262,25 @@ def test_an_interrupted_solve_leaves_no_finished_solution(tmp_path, monkeypatch)
     assert not (tmp_path / "out" / "solution.json").exists()
     assert not list((tmp_path / "out").glob(".*tmp"))  # no temporary left behind
     assert not list((tmp_path / "p").glob("solution*"))  # nothing written into the input
+
+
+def test_sensor_rows_in_any_order_read_as_their_sensors_series(tmp_path):
+    # the rows of two sensors interleaved (sensor B first): each sensor's rows in file order,
+    # the sensors in order of first appearance, and an error names the file's own line
+    f = tmp_path / "sensors.csv"
+    rows = ["time_s,sensor_id,bx_nT,by_nT,bz_nT"]
+    for k in range(6):
+        rows += [f"{k},B,{20000 + k},1,{40000 - k}", f"{k + 0.5},A,{21000 + k},2,{41000 - k}"]
+    f.write_text("\n".join(rows) + "\n")
+    got = read_sensors(f)
+    assert list(got) == ["B", "A"]
+    np.testing.assert_array_equal(got["A"].time_s, np.arange(6) + 0.5)
+    np.testing.assert_array_equal(got["A"].b_nT[:, 0], 21000 + np.arange(6))
+    np.testing.assert_array_equal(got["B"].b_nT[:, 2], 40000 - np.arange(6))
+    rows[8] = "2.5,A,1,2,3"  # (line 9: A's time repeated, after A's row at line 7)
+    rows[6] = "2.5,A,21002,2,40998"
+    f.write_text("\n".join(rows) + "\n")
+    with pytest.raises(
+        InputError, match=r"sensors.csv, line 9, .*: duplicate time_s 2.5 after 2.5 for sensor .A.$"
+    ):
+        read_sensors(f)

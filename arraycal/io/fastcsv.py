@@ -60,7 +60,7 @@ class FastTable(Table):
         if "" in stripped:
             return self.exact().codes(name)
         keys = list(dict.fromkeys(stripped))
-        codes = enc.indices.to_numpy().astype(np.intp)
+        codes = enc.indices.to_numpy()  # (int32: a 400-sensor pass's 12 M codes as intp, 0.1 s)
         if len(keys) < len(stripped):  # cells equal once stripped
             where = {k: i for i, k in enumerate(keys)}
             codes = np.array([where[s] for s in stripped], np.intp)[codes]
@@ -117,7 +117,7 @@ class FileText:
     the header, parsed from the file (a 400-sensor pass's 0.8 GB sensors.csv held whole
     beside its parsed table peaked at 1.75 GB)."""
 
-    HEAD, CHUNK = 1 << 20, 16 << 20
+    HEAD, CHUNK = 1 << 20, 256 << 10  # (a chunk searched while it is in the cache)
 
     def __init__(self, path, start, stop):
         self.path, self.start, self.stop, self.data = path, start, stop, None
@@ -129,16 +129,20 @@ class FileText:
         self.head = head[:cut]
 
     def _chunks(self):
-        """(position, the byte before, bytes) of the text a CHUNK at a time."""
-        with open(self.path, "rb") as f:
+        """(position, the byte before, bytes) of the text a CHUNK at a time, read into one
+        buffer (each chunk is gone at the next: an 800 MB file searched in 0.15 s, not the 0.8
+        s of a fresh 16 MB bytes object a chunk)."""
+        buf = bytearray(self.CHUNK)
+        with open(self.path, "rb", buffering=0) as f:
             f.seek(self.start)
             pos, last = 0, b""
             while pos < self.stop - self.start:
-                chunk = f.read(min(self.CHUNK, self.stop - self.start - pos))
-                if not chunk:
+                n = f.readinto(memoryview(buf)[: min(self.CHUNK, self.stop - self.start - pos)])
+                if not n:
                     break
+                chunk = buf if n == self.CHUNK else buf[:n]
                 yield pos, last, chunk
-                pos, last = pos + len(chunk), chunk[-1:]
+                pos, last = pos + n, bytes(chunk[-1:])
 
     def has(self, sub, start=0):
         """Whether ``sub`` (NUL, a carriage return or a quote) is in the text from ``start``

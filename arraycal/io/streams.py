@@ -39,6 +39,8 @@ def within(values, table, column, *, limit):
     """``values``, or InputError at the first of them (a column of ``table``) beyond
     +-``limit[0]`` (in unit ``limit[1]``)."""
     limit, unit = limit
+    if _inside(values, limit):
+        return values
     bad = np.flatnonzero(~(np.abs(values) <= limit))
     if bad.size:
         k = bad[0]
@@ -52,21 +54,29 @@ def within(values, table, column, *, limit):
     return values
 
 
+def _inside(values, limit):
+    """Whether every one of ``values`` is within +-``limit`` (two reductions, no temporary
+    array: NaN fails both)."""
+    return values.size == 0 or bool(values.max() <= limit and values.min() >= -limit)
+
+
 def _increasing(t, table, what):
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = bad[0] + 1
         kind = "duplicate" if t[k] == t[k - 1] else "backwards"
         raise InputError(
-            f"{kind} time_s {t[k]!r} after {t[k - 1]!r}{what}",
+            f"{kind} time_s {float(t[k])!r} after {float(t[k - 1])!r}{what}",
             table.path,
             int(table.lines[k]),
             "time_s",
         )
 
 
-def _plausible_field(b, table):
-    mag = np.median(np.linalg.norm(b, axis=1))
+def _plausible_field(magnitude, table):
+    """InputError unless the median of the readings' ``magnitude`` (n,) nT is a geomagnetic
+    field's."""
+    mag = np.median(magnitude)
     lo, hi = _PLAUSIBLE_FIELD_NT
     if not lo <= mag <= hi:
         raise InputError(
@@ -122,30 +132,37 @@ def read_nav(path, site=None):
 def read_sensors(path, dead=None):
     """Sensor series by id. A sensor whose output is constant or not a geomagnetic reading
     (a dead channel) is left out and named in ``dead`` (id -> reason); if every sensor reads
-    implausibly, the file's unit is wrong and it is refused."""
+    implausibly, the file's unit is wrong and it is refused. Each sensor's series are views of
+    one array of the file's rows, gathered sensor by sensor (none where the file has its
+    sensors one after another already)."""
     t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",), logged=True)
     keys, codes = t.codes("sensor_id")
     time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
     within(time, t, "time_s", limit=(MAX_TIME_S, "s"))
-    # the parsed table goes before the rows are split (400 sensors: 0.5 GB of 1.9 at the peak)
+    # the parsed table goes before the rows are gathered (400 sensors: 0.5 GB of 1.9 at the peak)
     lines = t.lines
     del t
-    # each sensor's rows in file order, the sensors in order of first appearance: one sort
-    order = np.argsort(codes, kind="stable")
     ends = np.cumsum(np.bincount(codes, minlength=len(keys)))
     starts = ends - np.diff(ends, prepend=0)
+    first = starts  # each sensor's first row in the file
+    if np.any(codes[1:] < codes[:-1]):  # each sensor's rows in file order: one stable sort
+        order = np.argsort(codes, kind="stable")
+        first = order[np.minimum(starts, len(order) - 1)]
+        time, b, lines = time[order], b[order], lines[order]
+        del order
+    magnitude = np.sqrt(np.einsum("ij,ij->i", b, b))
     sensors, problems = {}, {}
-    for c in np.argsort(order[starts]):
-        sid, rows = str(keys[c]), order[starts[c] : ends[c]]
+    for c in np.argsort(first):  # the sensors in order of first appearance
+        sid, rows = str(keys[c]), slice(int(starts[c]), int(ends[c]))
         sub = Table(path, {}, lines[rows])
         mine, field = time[rows], b[rows]
         _increasing(mine, sub, f" for sensor '{sid}'")
         try:
-            _plausible_field(field, sub)
+            _plausible_field(magnitude[rows], sub)
         except InputError as err:
             problems[sid] = str(err)
             continue
-        if len(rows) > 2 and np.all(np.ptp(field, axis=0) == 0):
+        if len(mine) > 2 and np.all(field == field[0]):
             problems[sid] = f"{path}: sensor '{sid}' output is constant: a dead channel"
             continue
         sensors[sid] = Series(mine, field)
@@ -157,10 +174,12 @@ def read_sensors(path, dead=None):
 
 
 def _fields(t, columns):
-    b = np.empty((len(t), len(columns)))
+    b, inside = np.empty((len(t), len(columns))), True
     for i, c in enumerate(columns):  # a column at a time: not three columns and their stack
-        b[:, i] = t.number(c)
-    for i, c in enumerate(columns):
+        values = t.number(c)
+        inside &= _inside(values, MAX_FIELD_NT)  # (checked while it is contiguous)
+        b[:, i] = values
+    for i, c in enumerate(columns if not inside else ()):  # the first bad value's error
         within(b[:, i], t, c, limit=(MAX_FIELD_NT, "nT"))
     return b
 
@@ -172,7 +191,7 @@ def read_monitor(path):
     time = within(t.number("time_s"), t, "time_s", limit=(MAX_TIME_S, "s"))
     _increasing(time, t, "")
     b = _fields(t, MONITOR_COLUMNS[1:])
-    _plausible_field(b, t)
+    _plausible_field(np.linalg.norm(b, axis=1), t)
     bad, dev = spikes(b)
     if bad.any():
         k = np.flatnonzero(bad)
