@@ -117,6 +117,18 @@ class Backgrounds(Mapping):
             bg += self._slow @ self._maps[sid].T
         return back_to(self._t, bg, self._times[sid])
 
+    def at(self, sid, where):
+        """Sensor ``sid``'s background at its samples ``where`` (a mask of its times): made
+        there alone where its times are the pass's epochs (a 400-sensor pass's coil-on samples
+        near a sensor are a few of its epochs)."""
+        times = self._times[sid]
+        if times.size != self._t.size or not np.array_equal(times, self._t):
+            return self[sid][where]
+        bg = piecewise(self._t[where], *self._curves[sid])
+        if self._slow is not None:
+            bg += self._slow[where] @ self._maps[sid].T
+        return bg
+
     def __contains__(self, sid):  # (Mapping's would make the background to find out)
         return sid in self._curves
 

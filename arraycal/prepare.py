@@ -307,11 +307,11 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
 def _corrected(p, sid, series, tb, *, fl, on, off, rates):
     """The observations with the background and fluctuation of ``fl`` taken off the readings:
     no monitor term is left to the model; the fluctuation's error counts as a monitor's."""
-    background = fl.background[sid]  # made when asked for (``fluctuation.Backgrounds``)
-    b = series.b_nT - background
+    background = fl.background.at(sid, on)  # made there alone (``passgrid.Backgrounds``)
+    b = series.b_nT[on] - background
     local = fl.fluctuation.get(sid)
     if local is not None:
-        b = b - local
+        b = b - local[on]
     noise = p.noise
     if fl.source != "none":
         noise = replace(noise, monitor_nT=fl.noise_nT)
@@ -337,9 +337,9 @@ def _corrected(p, sid, series, tb, *, fl, on, off, rates):
         tb.pose,
         rates[0],
         tb.shared("at", lambda: p.coil.turns * tb.current),
-        b[on],
+        b,
         enu,
-        background[on].mean(axis=0),
+        background.mean(axis=0),
         int(off.sum()),
         fl.source != "none",
         noise,
