@@ -88,7 +88,8 @@ def search_minima(
     pick, few = _picked(order, max_samples), _picked(order, GRID_SAMPLES)
 
     def samples(rows):  # ``_costs``' data and keywords of the samples ``rows``
-        return (coil_pose[rows], at[rows], w[rows]), {"dmon": dmon[rows], "coil": coil}
+        cgb = world2body_matrix(*coil_pose[rows, 3:].T).reshape(len(rows), 9)  # (made once)
+        return (coil_pose[rows], at[rows], w[rows]), {"dmon": dmon[rows], "coil": coil, "cgb": cgb}
 
     data, extra = samples(pick)
     if depths_m is None:
@@ -179,15 +180,15 @@ def _spikes(mag, ratio=4.0, floor=10.0):
     return (mag > ratio * near) & (mag > floor * np.median(mag))
 
 
-def _costs(cand, coil_pose, at, w, *, dmon, coil, rotations=True, chunk=2000):
+def _costs(cand, coil_pose, at, w, *, dmon, coil, cgb=None, rotations=True, chunk=2000):
     """Closed-form fit cost (M,) and best rotations (M, 3, 3) (None unless ``rotations``) at
-    candidate positions (M, 3)."""
+    candidate positions (M, 3); ``cgb`` as ``model_vectors`` takes it."""
     costs, rots = [], []
     n = len(w)
     for k in range(0, len(cand), chunk):
         c = cand[k : k + chunk]
         m = len(c)
-        v = model_vectors(c, coil_pose, at, dmon, coil=coil).reshape(n, m * 3)
+        v = model_vectors(c, coil_pose, at, dmon, coil=coil, cgb=cgb).reshape(n, m * 3)
         b = (w.T @ v).reshape(3, m, 3).transpose(1, 0, 2)  # sum_i w_i v_i^T per candidate
         vv = np.einsum("nmj,nmj->m", v.reshape(n, m, 3), v.reshape(n, m, 3))
         r, cost = wahba(b, (w * w).sum(), vv, rotations)
@@ -196,14 +197,16 @@ def _costs(cand, coil_pose, at, w, *, dmon, coil, rotations=True, chunk=2000):
     return np.concatenate(costs), np.concatenate(rots) if rotations else None
 
 
-def model_vectors(cand, coil_pose, at, dmon, *, coil):
+def model_vectors(cand, coil_pose, at, dmon, *, coil, cgb=None):
     """v (n, M, 3): coil field plus monitor fluctuation, geographic axes, of each of n samples
     at each of M candidate positions: the compiled ``field`` kernel, or numpy where the kernels
-    are not compiled (casadi's virtual machine is far slower than numpy's broadcasting here)."""
+    are not compiled (casadi's virtual machine is far slower than numpy's broadcasting here).
+    ``cgb`` (n, 9): the samples' world-to-coil rotations, row by row, where already made."""
     n, m = len(coil_pose), len(cand)
     kern = kernels(coil)
     if kern.compiled:
-        cgb = world2body_matrix(*coil_pose[:, 3:].T).reshape(n, 9)
+        if cgb is None:
+            cgb = world2body_matrix(*coil_pose[:, 3:].T).reshape(n, 9)
         block, row = np.tile(np.arange(m), n), np.repeat(np.arange(n), m)
         v = kern.run("field", cand, block, coil_pose[:, :3], cgb, at, dmon, row=row)[0]
         return v.reshape(n, m, 3)
