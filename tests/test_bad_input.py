@@ -161,6 +161,14 @@ CASES = {
         lambda d: edit(d / SEN, set_cell("sensor_id", 2, "")),
         "line 4, column 'sensor_id': empty value",
     ),
+    "sensors NaN field": (
+        lambda d: edit(d / SEN, set_cell("by_nT", 5, "nan")),
+        "line 7, column 'by_nT': not a finite number",
+    ),
+    "sensors field out of range": (
+        lambda d: edit(d / SEN, set_cell("bz_nT", 4, "1e300")),
+        "line 6, column 'bz_nT': 1e+300 nT is out of range",
+    ),
     "sensors in microtesla": (
         lambda d: edit(d / SEN, scale_columns(["bx_nT", "by_nT", "bz_nT"], 1e-3)),
         "microtesla",

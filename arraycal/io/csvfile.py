@@ -58,6 +58,10 @@ class Table:
             raise InputError("empty value", self.path, int(self.lines[k]), name)
         return list(index), codes
 
+    def number_into(self, out, name):
+        """``number(name)`` written into ``out`` (n,), which may be a column of a larger array."""
+        out[:] = self.number(name)
+
     def number(self, name, finite=True):
         """Column ``name`` as floats; non-numeric (or with ``finite`` NaN/inf) cells are errors."""
         col = self._get(name)

@@ -50,6 +50,24 @@ class FastTable(Table):
                 return values if values.flags.writeable else values.copy()
         return self.exact().number(name, finite)
 
+    def number_into(self, out, name):
+        """``number(name)`` into ``out``, a chunk of the parsed column at a time (no column
+        of its own: a 400-sensor pass's three field columns, 96 MB each, each made and faulted
+        in before being copied)."""
+        self._check(name)
+        col = self._arrays[name]
+        if pa.types.is_floating(col.type):
+            at = 0
+            for chunk in col.chunks:
+                values = chunk.to_numpy(zero_copy_only=False)
+                if not np.all(np.isfinite(values)):
+                    break  # (as ``number``: the row-by-row reader's answer or error)
+                out[at : at + len(values)] = values
+                at += len(values)
+            else:
+                return
+        out[:] = self.exact().number(name)
+
     def codes(self, name):
         self._check(name)
         col = self._arrays[name]

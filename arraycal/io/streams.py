@@ -176,9 +176,8 @@ def read_sensors(path, dead=None):
 def _fields(t, columns):
     b, inside = np.empty((len(t), len(columns))), True
     for i, c in enumerate(columns):  # a column at a time: not three columns and their stack
-        values = t.number(c)
-        inside &= _inside(values, MAX_FIELD_NT)  # (checked while it is contiguous)
-        b[:, i] = values
+        t.number_into(b[:, i], c)
+        inside &= _inside(b[:, i], MAX_FIELD_NT)
     for i, c in enumerate(columns if not inside else ()):  # the first bad value's error
         within(b[:, i], t, c, limit=(MAX_FIELD_NT, "nT"))
     return b
