@@ -109,7 +109,7 @@ class Backgrounds(Mapping):
 
     def __init__(self, g, curves, slow=None, maps=None):
         self._t, self._times, self._curves = g.t, g.times, curves
-        self._slow, self._maps = slow, maps
+        self._slow, self._maps, self._at = slow, maps, {}
 
     def __getitem__(self, sid):
         bg = piecewise(self._t, *self._curves[sid])
@@ -124,10 +124,20 @@ class Backgrounds(Mapping):
         times = self._times[sid]
         if times.size != self._t.size or not np.array_equal(times, self._t):
             return self[sid][where]
-        bg = piecewise(self._t[where], *self._curves[sid])
-        if self._slow is not None:
-            bg += self._slow[where] @ self._maps[sid].T
+        t, slow = self._where(where)
+        bg = piecewise(t, *self._curves[sid])
+        if slow is not None:
+            bg += slow @ self._maps[sid].T
         return bg
+
+    def _where(self, where):
+        """The epochs and the monitor's slow part at ``where``: every sensor's coil-on samples
+        are the same epochs, so made once for them all."""
+        key = where.tobytes()
+        if key not in self._at:
+            slow = None if self._slow is None else self._slow[where]
+            self._at = {key: (self._t[where], slow)}  # (the last mask's alone)
+        return self._at[key]
 
     def __contains__(self, sid):  # (Mapping's would make the background to find out)
         return sid in self._curves

@@ -8,6 +8,7 @@ import numpy as np
 
 from .kernels import available_cores
 from .nlp import kernels
+from .prepare import memory_key
 from .search import search_minima
 
 
@@ -17,11 +18,17 @@ def window(observations, starts, opt):
     its information (which falls as r^-8) is negligible, while it costs as much to evaluate."""
     if not opt.window_depths:
         return observations
-    out = []
+    out, seen = [], {}
     for o in observations:
         p = starts[o.sensor_id]
-        radius = window_radius_m(float(np.mean(o.coil_pose[:, 2]) - p[2]), opt)
-        keep = np.hypot(o.coil_pose[:, 0] - p[0], o.coil_pose[:, 1] - p[1]) <= radius
+        # the sensors of a pass share their coil poses (``prepare``): their columns made once
+        key = memory_key(o.coil_pose)
+        if key not in seen:
+            c = o.coil_pose
+            seen[key] = (c[:, 0].copy(), c[:, 1].copy(), float(np.mean(c[:, 2])))
+        x, y, z = seen[key]
+        radius = window_radius_m(z - p[2], opt)
+        keep = np.hypot(x - p[0], y - p[1]) <= radius
         if keep.sum() >= 10:
             out.append(o.subset(keep))
     kept = {o.sensor_id for o in out}
