@@ -158,7 +158,7 @@ def survey_map(passes, solution, layout=None, *, ellipse_scale=None, area=None):
     return fig
 
 
-def labels(ax, names, xy, size_pt=7, offset_pt=(3, 3)):
+def labels(ax, names, xy, *, size_pt=7, offset_pt=(3, 3)):
     """Text ``names`` at data positions ``xy`` (n, 2), ``offset_pt`` above right of each, as
     one collection of the glyphs' outlines: 400 sensors' labels drawn in 0.1 s, against 1 s
     as 400 annotations (each laid out and rendered as a text of its own)."""
