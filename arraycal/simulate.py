@@ -32,7 +32,7 @@ class Truth:
     sea: dict = field(default_factory=dict)
 
 
-def simulate(scenario, config=None, seed=0, noise_seed=None):
+def simulate(scenario, config=None, seed=0, noise_seed=None, *, day_s=None):
     """Simulate every pass of ``scenario`` in configuration ``config`` (name or Config).
 
     Returns ``(passes, truth, layout)``: a list of ``Pass``, the ``Truth`` and the nominal
@@ -41,6 +41,17 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
     ``seed`` draws everything. With ``noise_seed``, ``seed`` draws only what belongs to the
     array (sensor errors, coil moment, nominal layout) and ``(seed, noise_seed)`` the passes:
     surveys of one array sailed on different days, such as a first pass and its follow-up.
+
+    With ``day_s`` (s), each pass is drawn as a day's sailing whose lines come one at a time
+    (line by line, ``arraycal.nextline``): the same pass with further legs appended keeps every
+    sample before them (the coil-off track after its last line aside: the boat then sails to
+    the next line). The model is the same; the draws differ: the navigation biases are the
+    default's (the first draw of the pass), every other noise (speed jitter, navigation noise,
+    the fluctuation, each sensor's noise, the monitor's) comes from a stream of its own in time
+    order, and the fluctuation's drift runs from its start to its end value over ``day_s`` from
+    the pass's start (the default: over the pass), going on at that rate beyond. Only the
+    paper's sea: a scenario with sensor drift, tilt creep or a distant monitor is refused
+    (ValueError).
     """
     cfg = scenario.config(config) if not hasattr(config, "nav") else config
     rng = np.random.default_rng(seed)
@@ -49,21 +60,50 @@ def simulate(scenario, config=None, seed=0, noise_seed=None):
     layout = None if noise_seed is None else _nominal_layout(rng, s)
     pass_rng = rng if noise_seed is None else np.random.default_rng([seed, noise_seed])
     sea = _Sea(s, seed, noise_seed)
+    if day_s is not None and (
+        s.sensor_drift.offset or s.sensor_drift.creep or not s.monitor_transfer.identity
+    ):
+        raise ValueError(
+            "day_s: only for the paper's sea (no sensor drift, creep, distant monitor)"
+        )
     passes, biases = [], {}
-    for plan in s.passes:
+    for j, plan in enumerate(s.passes):
         bias = np.radians(
             [cfg.nav.heading_bias_deg, cfg.nav.attitude_bias_deg, cfg.nav.attitude_bias_deg]
         ) * _unit_draw(pass_rng, s.bias_distribution, 3)
         biases[plan.name] = bias
+        streams = None if day_s is None else _DayStreams(seed, noise_seed, j, day_s)
         passes.append(
             _simulate_pass(
-                pass_rng, s, cfg, plan, errors=errors, bias=bias, moment_scale=moment_scale, sea=sea
+                pass_rng,
+                s,
+                cfg,
+                plan,
+                errors=errors,
+                bias=bias,
+                moment_scale=moment_scale,
+                sea=sea,
+                streams=streams,
             )
         )
     truth = Truth(
         list(s.sensor_ids), s.sensor_pose.copy(), errors, biases, moment_scale, sea.doc(s)
     )
     return passes, truth, layout if layout is not None else _nominal_layout(rng, s)
+
+
+class _DayStreams:
+    """The random streams of a pass drawn as a growing day (``simulate``'s ``day_s``): one per
+    noise, each drawn in time order, so a longer pass's draws begin with a shorter one's."""
+
+    JITTER, NAV, FLUCTUATION, DRIFT, MONITOR, SENSOR = range(6)
+
+    def __init__(self, seed, noise_seed, index, day_s):
+        self.key = [seed, 0 if noise_seed is None else noise_seed, 1501, index]
+        self.day_s = float(day_s)
+
+    def rng(self, *tag):
+        return np.random.default_rng(self.key + list(tag))
 
 
 class _Sea:
@@ -219,13 +259,19 @@ def _sines(sines, u):
     return sum((a * np.sin(2 * np.pi * u / p) for a, p in sines), np.zeros_like(u))
 
 
-def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
+def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea, streams=None):
     legs = _timeline(plan)
     t_start, t_end = legs[0][0], legs[-1][1]
     sea.spans[plan.name] = (t_start, t_end)
+    day = streams is not None
+
+    def stream(tag, *more):  # the default draws everything from ``rng`` in turn
+        return streams.rng(tag, *more) if day else rng
+
+    jit = stream(_DayStreams.JITTER)
     jitter = {
         k: leg.speed_jitter_mps
-        * rng.uniform(-1, 1, int(np.ceil(leg.duration_s / leg.speed_jitter_interval_s)) + 1)
+        * jit.uniform(-1, 1, int(np.ceil(leg.duration_s / leg.speed_jitter_interval_s)) + 1)
         if leg.coil_on
         else None
         for k, (_, _, leg) in enumerate(legs)
@@ -239,11 +285,13 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
     pose, on = true_coil_track(plan, t_nav, jitter)
     nd = s.noise_distribution
     n = t_nav.size
-    noise = np.column_stack(
-        [cfg.nav.position_noise_m * _unit_draw(rng, nd, n) for _ in range(3)]
-        + [np.radians(cfg.nav.heading_noise_deg) * _unit_draw(rng, nd, n)]
-        + [np.radians(cfg.nav.attitude_noise_deg) * _unit_draw(rng, nd, n) for _ in range(2)]
+    nav_sd = [cfg.nav.position_noise_m] * 3 + list(
+        np.radians([cfg.nav.heading_noise_deg] + [cfg.nav.attitude_noise_deg] * 2)
     )
+    if day:  # in time order
+        noise = _unit_draw(stream(_DayStreams.NAV), nd, 6 * n).reshape(n, 6) * nav_sd
+    else:
+        noise = np.column_stack([sd * _unit_draw(rng, nd, n) for sd in nav_sd])
     nav_pose = pose + noise
     nav_pose[:, 3:] += bias
     nav = Nav(t_nav, nav_pose, np.where(on, s.current_A, 0.0))
@@ -251,13 +299,15 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
     # geomagnetic fluctuation: drift plus a random value held over each sensor sample interval
     dt_s = 1.0 / cfg.sensor_hz
     n_int = int(round((t_end - t_start) / dt_s)) + 2
-    hold = s.random_nT * rng.uniform(-1, 1, (n_int, 3))
-    d0, d1 = rng.uniform(*s.drift_start_nT, 3), rng.uniform(*s.drift_end_nT, 3)
+    hold = s.random_nT * stream(_DayStreams.FLUCTUATION).uniform(-1, 1, (n_int, 3))
+    drift_rng = stream(_DayStreams.DRIFT)
+    d0, d1 = drift_rng.uniform(*s.drift_start_nT, 3), drift_rng.uniform(*s.drift_end_nT, 3)
+    span_s, most = (streams.day_s, np.inf) if day else (t_end - t_start, 1.0)
 
     def fluctuation(t, hold=hold, before=0):
         # ``before`` rows of ``hold`` are for the intervals before the pass
         k = np.clip(np.ceil((t - t_start) / dt_s - 1e-9).astype(int) + before, 0, len(hold) - 1)
-        f = np.clip((t - t_start) / (t_end - t_start), 0, 1)[:, None]
+        f = np.clip((t - t_start) / span_s, 0, most)[:, None]
         return d0 + f * (d1 - d0) + hold[k]
 
     # seabed sensors: each stamp is the mean over the preceding interval (lag dt/2) or a snapshot
@@ -300,7 +350,8 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
         reading = reading.reshape(t_stamp.size, m, 3).mean(axis=1)
         if drift is not None:
             reading += drift[k][2]  # the offset's drift, in the sensor's axes
-        reading += cfg.mag.noise_nT * _unit_draw(rng, nd, reading.size).reshape(reading.shape)
+        noise_rng = stream(_DayStreams.SENSOR, k)
+        reading += cfg.mag.noise_nT * _unit_draw(noise_rng, nd, reading.size).reshape(reading.shape)
         if sid in sea.clocks:  # a sensor on its own clock
             stamps = realism.clock_stamps(t_stamp, *sea.clocks[sid], sea.reference_s)
         else:
@@ -314,7 +365,8 @@ def _simulate_pass(rng, s, cfg, plan, *, errors, bias, moment_scale, sea):
         t_mon = grid(cfg.monitor_hz) - (dt_s / 2 if s.sensor_averaging else 0.0)
         t_mon = t_mon[t_mon >= t_start]
         b = s.stable_enu_nT + fluctuation(t_mon)
-        noise = s.monitor_noise_nT * _unit_draw(rng, s.monitor_noise_distribution, b.size)
+        mon_rng = stream(_DayStreams.MONITOR)
+        noise = s.monitor_noise_nT * _unit_draw(mon_rng, s.monitor_noise_distribution, b.size)
         b += noise.reshape(b.shape)
         if not s.monitor_transfer.identity:  # a distant monitor: its record replaced
             t_mon, b = _distant_monitor(

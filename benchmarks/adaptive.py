@@ -18,8 +18,12 @@
      when it is spent with sensors short the next day goes on line by line, its pass solved
      with the day before (see benchmarks/README.md: not measured). The simulator sails a day's
      lines chosen so far as one pass (the same array, ``--seed``, and the day's noise seed, as
-     ``closed_loop``'s days; it draws a pass at once, so each step's pass redraws the noise of
-     that day's lines before it: the same distribution, not the same draw).
+     ``closed_loop``'s days) drawn as a growing day (``simulate``'s ``day_s``): every line's
+     data are drawn once and kept as the next lines are added (the pass's navigation biases
+     those of ``closed_loop``'s pass of that day and seed; the fluctuation's drift over the
+     plan file's window from the day's start, which the monitor sees as the sensors do).
+     ``--redraw``: the earlier benchmark's draw, each step's pass drawn at once (the noise of
+     the day's lines before it drawn anew at every step).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -66,12 +70,14 @@ MAX_LINES = 40
 MAX_DAYS = 3
 
 
-def sail(scenario, lines, survey, *, seed, day):
+def sail(scenario, lines, survey, *, seed, day, day_s):
     """The pass the boat sails on ``day`` over ``lines`` (PlanLine list), simulated (the same
-    array every day, that day's noise: as ``closed_loop`` sails its days); and the truth."""
+    array every day, that day's noise: as ``closed_loop`` sails its days); and the truth.
+    ``day_s``: the pass drawn as a growing day of that length (s; the lines before keep their
+    data), None: drawn at once."""
     table = line_pass(f"pass{day}", [ln.xy for ln in lines], survey.speed_mps, off_s=20.0)
     s = dataclasses.replace(scenario, passes=[pass_plan(table)])
-    passes, truth, _ = simulate(s, None, seed, day)
+    passes, truth, _ = simulate(s, None, seed, day, day_s=day_s)
     return passes[0], truth
 
 
@@ -84,12 +90,13 @@ def sailing(lines, area, survey, settings):
     return sum(ln.length_m for ln in lines) / survey.speed_mps, total
 
 
-def line_by_line(seed, *, window=False):
+def line_by_line(seed, *, window=False, redraw=False):
     """The closed loop line by line on the demo's array; returns a dict of its figures.
 
     With ``window`` each day's sailing keeps to the plan file's budget (the 20-minute window,
     as the two passes do): when it is spent with sensors short, the next day goes on line by
-    line (its pass solved with the days before). Without, one outing, no budget."""
+    line (its pass solved with the days before). Without, one outing, no budget. With
+    ``redraw`` each step's pass is drawn at once (the earlier benchmark's)."""
     scenario = load_scenario(SCENARIO)
     config = read_plan_config(SITE)
     survey, area = config.survey, config.area
@@ -112,7 +119,8 @@ def line_by_line(seed, *, window=False):
             continue
         n = u.next_line
         lines.append(PlanLine(f"W{len(lines) + 1:02d}", n.start, n.end, " ".join(n.serves)))
-        p, truth = sail(scenario, lines, survey, seed=seed, day=len(days) + 1)
+        day_s = None if redraw else config.settings.budget_s
+        p, truth = sail(scenario, lines, survey, seed=seed, day=len(days) + 1, day_s=day_s)
         u = update(
             before + [p],
             layout,
@@ -214,6 +222,12 @@ def main():
         action="store_true",
         help="line by line within the plan file's window a day (default: one outing, no budget)",
     )
+    ap.add_argument(
+        "--redraw",
+        action="store_true",
+        help="each step's pass drawn at once (the earlier benchmark's: the noise of the lines "
+        "before redrawn at every step)",
+    )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     window = read_plan_config(SITE).settings.budget_s
@@ -222,7 +236,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.first, args.first + args.seeds):
             t0 = time.perf_counter()
-            a = line_by_line(seed, window=args.window)
+            a = line_by_line(seed, window=args.window, redraw=args.redraw)
             b = two_passes(seed, Path(tmp) / f"loop{seed}")
             ratios.append(a["total_s"] / b["total_s"])
             updates += a["update_s"]
