@@ -6,7 +6,7 @@ import numpy as np
 
 from .fisher import line_information, quick_cov, segment_distance
 from .geometry import PlanLine
-from .nlp import N_BLOCK
+from .nlp import N_BLOCK, N_KEPT, N_SENSOR
 
 UNOBSERVABLE_DEFICIT = 20.0  # deficit of a sensor with no usable information
 CLOSE_DEFICIT = 0.1  # deficit of a sensor that meets the target but was ambiguous or failed
@@ -19,6 +19,32 @@ def sensor_information(info, priors):
         for k, (_, normal) in line.items():
             total[k] += normal
     return total
+
+
+def pooled_information(data, priors):
+    """Each sensor's block information (K, 20, 20): its ``priors`` and ``data`` (K, 20, 20),
+    plus what the other sensors' data say about the parameters they share (the coil's moment
+    scale and the pass's attitude biases and clock offset): each other sensor's
+    block with its own unknowns marginalised (with its priors), summed. For the data so far
+    the pose bound of ``quick_cov`` is then the joint one's (every sensor pooled, as the solve
+    does); a further line's gain to a sensor is on the safe side (the others' shares are held
+    at what the data so far give them)."""
+    sh = np.arange(N_SENSOR, N_KEPT)
+    own = np.setdiff1d(np.arange(data.shape[-1]), sh)
+    shares = np.zeros((len(data), sh.size, sh.size))
+    for j, d in enumerate(data):
+        if not np.any(d[np.ix_(sh, sh)]):
+            continue
+        a = (d + priors[j])[np.ix_(own, own)]
+        b = d[np.ix_(own, sh)]
+        try:
+            m = d[np.ix_(sh, sh)] - b.T @ np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            continue
+        shares[j] = 0.5 * (m + m.T)
+    out = data + priors
+    out[:, sh[:, None], sh[None, :]] += shares.sum(axis=0) - shares
+    return out
 
 
 def target_deficit(cov, settings, scale=None):

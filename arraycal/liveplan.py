@@ -8,23 +8,31 @@ the along-track position; that predicts the gain of one more line several times 
 the next line is sailed in the same pass: here every sensor's block information (20 x 20,
 ``arraycal.fisher``) is that of the lines sailed so far (the coil-on runs of the passes, each
 taken straight from its first to its last position) at the current poses, and a further line
-adds to the same block. The per-sensor bound (``quick_cov``) is on the safe side of the joint
-one; each solved sensor's sigmas are scaled by the solve's over that bound now (``scale``: the
-data's real noise and the pooling of the shared parameters), so the prediction now is the
-solve's own and a further line's gain is predicted from there (clipped to ``SCALE_LIMITS``).
+adds to the same block. Each block is pooled with what the other sensors' data say of the
+parameters they share (``greedy.pooled_information``: the joint bound for the data so far),
+and each solved sensor's pose information is raised to the solve's (``agreed``), so the
+prediction now is the solve's own; where the solve is the less sure in some direction, its
+sigmas over the bound (``scale``, clipped to ``SCALE_LIMITS``) say so. A further line's gain
+is predicted from there, within the same block.
 
-The plan (``rolling_plan``): the lines left of the last plan, each dropped where the others do
-as well without it (the longest tried first), then each replaced by the best of its
-``variants`` no longer than it (cut to the span over the sensors still short, ``trimmed``, or
-moved across by a quarter or a half of their depth) where that lowers the summed target
-deficit, or keeps it and is shorter; then greedy follow-up lines (``greedy.top_up``, the same
-criterion) where those leave a sensor short; then the order to sail them from the boat
-(``tour``): every line and direction tried first, the rest nearest-neighbour, the least time.
-Tried and not kept (benchmarks/README.md): the next line by its deficit fall per second from
-the boat (it takes short lines that first reach a few sensors), the tour improved by 2-opt,
-the initial design's top-up lines sailed last, the run-in cut to one depth, the initial design
-within the window, a sensor not solved yet taken at the solved ones' median scale, the next line
-among the tours within a turn of the least time the one that lowers the deficit most.
+The plan (``rolling_plan``): while lines of the initial design are left (``designed``), those
+that still pass within reach of a sensor short, as designed and in the design's order (the
+two-pass loop's first day sails the same design so: line by line sails no more of it than it
+needs), then greedy follow-up lines (``greedy.top_up``) where they leave a sensor short. After
+the design: the lines left of the last plan, each dropped where the others do as well without
+it (the longest tried first), then each replaced by the best of its ``variants`` no longer than
+it (cut to the span over the sensors still short, ``trimmed``, or moved across by a quarter or
+a half of their depth) where that lowers the summed target deficit, or keeps it and is shorter;
+then greedy follow-up lines (the same criterion) where those leave a sensor short; then the
+order to sail them from the boat (``tour``): every line and direction tried first, the rest
+nearest-neighbour, the least time. Tried and not kept (benchmarks/README.md): the next line by
+its deficit fall per second from the boat (it takes short lines that first reach a few
+sensors), the tour improved by 2-opt, the initial design's top-up lines sailed last, the
+run-in cut to one depth, the initial design within the window re-planned after each line, a
+sensor not solved yet taken at the solved ones' median scale, the next line among the tours
+within a turn of the least time the one that lowers the deficit most; the design's lines
+pruned where the others do as well, the follow-up lines put into the design's order where
+they add the least transit, the design from the layout alone (no window) sailed as designed.
 
 Units: metres, site ENU (x east, y north); times in seconds.
 """
@@ -35,7 +43,14 @@ import numpy as np
 
 from .fisher import line_information, nominal_pose, quick_cov, sensor_prior_information
 from .geometry import PlanLine, SurveyArea
-from .greedy import CLOSE_DEFICIT, sensor_information, sensors_served, target_deficit, top_up
+from .greedy import (
+    CLOSE_DEFICIT,
+    pooled_information,
+    sensor_information,
+    sensors_served,
+    target_deficit,
+    top_up,
+)
 from .plan import sailing_order
 from .results import Plan, Prediction, path_length_m, sailing_time_s
 
@@ -87,8 +102,9 @@ def picture(layout, solution, passes, *, survey, settings, short):
             poses[k] = s.pose
     sailed = sailed_lines(passes)
     info = line_information(sailed, ids, poses, survey, pass_name="live")
-    priors = [sensor_prior_information(survey, sh) for sh in layout.sigma_hz_m]
-    information = np.array(sensor_information(info, priors))
+    priors = np.array([sensor_prior_information(survey, sh) for sh in layout.sigma_hz_m])
+    data = np.array(sensor_information(info, list(np.zeros_like(priors))))
+    information = agreed(pooled_information(data, priors), ids, by_id)
     bound = quick_cov(information)
     sp = np.sqrt(np.einsum("kii->k", bound[:, :3, :3]))
     sa = np.degrees(np.sqrt(np.einsum("kii->ki", bound[:, 3:, 3:])).max(axis=1))
@@ -117,44 +133,67 @@ def picture(layout, solution, passes, *, survey, settings, short):
     return Picture(ids, poses, information, scale, need, close)
 
 
+def designed(line):
+    """Whether ``line`` (``PlanLine``) is one of the initial design's: ``plan.initial_plan``
+    names them L01, L02, ... (plan.csv's track_id); the rolling plan's own lines have none."""
+    return line.track_id.startswith("L")
+
+
+def agreed(information, ids, by_id):
+    """``information`` (K, 20, 20) with each solved sensor's pose information raised to the
+    solve's (``by_id``: id -> ``SensorResult``): the pose block gains inv(solve's cov) less
+    inv(the block's pose bound), its negative part left out (where the solve is the less sure,
+    the block stays as it is), so the pose bound of ``quick_cov`` is the solve's own and a
+    further line adds to it within the same block, with the self-calibration and the shared
+    parameters as the lines so far determine them."""
+    out = np.array(information, float)
+    bound = quick_cov(out)
+    for k, sid in enumerate(ids):
+        s = by_id.get(sid)
+        if s is None or s.status not in ("ok", "weak") or not np.all(np.isfinite(s.cov)):
+            continue
+        if not np.all(np.isfinite(bound[k])):
+            continue
+        try:
+            gain = np.linalg.inv(s.cov) - np.linalg.inv(bound[k])
+        except np.linalg.LinAlgError:
+            continue
+        w, v = np.linalg.eigh(0.5 * (gain + gain.T))
+        out[k, :6, :6] += (v * np.maximum(w, 0.0)) @ v.T
+    return out
+
+
 def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     """The lines left (see the module docstring) from the ``Picture`` ``pic``: ``intended`` the
     last plan's lines not sailed yet (``PlanLine``), ``settings`` the ``PlanSettings`` (its
     budget what is left of it), ``boat`` (x, y) m or None. Returns a ``Plan`` of kind
     'rolling', its lines in sailing order from the boat, its prediction the sensors' scaled
-    bound after them."""
+    bound after them.
+
+    While lines of the initial design are left (``designed``) that pass within reach of a
+    sensor short, those are the plan's first lines, as designed and in the design's order
+    (a design line that serves no sensor short any more is dropped); the follow-up lines
+    where they leave a sensor short come after them. Then the rolling plan as above."""
     area = area or SurveyArea()
     depth = survey.coil_z_m - pic.poses[:, 2]
-    lines = [
-        ln for ln in intended if sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
-    ]
-    lines = _pruned(pic, lines, survey=survey, depth=depth, settings=settings, area=area)
+
+    def serves(ln):
+        return sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
+
+    design = [ln for ln in intended if designed(ln) and serves(ln)]
+    if design:
+        lines = design
+    else:
+        lines = [ln for ln in intended if serves(ln)]
+        lines = _pruned(pic, lines, survey=survey, depth=depth, settings=settings, area=area)
     state = _state(pic, lines, survey)
-    left = _short(pic, state, lines, depth=depth, settings=settings)
-    if left:
-        spent = sailing_time_s(lines, 0.0, survey, settings)
-        budget = settings.budget_s and max(settings.budget_s - spent, 1e-9)  # 0: none
-        # a close sensor whose bound the lines bring inside needs only a line within reach;
-        # one still short of it needs the information as well
-        bound = target_deficit(quick_cov(state), settings, pic.scale)
-        extra = top_up(
-            left,
-            {k for k in pic.close if k in left and bound[k] == 0},
-            state,
-            pic.ids,
-            poses=pic.poses,
-            survey=survey,
-            area=area,
-            settings=replace(settings, budget_s=budget),
-            pass_name="live",
-            scale=pic.scale,
-        )
-        for line in extra:
-            served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
-            line.purpose = " ".join(pic.ids[k] for k in served)
-        lines += extra
-        state = _state(pic, lines, survey)
-    order = tour(lines, boat, area=area, survey=survey, settings=settings)
+    extra = _topped_up(pic, state, lines, survey=survey, depth=depth, settings=settings, area=area)
+    if extra:
+        state = _state(pic, lines + extra, survey)
+    if design:
+        order = design + tour(extra, design[-1].end, area=area, survey=survey, settings=settings)
+    else:
+        order = tour(lines + extra, boat, area=area, survey=survey, settings=settings)
     transits = [area.route(a.end, b.start) for a, b in zip(order[:-1], order[1:])]
     cov = quick_cov(state)
     s = np.concatenate(
@@ -163,6 +202,35 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     cov = cov * s[:, :, None] * s[:, None, :]
     prediction = Prediction(pic.ids, cov)
     return Plan("rolling", order, transits, prediction, survey, settings, pic.poses)
+
+
+def _topped_up(pic, state, lines, *, survey, depth, settings, area):
+    """Greedy follow-up lines (``greedy.top_up``) where ``lines`` (information ``state``) leave
+    a sensor short; [] where none is."""
+    left = _short(pic, state, lines, depth=depth, settings=settings)
+    if not left:
+        return []
+    spent = sailing_time_s(lines, 0.0, survey, settings)
+    budget = settings.budget_s and max(settings.budget_s - spent, 1e-9)  # 0: none
+    # a close sensor whose bound the lines bring inside needs only a line within reach;
+    # one still short of it needs the information as well
+    bound = target_deficit(quick_cov(state), settings, pic.scale)
+    extra = top_up(
+        left,
+        {k for k in pic.close if k in left and bound[k] == 0},
+        state,
+        pic.ids,
+        poses=pic.poses,
+        survey=survey,
+        area=area,
+        settings=replace(settings, budget_s=budget),
+        pass_name="live",
+        scale=pic.scale,
+    )
+    for line in extra:
+        served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
+        line.purpose = " ".join(pic.ids[k] for k in served)
+    return extra
 
 
 def _state(pic, lines, survey):

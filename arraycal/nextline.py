@@ -3,13 +3,16 @@
 ``update`` re-solves the passes so far (``rounds.solve_passes``), warm-started from the previous
 update's poses (no search), every sensor the coil has passed within a depth of (``reached``: the
 others wait for a line that comes close), and hands the solution to ``plan_next``, a rolling
-plan. Before any line the plan is the initial design from the layout (``plan.initial_plan``).
-After each line, judged within the pass being sailed (``arraycal.liveplan``: every sensor's
-information that of the lines sailed, scaled to the solve's sigma; a further line adds to it
-in the same pass): the lines of the last plan not sailed yet, less those no longer needed,
-moved or cut where that does as well, and topped up with follow-up lines where they leave a
-sensor short, within the area and what is left of the budget; the next line is the first of
-the order of least sailing from the boat's position. Done is every sensor ``ok`` and inside the
+plan. Before any line the plan is the initial design from the layout (``plan.initial_plan``,
+within the plan file's budget as the two-pass loop's first day, its designs judged by the
+joint bound: ``pooled``). After each line, judged within the pass being sailed
+(``arraycal.liveplan``: every sensor's information that of the lines sailed, pooled on the
+shared parameters and agreed with the solve; a further line adds to it in the same pass): the
+design's lines left that still serve a sensor short, as designed and in its order, then the
+lines of the last plan not sailed yet, less those no longer needed, moved or cut where that
+does as well, and topped up with follow-up lines where they leave a sensor short, within the
+area and what is left of the budget; the next line is the first of the order of least sailing
+from the boat's position. Done is every sensor ``ok`` and inside the
 target: the stop is the solve's, not the prediction's. Without the passes (a plan from a
 solution alone) the planner treats the remaining lines as a new pass with the covariance as
 every sensor's prior (``plan.remaining_plan``, ``plan.followup_plan``), on the safe side.
@@ -219,7 +222,7 @@ def plan_next(
             return Update(solution, short, False, None, why)
         settings = dataclasses.replace(settings, budget_s=left)
     if solution is None:
-        plan = initial_plan(layout, survey, area, settings=settings)
+        plan = initial_plan(layout, survey, area, settings=settings, pooled=True)
         source = "the initial design from the layout"
     elif passes:
         pic = picture(layout, solution, passes, survey=survey, settings=settings, short=short)

@@ -31,7 +31,13 @@ from .data import Layout
 from .errors import InputError
 from .fisher import line_information, nominal_pose, predict, quick_cov, sensor_prior_information
 from .geometry import PlanLine, SurveyArea
-from .greedy import sensor_information, sensors_served, target_deficit, top_up
+from .greedy import (
+    pooled_information,
+    sensor_information,
+    sensors_served,
+    target_deficit,
+    top_up,
+)
 from .results import Plan, Prediction, path_length_m, sailing_time_s
 from .settings import PlanSettings
 
@@ -50,6 +56,7 @@ class _Scoring:
     survey: object
     area: SurveyArea
     settings: PlanSettings
+    pooled: bool = False  # each sensor's information pooled on the shared parameters
 
 
 @dataclass
@@ -78,8 +85,11 @@ def principal_heading_deg(xy):
     return float(np.degrees(np.arctan2(e, n)) % 180.0)
 
 
-def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
-    """Design the first survey of ``layout`` (a ``Layout``): see the module docstring."""
+def initial_plan(layout, survey, area=None, *, settings=None, progress=None, pooled=False):
+    """Design the first survey of ``layout`` (a ``Layout``): see the module docstring. With
+    ``pooled`` each design is judged by the joint bound (each sensor's block pooled with what
+    the others' data say of the shared parameters, ``greedy.pooled_information``), as the
+    solve will pool them, not by each sensor's block alone (on the safe side)."""
     settings = settings or PlanSettings()
     area = area or SurveyArea()
     poses = nominal_pose(layout.pose)
@@ -95,7 +105,7 @@ def initial_plan(layout, survey, area=None, *, settings=None, progress=None):
         )
         for f in values
     ]
-    scoring = _Scoring(layout, poses, priors, survey, area, settings)
+    scoring = _Scoring(layout, poses, priors, survey, area, settings, pooled)
     scored = []
     for i, (fams, kind, f) in enumerate(designs):
         raw = [
@@ -157,7 +167,7 @@ def _topped_up(d, scoring):
     """``Design`` d with greedy lines over the sensors it leaves short, scored; None if no line
     helps or none fits the budget."""
     settings = scoring.settings
-    state = sensor_information(d.information, scoring.priors)
+    state = _state(d.information, scoring.priors, scoring.pooled)
     need = list(np.flatnonzero(target_deficit(quick_cov(np.array(state)), settings) > 0))
     left = replace(settings, budget_s=settings.budget_s and settings.budget_s - d.sailing_time_s)
     extra = top_up(
@@ -192,7 +202,7 @@ def _score(lines, extra, scoring):
         [ln.xy for ln in every], s.layout.ids, s.poses, s.survey, pass_name="initial"
     )
     settings = s.settings
-    missing = int(np.sum(~_quick_meets(infos, s.priors, settings)))
+    missing = int(np.sum(~_quick_meets(infos, s.priors, settings, s.pooled)))
     transits = _transits(every, s.area)
     t = sailing_time_s(every, path_length_m(transits), s.survey, settings)
     return Design(
@@ -258,10 +268,20 @@ def _transits(lines, area):
     return [area.route(a.end, b.start) for a, b in zip(lines[:-1], lines[1:])]
 
 
-def _quick_meets(info, priors, settings):
-    return np.array(
-        target_deficit(quick_cov(np.array(sensor_information(info, priors))), settings) == 0
+def _state(info, priors, pooled=False):
+    """Each sensor's block information (K, 20, 20) after the lines of ``info``: its prior and
+    data, with ``pooled`` what the other sensors' data say of the shared parameters too
+    (``greedy.pooled_information``)."""
+    if not pooled:
+        return np.array(sensor_information(info, priors))
+    priors = np.array(priors)
+    return pooled_information(
+        np.array(sensor_information(info, list(np.zeros_like(priors)))), priors
     )
+
+
+def _quick_meets(info, priors, settings, pooled=False):
+    return np.array(target_deficit(quick_cov(_state(info, priors, pooled)), settings) == 0)
 
 
 def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=None):

@@ -5,25 +5,26 @@
    - **two passes**, today's loop (``arraycal.closed_loop``, as ``arraycal demo`` runs it): the
      first pass planned from the layout within the 20-minute window, sailed, solved; the
      follow-up planned from that solution, sailed, both solved together;
-   - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
-     that of the initial design from the layout, then after every line the passes so far
-     solved (warm from the last update) and the rest re-planned judged within the pass
-     (``arraycal.liveplan``: every sensor's information that of the lines sailed, scaled to
-     the solve's sigma; the lines left, less those no longer needed, moved or cut where that
-     does as well, topped up with follow-up lines where they fall short), the next line the
-     first of the least sailing from where the boat is, until the solve has every sensor
-     ``ok`` inside the target (the stop is the solve's, not a prediction's). One outing with no
-     budget (the plan file's 20-minute window would split it over days; whether it fits the
-     window is printed). ``--window``: each day keeps to the window, as the two passes do, and
-     when it is spent with sensors short the next day goes on line by line, its pass solved
-     with the day before (see benchmarks/README.md: not measured). The simulator sails a day's
-     lines chosen so far as one pass (the same array, ``--seed``, and the day's noise seed, as
-     ``closed_loop``'s days) drawn as a growing day (``simulate``'s ``day_s``): every line's
-     data are drawn once and kept as the next lines are added (the pass's navigation biases
-     those of ``closed_loop``'s pass of that day and seed; the fluctuation's drift over the
-     plan file's window from the day's start, which the monitor sees as the sensors do).
-     ``--redraw``: the earlier benchmark's draw, each step's pass drawn at once (the noise of
-     the day's lines before it drawn anew at every step).
+   - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the initial design
+     from the layout within the plan file's window (as the two passes' first day, its designs
+     judged by the joint bound), then after every line the passes so far solved (warm from the
+     last update) and the rest re-planned judged within the pass (``arraycal.liveplan``: every
+     sensor's information that of the lines sailed, pooled on the shared parameters and agreed
+     with the solve; the design's lines left that still serve a sensor short, as designed and in
+     its order, then follow-up lines where they fall short), the next line the first of the
+     plan, until the solve has every sensor ``ok`` inside the target (the stop is the solve's,
+     not a prediction's). One outing, the lines after the design with no budget (the plan file's
+     20-minute window would split it over days; whether it fits the window is printed).
+     ``--window``: each day keeps to the window, as the two passes do, and when it is spent with
+     sensors short the next day goes on line by line, its pass solved with the day before (see
+     benchmarks/README.md: not measured). The simulator sails a day's lines chosen so far as one
+     pass (the same array, ``--seed``, and the day's noise seed, as ``closed_loop``'s days)
+     drawn as a growing day (``simulate``'s ``day_s``): every line's data are drawn once and
+     kept as the next lines are added (the pass's navigation biases those of ``closed_loop``'s
+     pass of that day and seed; the fluctuation's drift over the plan file's window from the
+     day's start, which the monitor sees as the sensors do). ``--redraw``: the earlier
+     benchmark's draw, each step's pass drawn at once (the noise of the day's lines before it
+     drawn anew at every step).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -107,7 +108,9 @@ def line_by_line(seed, *, window=False, redraw=False):
     )
     layout = nominal_layout(scenario, None, seed)
     kwargs = {"survey": survey, "area": area, "plan_settings": plan_settings}
-    u = plan_next(layout, None, **kwargs)
+    # the initial design within the plan file's window, as the two passes' first day (and
+    # ``watch``) plan it; the lines after it take no budget (one outing) unless ``window``
+    u = plan_next(layout, None, **dict(kwargs, plan_settings=config.settings))
     days, lines, times, truth, before, p = [], [], [], None, [], None
     while sum(len(d) for d in days) + len(lines) < MAX_LINES:
         if u.next_line is None:

@@ -8,9 +8,15 @@ import numpy as np
 import pytest
 
 from arraycal.data import Nav
-from arraycal.fisher import line_information, quick_cov, sensor_prior_information
+from arraycal.fisher import (
+    line_information,
+    nominal_pose,
+    predict,
+    quick_cov,
+    sensor_prior_information,
+)
 from arraycal.geometry import PlanLine, SurveyArea
-from arraycal.greedy import sensor_information, sensors_served
+from arraycal.greedy import pooled_information, sensor_information, sensors_served
 from arraycal.io.passdir import read_layout, read_pass
 from arraycal.io.planfile import read_plan_config
 from arraycal.live import cut_pass
@@ -183,3 +189,80 @@ def test_tour_sails_no_longer_than_nearest_neighbour_from_the_boat():
     best = tour(lines, boat, area=area, survey=Survey, settings=settings)
     assert sorted(ln.track_id for ln in best) == sorted(ln.track_id for ln in lines)
     assert time_s(best) <= time_s(sailing_order(lines, start=boat)) + 1e-9
+
+
+def test_pooled_bound_is_the_joint_bound_of_the_lines_so_far(two_lines_then_three):
+    """Each sensor's block pooled with what the others' data say of the shared parameters
+    (``greedy.pooled_information``) gives the joint bound of ``fisher.predict`` (every sensor
+    and the shared parameters estimated together), an independent computation: exactly for one
+    line (its backgrounds the block's), on the safe side within a few per cent for two (a pass
+    of two lines records three backgrounds, the block's prior counts one line's). Each block
+    alone is well above it."""
+    layout, config, *_ = two_lines_then_three
+    survey = config.survey
+    poses = nominal_pose(layout.pose)
+    priors = np.array([sensor_prior_information(survey, s) for s in layout.sigma_hz_m])
+    for lines, most in (([LINES[0]], 1e-6), (LINES[:2], 0.1)):
+        info = line_information(list(lines), layout.ids, poses, survey, pass_name="p")
+        data = np.array(sensor_information(info, list(np.zeros_like(priors))))
+        joint = _position(predict(info, layout).cov)
+        pooled = _position(quick_cov(pooled_information(data, priors))) / joint
+        alone = _position(quick_cov(data + priors)) / joint
+        assert np.all(pooled >= 1 - 1e-6) and np.all(pooled <= 1 + most), pooled
+        assert np.median(alone) > 1.1
+
+
+def _position(cov):
+    return np.sqrt(np.einsum("kii->k", cov[:, :3, :3]))
+
+
+def test_picture_bound_after_a_line_is_the_solves(two_lines_then_three):
+    """The picture's information of a solved sensor agrees with the solve (``liveplan.agreed``):
+    its pose bound is the solve's sigma, or a little smaller where the solve is the less sure in
+    some direction (that part is left out: the picture's ``scale`` then takes the solve's
+    sigma over the bound, at least 1), so a further line's gain starts from the solve. The
+    block alone (before) is several times less sure than the solve after two lines."""
+    layout, config, two, after2, _ = two_lines_then_three
+    short = short_of_target(layout, after2, config.settings.target)
+    pic = picture(
+        layout, after2, [two], survey=config.survey, settings=config.settings, short=short
+    )
+    by_id = after2.by_id()
+    ratios = []
+    for k, sid in enumerate(pic.ids):
+        s = by_id.get(sid)
+        if s is None or s.status not in ("ok", "weak"):
+            continue
+        bound = quick_cov(pic.information[k])
+        ratios.append(s.sigma_position_m / np.sqrt(np.trace(bound[:3, :3])))
+    assert len(ratios) >= 2
+    assert np.all(np.array(ratios) >= 1 - 1e-6) and np.all(np.array(ratios) < 1.5), ratios
+
+
+def test_rolling_plan_sails_the_designs_lines_left_as_designed(two_lines_then_three):
+    """While lines of the initial design (track ids L01, L02, ...) are left that serve a sensor
+    short, the plan's first lines are those, as designed and in the design's order: not
+    dropped, moved, cut or re-ordered from the boat (the two-pass loop's first day sails them
+    so); one that serves no sensor short any more is dropped, and other lines come after."""
+    layout, config, two, after2, _ = two_lines_then_three
+    short = short_of_target(layout, after2, config.settings.target)
+    pic = picture(
+        layout, after2, [two], survey=config.survey, settings=config.settings, short=short
+    )
+    design = [
+        PlanLine("L04", *LINES[0]),  # the farther from the boat, and sailed once already
+        PlanLine("L05", (-110.0, -80.0), (-110.0, 80.0)),  # serves no sensor short
+        PlanLine("L06", *LINES[2]),
+    ]
+    other = PlanLine("", (-50.0, 40.0), (-50.0, -40.0))
+    plan = rolling_plan(
+        pic,
+        [other] + design,
+        config.survey,
+        area=config.area,
+        settings=config.settings,
+        boat=LINES[1][1],
+    )
+    assert [ln.track_id for ln in plan.lines[:2]] == ["L04", "L06"]
+    assert [ln.xy for ln in plan.lines[:2]] == [LINES[0], LINES[2]]
+    assert "L05" not in {ln.track_id for ln in plan.lines}

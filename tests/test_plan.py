@@ -286,3 +286,24 @@ def test_plan_map_colour_bar_labels_the_target_and_readable_steps(first, layout,
     plt.close(fig)
     assert "0.05 target" in labels and len(labels) >= 3, labels
     assert all(float(s.split()[0]) > 0 for s in labels)
+
+
+def test_pooled_design_is_judged_by_the_joint_bound(first, layout, config):
+    """With ``pooled`` the designs are scored as the plan's own prediction (``predict``, every
+    sensor pooled on the shared parameters) judges them, not by each sensor's block alone (on
+    the safe side): within the same window the design chosen leaves no more sensors short by
+    that prediction, and fewer on this layout; and a design's target deficit by the pooled
+    score is nowhere larger than by the block alone, and smaller in sum."""
+    from arraycal.fisher import quick_cov, sensor_prior_information
+    from arraycal.greedy import target_deficit
+    from arraycal.plan import _state
+
+    pooled = initial_plan(layout, config.survey, config.area, settings=config.settings, pooled=True)
+    assert pooled.sailing_time_s <= config.settings.budget_s
+    assert len(pooled.missing) < len(first.missing)
+    info = line_information([ln.xy for ln in first.lines], layout.ids, layout.pose, config.survey)
+    priors = [sensor_prior_information(config.survey, s) for s in layout.sigma_hz_m]
+    alone, joint = (
+        target_deficit(quick_cov(_state(info, priors, p)), config.settings) for p in (False, True)
+    )
+    assert np.all(joint <= alone + 1e-12) and joint.sum() < 0.9 * alone.sum()
