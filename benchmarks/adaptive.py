@@ -5,21 +5,26 @@
    - **two passes**, today's loop (``arraycal.closed_loop``, as ``arraycal demo`` runs it): the
      first pass planned from the layout within the 20-minute window, sailed, solved; the
      follow-up planned from that solution, sailed, both solved together;
-   - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the first line
-     that of the initial design from the layout, then after every line the passes so far
-     solved (warm from the last update) and the rest re-planned judged within the pass
-     (``arraycal.liveplan``: every sensor's information that of the lines sailed, scaled to
-     the solve's sigma; the lines left, less those no longer needed, moved or cut where that
-     does as well, topped up with follow-up lines where they fall short), the next line the
-     first of the least sailing from where the boat is, until the solve has every sensor
-     ``ok`` inside the target (the stop is the solve's, not a prediction's). One outing with no
-     budget (the plan file's 20-minute window would split it over days; whether it fits the
-     window is printed). ``--window``: each day keeps to the window, as the two passes do, and
-     when it is spent with sensors short the next day goes on line by line, its pass solved
-     with the day before (see benchmarks/README.md: not measured). The simulator sails a day's
-     lines chosen so far as one pass (the same array, ``--seed``, and the day's noise seed, as
-     ``closed_loop``'s days; it draws a pass at once, so each step's pass redraws the noise of
-     that day's lines before it: the same distribution, not the same draw).
+   - **line by line**, ``arraycal watch``'s update (``arraycal.nextline``): the initial design
+     from the layout within the plan file's window (as the two passes' first day, its designs
+     judged by the joint bound), then after every line the passes so far solved (warm from the
+     last update) and the rest re-planned judged within the pass (``arraycal.liveplan``: every
+     sensor's information that of the lines sailed, pooled on the shared parameters and agreed
+     with the solve; the design's lines left that still serve a sensor short, as designed and in
+     its order, then follow-up lines where they fall short), the next line the first of the
+     plan, until the solve has every sensor ``ok`` inside the target (the stop is the solve's,
+     not a prediction's). One outing, the lines after the design with no budget (the plan file's
+     20-minute window would split it over days; whether it fits the window is printed).
+     ``--window``: each day keeps to the window, as the two passes do, and when it is spent with
+     sensors short the next day goes on line by line, its pass solved with the day before (see
+     benchmarks/README.md: not measured). The simulator sails a day's lines chosen so far as one
+     pass (the same array, ``--seed``, and the day's noise seed, as ``closed_loop``'s days)
+     drawn as a growing day (``simulate``'s ``day_s``): every line's data are drawn once and
+     kept as the next lines are added (the pass's navigation biases those of ``closed_loop``'s
+     pass of that day and seed; the fluctuation's drift over the plan file's window from the
+     day's start, which the monitor sees as the sensors do). ``--redraw``: the earlier
+     benchmark's draw, each step's pass drawn at once (the noise of the day's lines before it
+     drawn anew at every step).
    Sailing time is counted the planner's way for both (``results.sailing_time_s``: coil-on
    lines at the survey speed, a turn and settle per line, transits routed around the keep-out
    zone), from the first line's start to the last line's end. Printed per seed: lines, coil-on
@@ -66,12 +71,14 @@ MAX_LINES = 40
 MAX_DAYS = 3
 
 
-def sail(scenario, lines, survey, *, seed, day):
+def sail(scenario, lines, survey, *, seed, day, day_s):
     """The pass the boat sails on ``day`` over ``lines`` (PlanLine list), simulated (the same
-    array every day, that day's noise: as ``closed_loop`` sails its days); and the truth."""
+    array every day, that day's noise: as ``closed_loop`` sails its days); and the truth.
+    ``day_s``: the pass drawn as a growing day of that length (s; the lines before keep their
+    data), None: drawn at once."""
     table = line_pass(f"pass{day}", [ln.xy for ln in lines], survey.speed_mps, off_s=20.0)
     s = dataclasses.replace(scenario, passes=[pass_plan(table)])
-    passes, truth, _ = simulate(s, None, seed, day)
+    passes, truth, _ = simulate(s, None, seed, day, day_s=day_s)
     return passes[0], truth
 
 
@@ -84,12 +91,13 @@ def sailing(lines, area, survey, settings):
     return sum(ln.length_m for ln in lines) / survey.speed_mps, total
 
 
-def line_by_line(seed, *, window=False):
+def line_by_line(seed, *, window=False, redraw=False):
     """The closed loop line by line on the demo's array; returns a dict of its figures.
 
     With ``window`` each day's sailing keeps to the plan file's budget (the 20-minute window,
     as the two passes do): when it is spent with sensors short, the next day goes on line by
-    line (its pass solved with the days before). Without, one outing, no budget."""
+    line (its pass solved with the days before). Without, one outing, no budget. With
+    ``redraw`` each step's pass is drawn at once (the earlier benchmark's)."""
     scenario = load_scenario(SCENARIO)
     config = read_plan_config(SITE)
     survey, area = config.survey, config.area
@@ -100,7 +108,9 @@ def line_by_line(seed, *, window=False):
     )
     layout = nominal_layout(scenario, None, seed)
     kwargs = {"survey": survey, "area": area, "plan_settings": plan_settings}
-    u = plan_next(layout, None, **kwargs)
+    # the initial design within the plan file's window, as the two passes' first day (and
+    # ``watch``) plan it; the lines after it take no budget (one outing) unless ``window``
+    u = plan_next(layout, None, **dict(kwargs, plan_settings=config.settings))
     days, lines, times, truth, before, p = [], [], [], None, [], None
     while sum(len(d) for d in days) + len(lines) < MAX_LINES:
         if u.next_line is None:
@@ -112,7 +122,8 @@ def line_by_line(seed, *, window=False):
             continue
         n = u.next_line
         lines.append(PlanLine(f"W{len(lines) + 1:02d}", n.start, n.end, " ".join(n.serves)))
-        p, truth = sail(scenario, lines, survey, seed=seed, day=len(days) + 1)
+        day_s = None if redraw else config.settings.budget_s
+        p, truth = sail(scenario, lines, survey, seed=seed, day=len(days) + 1, day_s=day_s)
         u = update(
             before + [p],
             layout,
@@ -214,6 +225,12 @@ def main():
         action="store_true",
         help="line by line within the plan file's window a day (default: one outing, no budget)",
     )
+    ap.add_argument(
+        "--redraw",
+        action="store_true",
+        help="each step's pass drawn at once (the earlier benchmark's: the noise of the lines "
+        "before redrawn at every step)",
+    )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     window = read_plan_config(SITE).settings.budget_s
@@ -222,7 +239,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.first, args.first + args.seeds):
             t0 = time.perf_counter()
-            a = line_by_line(seed, window=args.window)
+            a = line_by_line(seed, window=args.window, redraw=args.redraw)
             b = two_passes(seed, Path(tmp) / f"loop{seed}")
             ratios.append(a["total_s"] / b["total_s"])
             updates += a["update_s"]
