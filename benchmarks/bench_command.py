@@ -20,8 +20,11 @@ and the joint solve, what ``bench_solve.py`` times), under the command's process
 size's time and memory against the 100-sensor case (growth). Mean errors against the truth
 are printed for both.
 
-Run: ``python benchmarks/bench_command.py [SIZES...] [--no-peer N ...]`` (about 15 minutes with
-400 sensors, most of it the peer at 400 and writing its 1.6 GB of CSV).
+Run: ``python benchmarks/bench_command.py [SIZES...] [--no-peer N ...] [--repeat R]`` (about 15
+minutes with 400 sensors, most of it the peer at 400 and writing its 1.6 GB of CSV). With
+``--repeat R`` the command and the peer run R times each, alternating, and the in-process solve
+R times: their medians are printed, with every run's time (this machine's speed wanders by a
+third from one minute to the next: one run of each says little).
 """
 
 import argparse
@@ -107,6 +110,18 @@ def run(cmd):
     return dt, usage.ru_maxrss / 1024
 
 
+def _summary(runs):
+    """(median wall s, largest peak MB) of ``run``'s results."""
+    return float(np.median([r[0] for r in runs])), max(r[1] for r in runs)
+
+
+def _spread(runs):
+    """The runs' wall times, where there are several (their median is printed)."""
+    if len(runs) < 2:
+        return ""
+    return "   (median of " + ", ".join(f"{r[0]:.2f}" for r in runs) + ")"
+
+
 def errors(path, truth):
     """Mean 3-D position error (m) and mean largest angle error (deg) of a CSV of poses."""
     est = read_layout(path)
@@ -123,6 +138,9 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("sizes", nargs="*", type=int, default=[25, 100, 400])
     ap.add_argument("--no-peer", nargs="*", type=int, default=[], help="sizes without the peer")
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="runs of each, alternating (the median printed)"
+    )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     print(f"load average before: {os.getloadavg()}", flush=True)
@@ -141,33 +159,44 @@ def main():
             passes = [str(d / "pass1"), str(d / "pass2")]
             lay = ["--array", str(d / "layout.csv")]
             cmd = [sys.executable, "-m", "arraycal", "solve", *passes, *lay, "--quiet"]
-            ours = run([*cmd, "--out", str(d / "sol")])
+            cmd += ["--out", str(d / "sol")]
+            peer_cmd = [sys.executable, str(ROOT / "benchmarks" / "peer_lm.py"), *passes, *lay]
+            peer_cmd += ["--out", str(d / "peer")]
+            runs, peer_runs = [], []
+            for _ in range(args.repeat):  # alternating: the machine's wander falls on both
+                runs.append(run(cmd))
+                if n not in args.no_peer:
+                    peer_runs.append(run(peer_cmd))
+            ours = _summary(runs)
             truth = read_layout(d / "truth.csv")
             e_ours = errors(d / "sol" / "solution.csv", truth)
             print(
                 f"  command  arraycal solve            {ours[0]:7.2f} s {ours[1]:7.0f} MB   "
-                f"error {e_ours[0]:.4f} m {e_ours[1]:.4f} deg",
+                f"error {e_ours[0]:.4f} m {e_ours[1]:.4f} deg" + _spread(runs),
                 flush=True,
             )
             peer = None
-            if n not in args.no_peer:
-                peer = run(
-                    [sys.executable, str(ROOT / "benchmarks" / "peer_lm.py"), *passes, *lay]
-                    + ["--out", str(d / "peer")]
-                )
+            if peer_runs:
+                peer = _summary(peer_runs)
                 e_peer = errors(d / "peer" / "peer.csv", truth)
                 print(
                     f"  peer     least_squares per sensor  {peer[0]:7.2f} s {peer[1]:7.0f} MB   "
                     f"error {e_peer[0]:.4f} m {e_peer[1]:.4f} deg   "
-                    f"ratio peer / command {peer[0] / ours[0]:.1f}",
+                    f"ratio peer / command {peer[0] / ours[0]:.1f}" + _spread(peer_runs),
                     flush=True,
                 )
             data = [read_pass(p) for p in passes]
             layout = read_layout(d / "layout.csv")
-            t = time.perf_counter()
-            solve_passes(data, SolveSettings(start="layout"), layout)
-            inproc = time.perf_counter() - t
-            print(f"  in-process solve (prepare + joint NLP, passes in memory) {inproc:7.2f} s")
+            times = []
+            for _ in range(args.repeat):
+                t = time.perf_counter()
+                solve_passes(data, SolveSettings(start="layout"), layout)
+                times.append(time.perf_counter() - t)
+            inproc = float(np.median(times))
+            print(
+                f"  in-process solve (prepare + joint NLP, passes in memory) {inproc:7.2f} s"
+                + _spread([(t, 0) for t in times])
+            )
             del data
             gc.collect()
             results[n] = (ours, peer, inproc)
