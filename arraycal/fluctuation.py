@@ -87,7 +87,7 @@ class PassFluctuation:
     pass_name: str
     source: str
     noise_nT: float
-    background: dict
+    background: Backgrounds  # by id (``at``: at some of its samples); {} where there is none
     drift: dict
     enu: dict = field(default_factory=dict)
     fluctuation: dict = field(default_factory=dict)

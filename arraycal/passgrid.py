@@ -133,7 +133,7 @@ class Backgrounds(Mapping):
     def _where(self, where):
         """The epochs and the monitor's slow part at ``where``: every sensor's coil-on samples
         are the same epochs, so made once for them all."""
-        key = where.tobytes()
+        key = (where.dtype.str, where.shape, where.tobytes())  # (a mask, or an index array)
         if key not in self._at:
             slow = None if self._slow is None else self._slow[where]
             self._at = {key: (self._t[where], slow)}  # (the last mask's alone)

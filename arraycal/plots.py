@@ -113,7 +113,7 @@ def survey_map(passes, solution, layout=None, *, ellipse_scale=None, area=None):
     sensor positions, 2-sigma horizontal error ellipses (magnified, the factor stated), coloured
     by status. Returns a Figure. A few artists whatever the array's size: one line per pass
     (tracks thinned to a point per metre or so), one marker set and one line collection of
-    ellipses per status, the labels as plain text."""
+    ellipses per status, the labels one collection of their glyphs (``labels``)."""
     fig, ax = plt.subplots(figsize=(8.5, 7), layout="constrained")
     _draw_area(ax, area)
     for p in passes:
@@ -174,6 +174,7 @@ def labels(ax, names, xy, *, size_pt=7, offset_pt=(3, 3)):
     )
     glyphs.set_transform(Affine2D().scale(1 / 72) + ax.figure.dpi_scale_trans)  # points
     glyphs.set_in_layout(False)  # inside the axes: the layout need not measure them
+    glyphs.set_clip_on(False)  # a label by the axes' edge runs over it, as a text does
     ax.add_collection(glyphs, autolim=False)
     return glyphs
 
