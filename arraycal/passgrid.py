@@ -112,10 +112,15 @@ class Backgrounds(Mapping):
         self._slow, self._maps, self._at = slow, maps, {}
 
     def __getitem__(self, sid):
-        bg = piecewise(self._t, *self._curves[sid])
-        if self._slow is not None:  # the slow part through the maps, with the backgrounds
-            bg += self._slow @ self._maps[sid].T
-        return back_to(self._t, bg, self._times[sid])
+        return back_to(self._t, self._made(sid, self._t, self._slow), self._times[sid])
+
+    def _made(self, sid, t, slow):
+        """Sensor ``sid``'s background at the epochs ``t``, the monitor's slow part there
+        ``slow`` (or None) through its map with it."""
+        bg = piecewise(t, *self._curves[sid])
+        if slow is not None:
+            bg += slow @ self._maps[sid].T
+        return bg
 
     def at(self, sid, where):
         """Sensor ``sid``'s background at its samples ``where`` (a mask of its times): made
@@ -124,11 +129,7 @@ class Backgrounds(Mapping):
         times = self._times[sid]
         if times.size != self._t.size or not np.array_equal(times, self._t):
             return self[sid][where]
-        t, slow = self._where(where)
-        bg = piecewise(t, *self._curves[sid])
-        if slow is not None:
-            bg += slow @ self._maps[sid].T
-        return bg
+        return self._made(sid, *self._where(where))
 
     def _where(self, where):
         """The epochs and the monitor's slow part at ``where``: every sensor's coil-on samples
