@@ -116,12 +116,13 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     )
 
     sensor_sigma = [initial_noise(problem, k, opt) for k in range(len(ids))]
-    weights = identity(samples, sensor_sigma)
     nav_factor = np.ones((len(unk.pass_names), 2))
     if opt.nav_weighting:
         weights, _, _, nav_factor, unhuber = reweight(
             problem, samples, x0, sensor_sigma, opt=opt, robust=False, reject=opt.robust
         )
+    else:
+        weights = identity(samples, sensor_sigma)
     status, iterations, irls = "unknown", 0, 0
     x = x0
     down = np.zeros(len(ids), int)
@@ -154,7 +155,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
 
     checks, bounded = None, []
     if opt.method == "full" and status in GOOD_STATUS:
-        checks = check_fits(problem, samples, x, weights * unhuber[:, None])  # the last, at x
+        checks = check_fits(problem, samples, x, weights, unhuber=unhuber)  # the last, at x
         bounded = at_bound(problem, x, lbx, ubx)
     gather, pulls = trend_pulls(problem, samples, weights)
     h, grad, sq = samples.linearised_normals(x, weights, each=gather)

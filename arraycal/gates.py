@@ -90,11 +90,11 @@ def line_index(times_by_pass):
     return out
 
 
-def check_fits(problem, samples, x, whitening):
-    """``FitCheck`` per sensor of the solution ``x``, with the non-robust ``whitening``
-    matrices (N, 9) of the weights' covariance."""
-    r = samples.residual(x, whitening)  # (N, 3) whitened
-    w = whitening.reshape(-1, 3, 3)
+def check_fits(problem, samples, x, weights, *, unhuber):
+    """``FitCheck`` per sensor of the solution ``x``, with the non-robust whitening matrices
+    of the weights' covariance: ``weights`` (N, 9) times ``unhuber`` (N,)."""
+    r = samples.residual(x, weights, unhuber)  # (N, 3) whitened
+    w = weights.reshape(-1, 3, 3)
     lines = line_index(
         {
             name: [b.obs.time_s for b in problem.blocks if b.pass_index == j]
@@ -138,7 +138,7 @@ def check_fits(problem, samples, x, whitening):
                 )
             # signatures: the modelled coil field (the reading) and the monitor's fluctuation
             # in the sensor's axes, whitened like the residual
-            wb = w[rows]
+            wb = w[rows] * unhuber[rows, None, None]
             reading = b.obs.b_nT
             monitor = b.obs.dmon_nT @ c_gs.T
             if b.obs.fluct_nT is not None:

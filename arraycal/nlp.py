@@ -262,6 +262,10 @@ def make_blocks(observations, unknowns, clock_of=None, t_ref=None):
 CHUNK_ROWS = 1 << 15  # samples linearised at once by ``Samples.linearised_normals``
 
 
+# the observations' arrays that the kernels read, in ``Samples.data``'s order
+DATA_FIELDS = ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")
+
+
 class Samples:
     """Every block's samples, a row each, blocks one after another (grouped by coil), with the
     kernels evaluated over all of them at once at the unknowns x (physical units)."""
@@ -280,8 +284,7 @@ class Samples:
         self.width = self.z_index.shape[1]  # N_BLOCK, or N_BLOCK_CLOCK with own clocks
         obs = [blocks[i].obs for i in order]
         self.data = [
-            np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in obs])
-            for k in ("coil_pose", "coil_rate", "ampere_turns", "dmon_nT", "b_nT")
+            _joined([np.reshape(getattr(o, k), (len(o), -1)) for o in obs]) for k in DATA_FIELDS
         ]
         if self.width == N_BLOCK_CLOCK:  # time from the clock's reference; on an own clock?
             mine = [blocks[i] for i in order]
@@ -326,9 +329,27 @@ class Samples:
         ]
         return [p[0] if len(p) == 1 else np.concatenate(p) for p in zip(*parts)]
 
-    def residual(self, x, w):
-        """Whitened residuals (N, 3); ``w`` (N, 9) the whitening matrices row by row."""
-        return self._run("residual", x, w)[0]
+    def _by_chunk(self, name, x, widths, extra):
+        """Kernel ``name`` at x a chunk of blocks at a time (``chunks``) into arrays (N, width)
+        of the outputs' ``widths``; ``extra(rows, block)`` a chunk's per-sample inputs after the
+        data (made for a chunk only: no further (N, 9) beside the solve's)."""
+        z = np.asarray(x, float)[self.z_index]
+        out = [np.empty((self.n, m)) for m in widths]
+        for kern, rows, _ in self.chunks:
+            block = self.block[rows]
+            data = (d[rows] for d in self.data)
+            for o, part in zip(out, kern.run(name, z, block, *data, *extra(rows, block))):
+                o[rows] = part
+        return out
+
+    def residual(self, x, w, scale=None):
+        """Whitened residuals (N, 3); ``w`` (N, 9) the whitening matrices row by row, each
+        times ``scale`` (N,) where given."""
+
+        def whitening(rows, _):
+            return [w[rows] if scale is None else w[rows] * scale[rows, None]]
+
+        return self._by_chunk("residual", x, (3,), whitening)[0]
 
     def linearised(self, x, w):
         """Whitened residuals (N, 3) and their Jacobians (N, 3, 20) over the block unknowns
@@ -342,17 +363,20 @@ class Samples:
         return r, j.reshape(-1, 3, 6)
 
     def noise(self, x, v):
-        """Per sample, with the variances ``v`` (N, 7) of its navigation (6) and sensor noise:
-        the unwhitened residual (N, 3) nT, the traces (N, 2) of the navigation noise through
-        the model (position part, attitude part), nT^2, the whitening matrices (N, 9) of the
-        reading's noise (``weighting.reading_whitening``) and the whitened residual's norm (N,)
-        (the ``noise`` kernel)."""
-        r, traces, w, e = self._run("noise", x, v)
+        """Per sample, with the variances ``v`` (B, 7) of its block's navigation (6) and sensor
+        noise: the unwhitened residual (N, 3) nT, the traces (N, 2) of the navigation noise
+        through the model (position part, attitude part), nT^2, the whitening matrices (N, 9)
+        of the reading's noise (``weighting.reading_whitening``) and the whitened residual's
+        norm (N,) (the ``noise`` kernel)."""
+        r, traces, w, e = self._by_chunk("noise", x, (3, 2, 9, 1), lambda _, block: [v[block]])
         return r, traces, w, e[:, 0]
 
     def raw_residual(self, x):
         """Unwhitened residuals (N, 3) in nT."""
-        return self.residual(x, np.tile(np.eye(3).ravel(), (self.n, 1)))
+        eye = np.eye(3).ravel()
+        return self._by_chunk(
+            "residual", x, (3,), lambda _, block: [np.tile(eye, (block.size, 1))]
+        )[0]
 
     def linearised_normals(self, x, w, each=None):
         """Per block: the Gauss-Newton normal matrix J^T J (B, width, width), gradient J^T r
@@ -384,6 +408,22 @@ class Samples:
             for i in part:
                 mine = slice(int(self.start[i]) - rows.start, int(self.stop[i]) - rows.start)
                 each(i, r[mine], j[mine])
+
+
+def _joined(parts):
+    """The rows of ``parts`` (arrays (n_i, w)) one after another: the array they are views of
+    where they are its rows in order already (``starts.window``'s samples), else a copy."""
+    base = parts[0].base
+    if base is not None and base.flags.c_contiguous and all(p.flags.c_contiguous for p in parts):
+        at = base.__array_interface__["data"][0]
+        for p in parts:
+            if p.base is not base or p.__array_interface__["data"][0] != at:
+                break
+            at += p.nbytes
+        else:
+            if at == base.__array_interface__["data"][0] + base.nbytes:
+                return base.reshape(len(base), -1)
+    return np.concatenate(parts)
 
 
 def navigation_covariance(jn, nav_variance):

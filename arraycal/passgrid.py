@@ -34,11 +34,18 @@ def on_one_time_base(p, tau, clocks=None):
     """The pass on one time base: its sensors with enough coil-off epochs (None: none has;
     the others are left to ``prepare``, which says what is wrong with them)."""
     ids = [s for s in p.sensors if p.sensors[s].time_s.size > 1]
-    times = {}
+    times, made = {}, {}  # made: sensors on the pass's clock sharing their times, once
     for s in ids:
-        t = p.sensors[s].time_s - p.sensor_lag_s
+        t = p.sensors[s].time_s
         c = (clocks or {}).get(s)  # an own clock: (offset, drift, reference), as prepare's
-        times[s] = t + tau if c is None else t + c[0] + c[1] * (t - c[2])
+        if c is not None:
+            t = t - p.sensor_lag_s
+            times[s] = t + c[0] + c[1] * (t - c[2])
+        elif id(t) in made:
+            times[s] = made[id(t)][1]
+        else:
+            made[id(t)] = (t, t - p.sensor_lag_s + tau)  # (the key's array kept alive)
+            times[s] = made[id(t)][1]
     t = times[max(ids, key=lambda s: times[s].size)]
     state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
     state[in_gap(t, p.nav.time_s)[0]] = -1

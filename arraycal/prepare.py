@@ -53,12 +53,17 @@ class Observations:
     def __len__(self):
         return self.time_s.size
 
-    def subset(self, keep):
-        """The same observations restricted to the samples where ``keep`` (n,) is true."""
+    def subset(self, keep, into=None):
+        """The same observations restricted to the samples where ``keep`` (n,) is true;
+        ``into`` maps some of its fields to arrays (kept rows, ...) that their kept rows are
+        written into (the subset's fields are then those arrays)."""
         keys = ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
         keys += ("dmon_rate",) * (self.dmon_rate is not None)
         keys += ("fluct_nT",) * (self.fluct_nT is not None)
-        return replace(self, **{k: getattr(self, k)[keep] for k in keys})
+        into = into or {}
+        return replace(
+            self, **{k: np.compress(keep, getattr(self, k), 0, into.get(k)) for k in keys}
+        )
 
 
 def prepare(passes, sensor_ids=None, time_offsets=None, *, fluctuations=None, sensor_clocks=None):

@@ -7,7 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .kernels import available_cores
-from .nlp import kernels
+from .nlp import DATA_FIELDS, kernels
 from .prepare import memory_key
 from .search import search_minima
 
@@ -18,7 +18,7 @@ def window(observations, starts, opt):
     its information (which falls as r^-8) is negligible, while it costs as much to evaluate."""
     if not opt.window_depths:
         return observations
-    out, seen = [], {}
+    picked, seen = [], {}
     for o in observations:
         p = starts[o.sensor_id]
         # the sensors of a pass share their coil poses (``prepare``): their columns made once
@@ -30,10 +30,27 @@ def window(observations, starts, opt):
         radius = window_radius_m(z - p[2], opt)
         keep = np.hypot(x - p[0], y - p[1]) <= radius
         if keep.sum() >= 10:
-            out.append(o.subset(keep))
+            picked.append((o, keep))
+    out = _packed(picked)
     kept = {o.sensor_id for o in out}
     # a sensor whose start lies away from every sample keeps its data: the NLP decides
     return out + [o for o in observations if o.sensor_id not in kept]
+
+
+def _packed(picked):
+    """``o.subset(keep)`` of each (observations, keep) in ``picked``, the arrays the kernels read
+    (``nlp.DATA_FIELDS``) views of one array per field, their rows one after another: the
+    joint solve's samples as they are (``nlp.Samples``), not copied again beside these (400
+    sensors: 130 MB)."""
+    rows = np.cumsum([0] + [int(np.count_nonzero(keep)) for _, keep in picked])
+    whole = {}
+    for k in DATA_FIELDS if picked else ():
+        first = getattr(picked[0][0], k)
+        whole[k] = np.empty((rows[-1], *first.shape[1:]), first.dtype)
+    return [
+        o.subset(keep, into={k: w[a:b] for k, w in whole.items()})
+        for (o, keep), a, b in zip(picked, rows[:-1], rows[1:])
+    ]
 
 
 def window_radius_m(depth_m, opt):

@@ -55,10 +55,12 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
     estimated = [problem.sensor_reading_sigma(k) is None for k in range(len(sensor_sigma))]
     sigma, factor = list(sensor_sigma), np.ones((n_pass, 2))
 
+    blocks = samples.blocks
+
     def noise():  # the kernel's residuals, traces, whitening and whitened norms at x
-        v = np.empty((samples.n, 7))
-        v[:, :6] = (pass_variance * np.repeat(factor, 3, axis=1))[pass_of]
-        v[:, 6] = np.square(np.asarray(sigma, float))[sensor]
+        v = np.empty((len(blocks), 7))  # per block
+        v[:, :6] = (pass_variance * np.repeat(factor, 3, axis=1))[[b.pass_index for b in blocks]]
+        v[:, 6] = np.square(np.asarray(sigma, float))[[b.sensor for b in blocks]]
         return samples.noise(x, v)
 
     raw, traces, w0, e = noise()  # the traces at factors 1
@@ -81,13 +83,15 @@ def reweight(problem, samples, x, sensor_sigma, *, opt, robust, reject=None):
                 estimated=estimated,
                 known=known,
             )
+        del raw, traces, w0, e  # not beside their remake (400 sensors: 100 MB)
         raw, _, w0, e = noise()
     kept = np.ones_like(e)
     if robust if reject is None else reject:
         kept[isolated_wild(e, sensor, samples.block, len(sigma))] = 0.0
     omega = np.minimum(kept, opt.huber_threshold / np.maximum(e, 1e-300)) if robust else kept
     down = np.bincount(sensor, omega < 1, len(sigma)).astype(int)
-    weights = np.sqrt(omega)[:, None] * w0
+    weights = w0
+    weights *= np.sqrt(omega)[:, None]  # in place: not a second (N, 9) beside it
     # weights * unhuber[:, None] are the whitening without Huber's weights (kept is 0 or 1)
     unhuber = np.where(omega > 0, kept / np.sqrt(np.where(omega > 0, omega, 1.0)), 0.0)
     return weights, sigma, down, factor, unhuber

@@ -264,6 +264,27 @@ def test_an_interrupted_solve_leaves_no_finished_solution(tmp_path, monkeypatch)
     assert not list((tmp_path / "p").glob("solution*"))  # nothing written into the input
 
 
+def test_sensors_logged_at_the_same_times_share_one_read_only_array_of_them(tmp_path):
+    # A and C at the same epochs, B at its own: A and C hold one array (not a view each of the
+    # file's column), read-only; B its own times; every value as in the file
+    f = tmp_path / "sensors.csv"
+    rows = ["time_s,sensor_id,bx_nT,by_nT,bz_nT"]
+    for sid, t0 in (("A", 0.0), ("B", 0.1), ("C", 0.0)):
+        rows += [f"{t0 + k},{sid},{20000 + k},1,{40000 - k}" for k in range(5)]
+    f.write_text("\n".join(rows) + "\n")
+    got = read_sensors(f)
+    assert got["A"].time_s is got["C"].time_s
+    assert not got["A"].time_s.flags.writeable
+    assert not np.shares_memory(got["A"].time_s, got["B"].time_s)
+    np.testing.assert_array_equal(got["A"].time_s, np.arange(5.0))
+    np.testing.assert_array_equal(got["B"].time_s, np.arange(5.0) + 0.1)
+    np.testing.assert_array_equal(got["C"].b_nT[:, 0], 20000 + np.arange(5))
+    # no two alike: each keeps its view of the file's times
+    f.write_text("\n".join(rows[:11]) + "\n")
+    got = read_sensors(f)
+    assert got["A"].time_s.base is got["B"].time_s.base is not None
+
+
 def test_sensor_rows_in_any_order_read_as_their_sensors_series(tmp_path):
     # the rows of two sensors interleaved (sensor B first): each sensor's rows in file order,
     # the sensors in order of first appearance, and an error names the file's own line

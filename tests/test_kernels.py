@@ -11,11 +11,19 @@ from arraycal.estimate import solve
 from arraycal.joint import JointNLP
 from arraycal.kernels import Kernels
 from arraycal.model import CoilGeometry
-from arraycal.nlp import N_BLOCK, Samples, kernels, navigation_covariance, whitening
+from arraycal.nlp import (
+    DATA_FIELDS,
+    N_BLOCK,
+    Samples,
+    kernels,
+    navigation_covariance,
+    whitening,
+)
 from arraycal.prepare import prepare
 from arraycal.problem import Problem
 from arraycal.settings import SolveSettings
 from arraycal.simulate import simulate
+from arraycal.starts import window
 
 from .conftest import noise_only, scenario
 
@@ -164,6 +172,49 @@ def test_blocks_of_two_coils_are_evaluated_each_with_its_own_kernels():
     for b, r in zip(mixed, joint):
         np.testing.assert_array_equal(r, Samples([b]).raw_residual(x))
     assert np.abs(joint[1] - joint[0]).max() > 1.0
+
+
+def test_windowed_samples_are_the_kernels_inputs_without_a_copy():
+    # ``starts.window`` packs the samples it keeps into one array per field: ``Samples`` takes
+    # those arrays as they are, with the values a concatenation of the blocks' gives
+    passes, _, layout = simulate(scenario(noise_only), "L-L(5)", seed=4)
+    obs = prepare(passes)
+    opt = SolveSettings().effective()
+    start = {o.sensor_id: layout.pose[0] for o in obs}
+    kept = window(obs, start, opt)
+    assert 10 < sum(map(len, kept)) < sum(map(len, obs))
+    samples = Samples(Problem.build(kept, opt, layout=layout).blocks)
+    for k, d in zip(DATA_FIELDS, samples.data):
+        assert all(np.shares_memory(d, getattr(o, k)) for o in kept)
+        whole = np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in kept])
+        np.testing.assert_array_equal(d, whole)
+    # blocks that are not one array's rows in order (here one block's three times) are copied
+    blocks = Samples(Problem.build(kept, opt, layout=layout).blocks).blocks[:1] * 3
+    assert not np.shares_memory(Samples(blocks).data[0], blocks[0].obs.coil_pose)
+
+
+def test_kernels_a_chunk_at_a_time_give_what_the_whole_gives(monkeypatch):
+    # the residual (its whitening scaled per sample) and the noise kernel (variances per
+    # block) over chunks of blocks: the numbers of one run over every sample, to the bit
+    import arraycal.nlp as nlp
+
+    unk, blocks, *_ = small_problem()
+    monkeypatch.setattr(nlp, "CHUNK_ROWS", 600)
+    samples = Samples(blocks[:1] * 3)
+    assert len(samples.chunks) == 2
+    rng = np.random.default_rng(6)
+    x = np.zeros(unk.n)
+    x[unk.sensor(0)[:3]] = [-5.0, -5.0, -30.0]
+    w = (np.eye(3) + 0.1 * rng.normal(size=(samples.n, 3, 3))).reshape(-1, 9)
+    scale = rng.uniform(0, 2, samples.n)
+    np.testing.assert_array_equal(
+        samples.residual(x, w, scale), samples._run("residual", x, w * scale[:, None])[0]
+    )
+    v = rng.uniform(0.01, 1.0, size=(3, 7))
+    got = samples.noise(x, v)
+    whole = samples._run("noise", x, v[samples.block])
+    for a, b in zip(got, whole):
+        np.testing.assert_array_equal(a, b.reshape(a.shape))
 
 
 def test_whitening_is_the_inverse_cholesky_factor():

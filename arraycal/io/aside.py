@@ -19,6 +19,7 @@ The child must not start threads of the parent's libraries that do not survive a
 """
 
 import contextlib
+import ctypes
 import os
 import pickle
 import signal
@@ -95,6 +96,7 @@ def aside(func, *, start=None):
         return
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
+    _give_back_free_pages()
     read, write = os.pipe()  # child to parent: what it raised
     value_read, value_write = os.pipe() if start is not None else (None, None)
     with warnings.catch_warnings():  # Python 3.12 on a fork with threads: the child does not
@@ -112,6 +114,16 @@ def aside(func, *, start=None):
         job.stop()
         raise
     job()
+
+
+def _give_back_free_pages():
+    """The heap's free pages given back to the system before a fork (glibc's ``malloc_trim``):
+    the child counts every page its parent has resident, and after a solve its freed arrays
+    sit there (400 sensors: the child that writes fits.csv.gz 1.69 GB resident, 1.1 GB with
+    them given back, its parent's peak 1.63 GB). A few milliseconds; nothing elsewhere."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def _child(func, start, *, pipes):

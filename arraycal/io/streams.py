@@ -170,6 +170,31 @@ def read_sensors(path, dead=None):
         raise InputError(next(iter(problems.values())).split(": ", 1)[1], path)
     if dead is not None:
         dead.update(problems)
+    return _shared_times(sensors)
+
+
+def _shared_times(sensors):
+    """``sensors`` with the sensors that sample at the same times holding one (read-only)
+    array of them, not a view each of the file's column of times: where every sensor logs at
+    the same epochs (one logger, one clock) that column is a quarter of the pass's data (400
+    sensors: 190 MB a pass). Views are kept where no two sensors share their times."""
+    groups = {}  # (size, first, last) -> [times, sensor ids]
+    for sid, s in sensors.items():
+        t = s.time_s
+        for same in groups.setdefault((t.size, t[0], t[-1]), []):
+            if np.array_equal(same[0], t):
+                same[1].append(sid)
+                break
+        else:
+            groups[(t.size, t[0], t[-1])].append([t, [sid]])
+    every = [g for gs in groups.values() for g in gs]
+    if len(every) == len(sensors):
+        return sensors
+    for t, ids in every:
+        t = t.copy()
+        t.flags.writeable = False
+        for sid in ids:
+            sensors[sid] = Series(t, sensors[sid].b_nT)
     return sensors
 
 
