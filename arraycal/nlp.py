@@ -46,6 +46,7 @@ import numpy as np
 
 from .kernels import Kernels
 from .model import coil_field_world, measurement, world2sensor
+from .views import consecutive
 
 SENSOR_NAMES = (
     "x_m",
@@ -411,19 +412,10 @@ class Samples:
 
 
 def _joined(parts):
-    """The rows of ``parts`` (arrays (n_i, w)) one after another: the array they are views of
-    where they are its rows in order already (``starts.window``'s samples), else a copy."""
-    base = parts[0].base
-    if base is not None and base.flags.c_contiguous and all(p.flags.c_contiguous for p in parts):
-        at = base.__array_interface__["data"][0]
-        for p in parts:
-            if p.base is not base or p.__array_interface__["data"][0] != at:
-                break
-            at += p.nbytes
-        else:
-            if at == base.__array_interface__["data"][0] + base.nbytes:
-                return base.reshape(len(base), -1)
-    return np.concatenate(parts)
+    """The rows of ``parts`` one after another: the array they are views of where they lie in it
+    so already (``starts.window``'s samples), else a copy."""
+    rows = consecutive(parts)
+    return np.concatenate(parts) if rows is None else rows
 
 
 def navigation_covariance(jn, nav_variance):

@@ -12,6 +12,7 @@ import numpy as np
 
 from .backgrounds import piecewise, window_labels
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, spike_free
+from .views import consecutive
 
 
 @dataclass
@@ -50,7 +51,7 @@ def on_one_time_base(p, tau, clocks=None):
     state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
     state[in_gap(t, p.nav.time_s)[0]] = -1
     windows = window_labels(state == 0)
-    y = np.stack([_on_grid(times[s], p.sensors[s].b_nT, t) for s in ids])  # (K, T, 3)
+    y = _stacked([_on_grid(times[s], p.sensors[s].b_nT, t) for s in ids])  # (K, T, 3)
     have = np.stack([(t >= times[s][0]) & (t <= times[s][-1]) for s in ids])
     offs = have & (windows >= 0)[None, :]
     for k in range(len(ids)):
@@ -85,6 +86,18 @@ def at_windows(g, offs):
 def each_sensor(g, a):
     """Per sensor id, the rows (T, 3) of ``a`` (K, T, 3) at its own sample times."""
     return {s: back_to(g.t, a[k], g.times[s]) for k, s in enumerate(g.ids)}
+
+
+def _stacked(parts):
+    """``np.stack(parts)`` of the sensors' readings (T, 3) each, read-only: a view of the
+    reader's array where they lie in it one after another (sensors logged at the same times:
+    290 MB a pass at 400 sensors, not copied)."""
+    rows = consecutive(parts)
+    if rows is None:
+        return np.stack(parts)
+    y = rows.reshape(len(parts), -1, 3)
+    y.flags.writeable = False
+    return y
 
 
 def _on_grid(t, b, grid):

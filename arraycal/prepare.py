@@ -14,6 +14,7 @@ import numpy as np
 from .errors import InputError
 from .model import CoilGeometry
 from .noise import NoiseSpec
+from .views import memory_key
 
 MIN_BACKGROUND_SAMPLES = 5
 CLOCK_RATE_HALF_WINDOW_S = 1.0  # own clocks' navigation rates: over +-1 s (``prepare``)
@@ -99,12 +100,6 @@ def prepare(passes, sensor_ids=None, time_offsets=None, *, fluctuations=None, se
             if obs is not None:
                 out.append(obs)
     return out
-
-
-def memory_key(a):
-    """What tells arrays that are views of the same memory, in the same shape (the same
-    values): its address, strides and shape."""
-    return a.__array_interface__["data"][0], a.strides, a.shape
 
 
 def interpolate_nav(nav, times):

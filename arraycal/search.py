@@ -76,27 +76,29 @@ def search_minima(
     its uncertainty), that box. Delta chi-square uses the noise variance implied by the best fit,
     on the (up to ``max_samples``) samples searched.
     """
-    coil_pose = np.concatenate([o.coil_pose for o in observations])
-    at = np.concatenate([o.ampere_turns for o in observations])
-    w = np.concatenate([o.b_nT for o in observations])
-    dmon = np.concatenate([o.dmon_nT for o in observations])
     coil = observations[0].coil
-    mag = np.linalg.norm(w, axis=1)
-    spikes = np.concatenate([_spikes(np.linalg.norm(o.b_nT, axis=1)) for o in observations])
+    mags = [np.linalg.norm(o.b_nT, axis=1) for o in observations]
+    mag = np.concatenate(mags)
+    spikes = np.concatenate([_spikes(m) for m in mags])
     order = np.argsort(np.where(spikes, -1.0, mag))[::-1][: int((~spikes).sum())]
     strong = order[: max_samples * 3 // 4]
     pick, few = _picked(order, max_samples), _picked(order, GRID_SAMPLES)
+    # the rows searched gathered from each observations' arrays (not all of them joined first:
+    # 400 sensors, a full pass each, 2 GB of copying)
+    take = _rows_of(observations)
+    z0 = float(np.mean(np.concatenate([o.coil_pose[:, 2] for o in observations])))
 
     def samples(rows):  # ``_costs``' data and keywords of the samples ``rows``
-        cgb = world2body_matrix(*coil_pose[rows, 3:].T).reshape(len(rows), 9)  # (made once)
-        return (coil_pose[rows], at[rows], w[rows]), {"dmon": dmon[rows], "coil": coil, "cgb": cgb}
+        cp = take("coil_pose", rows)
+        cgb = world2body_matrix(*cp[:, 3:].T).reshape(len(rows), 9)  # (made once)
+        data = (cp, take("ampere_turns", rows), take("b_nT", rows))
+        return data, {"dmon": take("dmon_nT", rows), "coil": coil, "cgb": cgb}
 
     data, extra = samples(pick)
     if depths_m is None:
         depths_m = np.geomspace(3.0, 150.0, 16)
-    z0 = float(np.mean(coil_pose[:, 2]))
     if near is None:
-        top = coil_pose[strong[: max(5, len(strong) // 10)], :2]
+        top = take("coil_pose", strong[: max(5, len(strong) // 10)])[:, :2]
         lo, hi = top.min(axis=0) - 40.0, top.max(axis=0) + 40.0
     else:
         x, y, z, radius, z_radius = near
@@ -137,6 +139,23 @@ def search_minima(
     found.sort(key=lambda f: f[1])
     s2 = max(found[0][1], 1e-30) / max(3 * len(pick) - 6, 1)
     return [(p, (c - found[0][1]) / s2) for p, c in found]
+
+
+def _rows_of(observations):
+    """``take(name, rows)``: the rows ``rows`` (indices into the observations' samples one
+    after another) of their field ``name``, in that order."""
+    stop = np.cumsum([len(o) for o in observations])
+
+    def take(name, rows):
+        which = np.searchsorted(stop, rows, side="right")
+        first = getattr(observations[0], name)
+        out = np.empty((len(rows), *first.shape[1:]), first.dtype)
+        for k, o in enumerate(observations):
+            mine = which == k
+            out[mine] = getattr(o, name)[rows[mine] - (stop[k] - len(o))]
+        return out
+
+    return take
 
 
 def _picked(order, n):
