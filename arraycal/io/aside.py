@@ -119,8 +119,8 @@ def aside(func, *, start=None):
 def _give_back_free_pages():
     """The heap's free pages given back to the system before a fork (glibc's ``malloc_trim``):
     the child counts every page its parent has resident, and after a solve its freed arrays
-    sit there (400 sensors: the child that writes fits.csv.gz 1.69 GB resident, 1.1 GB with
-    them given back, its parent's peak 1.63 GB). A few milliseconds; nothing elsewhere."""
+    sit there (400 sensors: the child that writes fits.csv.gz 1.59 GB resident at its peak,
+    0.95 GB with them given back), in 42 ms there; nothing where it is not glibc."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL("libc.so.6").malloc_trim(0)
