@@ -61,6 +61,8 @@ class Observations:
         keys = ("time_s", "coil_pose", "coil_rate", "ampere_turns", "b_nT", "dmon_nT")
         keys += ("dmon_rate",) * (self.dmon_rate is not None)
         keys += ("fluct_nT",) * (self.fluct_nT is not None)
+        if np.asarray(keep).dtype != bool:  # (np.compress would take an index array as a mask)
+            raise TypeError("subset takes a boolean mask")
         into = into or {}
         return replace(
             self, **{k: np.compress(keep, getattr(self, k), 0, into.get(k)) for k in keys}
