@@ -130,6 +130,24 @@ def test_edge_cases(tmp_path, name):
         assert answered or name == "NaN and inf text"
 
 
+def test_a_large_file_is_read_once_unless_it_holds_what_the_parse_must_know(tmp_path, monkeypatch):
+    # from the file (``FileText``): a plain file is parsed with no search of its own before;
+    # one with a quote, a carriage return or a NUL after its header is searched and read as
+    # the search says (the exact reader's values, or no fast answer)
+    searched = []
+    chunks = fastcsv.FileText._chunks
+    monkeypatch.setattr(fastcsv.FileText, "_chunks", lambda t: searched.append(1) or chunks(t))
+    path = tmp_path / "t.csv"
+    for body, passes in (("1,2\n3,4\n", 0), ('"1",2\n3,4\n', 1), ("1,2\r\n3,4\r\n", 1)):
+        path.write_text('# "a comment"\na,b\n' + body, newline="")
+        searched.clear()
+        t = fastcsv.fast_table(path, fastcsv.FileText(path, 0, path.stat().st_size))
+        assert (len(searched) > 0) == bool(passes)
+        assert describe(t) == describe(csvfile.exact_table(path))
+    path.write_bytes(b"a,b\n1,2\n3,\x004\n")
+    assert fastcsv.fast_table(path, fastcsv.FileText(path, 0, path.stat().st_size)) is None
+
+
 def test_bad_value_is_located_by_the_exact_reader(tmp_path):
     """A bad cell deep in a large file: the message names its line and column."""
     rows = [f"{k * 0.2!r},A{k % 3},1.5,2.5,3.5" for k in range(20_000)]

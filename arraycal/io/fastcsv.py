@@ -140,6 +140,7 @@ class FileText:
     def __init__(self, path, start, stop):
         self.path, self.start, self.stop, self.data = path, start, stop, None
         self._stat, self._seen = _stat(path), None
+        self._met = None  # while ``optimistic``: what the parse's reads met (``confirmed``)
         with open(path, "rb") as f:
             f.seek(start)
             head = f.read(min(self.HEAD, stop - start))
@@ -162,9 +163,34 @@ class FileText:
                 yield pos, last, chunk
                 pos, last = pos + n, bytes(chunk[-1:])
 
+    @contextlib.contextmanager
+    def optimistic(self):
+        """Within: ``has`` answers no (none of NUL, a carriage return or a quote: a logger's
+        file) without the pass it takes, and the parser's reads are searched for them
+        instead (``confirmed``): the file read once, not twice (the search of 800 MB took 0.23 s
+        from the page cache, 2.2 s in a run where the file was not cached)."""
+        self._met = {"read": 0, "found": False, "from": None}
+        try:
+            yield
+        except BaseException:
+            self._met = None
+            raise
+
+    def confirmed(self):
+        """Whether the optimistic answers held: the parser read the whole text and met none of
+        the three (NUL and carriage returns from the start, quotes from the data's offset)."""
+        met, self._met = self._met, None
+        if met is None or met["from"] is None or met["found"]:
+            return False
+        head = self.head[: met["from"]]
+        return b"\x00" not in head and b"\r" not in head and met["read"] == self.stop - self.start
+
     def has(self, sub, start=0):
         """Whether ``sub`` (NUL, a carriage return or a quote) is in the text from ``start``
-        (within the head): from its last place, found in one pass for the three."""
+        (within the head): from its last place, found in one pass for the three (no, while
+        ``optimistic``)."""
+        if self._met is not None:
+            return False
         if self._seen is None:
             self._seen = dict.fromkeys((b"\x00", b"\r", b'"'), -1)
             for pos, _, chunk in self._chunks():
@@ -196,7 +222,9 @@ class FileText:
     def reader(self, offset):
         f = pa.OSFile(str(self.path))
         f.seek(self.start + offset)
-        return _Window(f, self.stop)
+        if self._met is not None:  # (a parse again starts the count again)
+            self._met.update(read=offset, found=False, **{"from": offset})
+        return _Window(f, self.stop, self._met)
 
 
 def _stat(path):
@@ -205,14 +233,19 @@ def _stat(path):
 
 
 class _Window:
-    """A pyarrow file read up to byte ``stop``."""
+    """A pyarrow file read up to byte ``stop``; with ``met`` (``FileText.optimistic``'s), the
+    bytes read counted and searched for NUL, carriage returns and quotes."""
 
-    def __init__(self, f, stop):
-        self._f, self._stop = f, stop
+    def __init__(self, f, stop, met=None):
+        self._f, self._stop, self._met = f, stop, met
 
     def read(self, n=-1):
         left = self._stop - self._f.tell()
-        return self._f.read(left if n is None or n < 0 else min(n, left))
+        data = self._f.read(left if n is None or n < 0 else min(n, left))
+        if self._met is not None:
+            self._met["read"] += len(data)
+            self._met["found"] |= any(b in data for b in (b"\x00", b"\r", b'"'))
+        return data
 
     def close(self):
         self._f.close()
@@ -225,8 +258,19 @@ class _Window:
 def fast_table(path, text_or_data, text=()):
     """``Table`` of contract CSV file ``path`` (its bytes, a ``Text`` or a ``FileText``) by
     pyarrow, or None where the row-by-row reader must read it (its answer, or error, then
-    stands). ``text`` names columns read as text whatever their first cell."""
+    stands). ``text`` names columns read as text whatever their first cell. A large file
+    (``FileText``) is parsed first as if it held no NUL, carriage return or quote, and again
+    as it is where the parse's reads met one (``FileText.optimistic``)."""
     src = text_or_data if isinstance(text_or_data, (Text, FileText)) else Text(text_or_data)
+    if isinstance(src, FileText):
+        with src.optimistic():
+            table = _fast_table(path, src, text)
+        if src.confirmed():
+            return table
+    return _fast_table(path, src, text)
+
+
+def _fast_table(path, src, text):
     if src.has(b"\x00") or (src.has(b"\r") and src.count(b"\r") != src.count(b"\r\n")):
         return None  # NUL bytes and lone carriage returns: the csv module's business
     head = _first_row(src.head, 0, is_preamble)
