@@ -21,14 +21,17 @@ def sensor_information(info, priors):
     return total
 
 
-def pooled_information(data, priors):
-    """Each sensor's block information (K, 20, 20): its ``priors`` and ``data`` (K, 20, 20),
-    plus what the other sensors' data say about the parameters they share (the coil's moment
-    scale and the pass's attitude biases and clock offset): each other sensor's
-    block with its own unknowns marginalised (with its priors), summed. For the data so far
-    the pose bound of ``quick_cov`` is then the joint one's (every sensor pooled, as the solve
-    does); a further line's gain to a sensor is on the safe side (the others' shares are held
-    at what the data so far give them)."""
+def pooled_information(info, priors):
+    """Each sensor's block information (K, 20, 20) after the lines of ``info``
+    (``fisher.line_information``'s): its ``priors`` (K, 20, 20) and its data, plus what the
+    other sensors' data say about the parameters they share (the coil's moment scale and the
+    pass's attitude biases and clock offset): each other sensor's block with its own unknowns
+    marginalised (with its priors), summed. For the data so far the pose bound of
+    ``quick_cov`` is then the joint one's (every sensor pooled, as the solve does); a further
+    line's gain to a sensor is on the safe side (the others' shares are held at what the data
+    so far give them)."""
+    priors = np.asarray(priors, float)
+    data = np.array(sensor_information(info, list(np.zeros_like(priors))))
     sh = np.arange(N_SENSOR, N_KEPT)
     own = np.setdiff1d(np.arange(data.shape[-1]), sh)
     shares = np.zeros((len(data), sh.size, sh.size))

@@ -12,7 +12,7 @@ import numpy as np
 
 from .backgrounds import piecewise, window_labels
 from .prepare import MIN_BACKGROUND_SAMPLES, classify_coil, in_gap, spike_free
-from .views import consecutive
+from .views import consecutive, memory_key
 
 
 @dataclass
@@ -42,11 +42,10 @@ def on_one_time_base(p, tau, clocks=None):
         if c is not None:
             t = t - p.sensor_lag_s
             times[s] = t + c[0] + c[1] * (t - c[2])
-        elif id(t) in made:
-            times[s] = made[id(t)][1]
-        else:
-            made[id(t)] = (t, t - p.sensor_lag_s + tau)  # (the key's array kept alive)
-            times[s] = made[id(t)][1]
+            continue
+        if memory_key(t) not in made:
+            made[memory_key(t)] = t - p.sensor_lag_s + tau
+        times[s] = made[memory_key(t)]
     t = times[max(ids, key=lambda s: times[s].size)]
     state = classify_coil(p.nav, t, float(np.median(np.diff(t))))
     state[in_gap(t, p.nav.time_s)[0]] = -1

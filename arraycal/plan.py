@@ -272,12 +272,9 @@ def _state(info, priors, pooled=False):
     """Each sensor's block information (K, 20, 20) after the lines of ``info``: its prior and
     data, with ``pooled`` what the other sensors' data say of the shared parameters too
     (``greedy.pooled_information``)."""
-    if not pooled:
-        return np.array(sensor_information(info, priors))
-    priors = np.array(priors)
-    return pooled_information(
-        np.array(sensor_information(info, list(np.zeros_like(priors)))), priors
-    )
+    if pooled:
+        return pooled_information(info, priors)
+    return np.array(sensor_information(info, priors))
 
 
 def _quick_meets(info, priors, settings, pooled=False):

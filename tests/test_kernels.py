@@ -189,7 +189,7 @@ def test_windowed_samples_are_the_kernels_inputs_without_a_copy():
         whole = np.concatenate([np.reshape(getattr(o, k), (len(o), -1)) for o in kept])
         np.testing.assert_array_equal(d, whole)
     # blocks that are not one array's rows in order (here one block's three times) are copied
-    blocks = Samples(Problem.build(kept, opt, layout=layout).blocks).blocks[:1] * 3
+    blocks = samples.blocks[:1] * 3
     assert not np.shares_memory(Samples(blocks).data[0], blocks[0].obs.coil_pose)
 
 

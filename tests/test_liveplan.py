@@ -206,7 +206,7 @@ def test_pooled_bound_is_the_joint_bound_of_the_lines_so_far(two_lines_then_thre
         info = line_information(list(lines), layout.ids, poses, survey, pass_name="p")
         data = np.array(sensor_information(info, list(np.zeros_like(priors))))
         joint = _position(predict(info, layout).cov)
-        pooled = _position(quick_cov(pooled_information(data, priors))) / joint
+        pooled = _position(quick_cov(pooled_information(info, priors))) / joint
         alone = _position(quick_cov(data + priors)) / joint
         assert np.all(pooled >= 1 - 1e-6) and np.all(pooled <= 1 + most), pooled
         assert np.median(alone) > 1.1

@@ -169,7 +169,7 @@ class FileText:
         file) without the pass it takes, and the parser's reads are searched for them
         instead (``confirmed``): the file read once, not twice (the search of 800 MB took 0.23 s
         from the page cache, 2.2 s in a run where the file was not cached)."""
-        self._met = {"read": 0, "found": False, "from": None}
+        self._met = {"read": 0, "found": False, "start": None}
         try:
             yield
         except BaseException:
@@ -180,9 +180,9 @@ class FileText:
         """Whether the optimistic answers held: the parser read the whole text and met none of
         the three (NUL and carriage returns from the start, quotes from the data's offset)."""
         met, self._met = self._met, None
-        if met is None or met["from"] is None or met["found"]:
+        if met is None or met["start"] is None or met["found"]:
             return False
-        head = self.head[: met["from"]]
+        head = self.head[: met["start"]]
         return b"\x00" not in head and b"\r" not in head and met["read"] == self.stop - self.start
 
     def has(self, sub, start=0):
@@ -223,7 +223,7 @@ class FileText:
         f = pa.OSFile(str(self.path))
         f.seek(self.start + offset)
         if self._met is not None:  # (a parse again starts the count again)
-            self._met.update(read=offset, found=False, **{"from": offset})
+            self._met.update(read=offset, found=False, start=offset)
         return _Window(f, self.stop, self._met)
 
 
