@@ -37,6 +37,16 @@ def available_cores():
         return os.cpu_count() or 1
 
 
+def cores_to_use():
+    """The cores this process's work may take: ``available_cores``, at most OMP_NUM_THREADS
+    where that is set to a number (a study's worker gets its share, ``arraycal.engine``)."""
+    try:
+        share = int(os.environ.get("OMP_NUM_THREADS", ""))
+    except ValueError:
+        share = 0
+    return max(1, min(available_cores(), share)) if share > 0 else available_cores()
+
+
 _LOOP = r"""
 #include <stdlib.h>
 /* Evaluate kernel NAME on n samples: sample i reads z + z_width * block[i] and, for input k,
@@ -151,6 +161,14 @@ class Kernels:
                 o[start : start + m] = r.transpose(1, 2, 0).reshape(CHUNK, -1)[:m]
 
 
+def one_thread():
+    """Keep the compiled kernels' loop (OpenMP) to the calling thread, for a forked child: GNU
+    OpenMP has no fork handler, and a child's parallel region would wait forever for the
+    parent's threads, which it does not have."""
+    if _LIBRARIES:
+        _LIBRARIES[0].omp_set_num_threads(1)
+
+
 def blas_single_threaded():
     """A context in which numpy's BLAS keeps to one thread. The kernels' loop uses every core;
     BLAS threads left spinning after the small products between kernel calls take the cores
@@ -198,6 +216,9 @@ def _compile(functions):
     return None
 
 
+_LIBRARIES = []  # the kernels' libraries loaded (they share one OpenMP runtime)
+
+
 def _load(lib):
     """Load the kernels' library with idle OpenMP threads sleeping instead of spinning on the
     cores numpy works on next: OpenMP reads OMP_WAIT_POLICY once, as it loads, so it is set
@@ -205,7 +226,8 @@ def _load(lib):
     before = os.environ.get("OMP_WAIT_POLICY")
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
-        return ctypes.CDLL(str(lib))
+        _LIBRARIES.append(ctypes.CDLL(str(lib)))
+        return _LIBRARIES[-1]
     finally:
         if before is None:
             os.environ.pop("OMP_WAIT_POLICY", None)

@@ -2,11 +2,10 @@
 search's minima (``arraycal.search``), from the layout where there is one, and the samples
 near enough to a sensor's start to inform it."""
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
-from .kernels import available_cores
+from .forks import forked_map
+from .kernels import cores_to_use, one_thread
 from .nlp import DATA_FIELDS, kernels
 from .prepare import memory_key
 from .search import search_minima
@@ -77,9 +76,10 @@ def start_poses(obs_list, sid, settings, layout):
 
 def searched_starts(observations, ids, settings, layout, *, given=None):
     """``start_poses`` of each sensor of ``ids`` that ``given`` ({id: [(pose, dchi2), ...]})
-    lacks: {id: [(pose, dchi2), ...]}. The searches run in threads, one per core, where the
-    kernels are compiled (their C loop runs without the GIL, and the sensors' numpy work
-    between calls overlaps it); casadi's virtual machine is left to one thread."""
+    lacks: {id: [(pose, dchi2), ...]}. The searches run in forked children, one per core
+    (``cores_to_use``), where the kernels are compiled (``arraycal.forks``; each child's kernel
+    loop on one thread): most of a search is numpy's and Python's work between the kernel's
+    calls, which threads would run one at a time."""
     given = given or {}
     mine = {sid: [] for sid in ids}
     for o in observations:
@@ -89,10 +89,6 @@ def searched_starts(observations, ids, settings, layout, *, given=None):
     def one(sid):
         return start_poses(mine[sid], sid, settings, layout)
 
-    threads = available_cores() if todo and kernels(mine[todo[0]][0].coil).compiled else 1
-    if threads > 1 and len(todo) > 1:
-        with ThreadPoolExecutor(min(threads, len(todo))) as pool:
-            found = dict(zip(todo, pool.map(one, todo)))
-    else:
-        found = {sid: one(sid) for sid in todo}
+    workers = cores_to_use() if todo and kernels(mine[todo[0]][0].coil).compiled else 1
+    found = dict(zip(todo, forked_map(one, todo, workers, in_child=one_thread)))
     return {sid: given.get(sid) or found[sid] for sid in ids}

@@ -25,7 +25,8 @@ import pickle
 import signal
 import sys
 import time
-import warnings
+
+from ..forks import fork, fork_allowed, receive, send
 
 _NOTHING = object()
 STOP_S = 5.0  # a stopped child's time to end before it is killed
@@ -44,8 +45,7 @@ class Job:
             if self._run is not None:
                 self._run(value)
             return
-        data = pickle.dumps(value)
-        _send(self._write, len(data).to_bytes(8, "little") + data)
+        send(self._write, value)
         os.close(self._write)
         self._write = None
 
@@ -55,8 +55,7 @@ class Job:
         self.done = True
         if self._write is not None:
             os.close(self._write)  # never sent: the child gets an empty message and stops
-        with os.fdopen(self._read, "rb") as pipe:
-            message = pipe.read()
+        message = receive(self._read)
         _, status = os.waitpid(self.pid, 0)
         _raise(message, status)
 
@@ -85,23 +84,17 @@ class Job:
 def aside(func, *, start=None):
     """Run ``func()`` (with ``start``: ``start()``, then ``func(value)`` once the caller
     sends it) beside the ``with`` block (see the module docstring)."""
-    # macOS: a fork after its system libraries started threads is unsafe (as multiprocessing)
-    in_place = not hasattr(os, "fork") or sys.platform == "darwin"
-    if in_place or os.environ.get("ARRAYCAL_FORK") == "0":
+    if not fork_allowed():
         if start is None:
             func()
             yield Job()
         else:
             yield Job(run=lambda value: (start(), func(value)))
         return
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
     _give_back_free_pages()
     read, write = os.pipe()  # child to parent: what it raised
     value_read, value_write = os.pipe() if start is not None else (None, None)
-    with warnings.catch_warnings():  # Python 3.12 on a fork with threads: the child does not
-        warnings.simplefilter("ignore", DeprecationWarning)  # use them (module docstring)
-        pid = os.fork()
+    pid = fork()
     if pid == 0:
         _child(func, start, pipes=(read, write, value_read, value_write))
     os.close(write)
@@ -141,7 +134,7 @@ def _child(func, start, *, pipes):
             func()
         else:
             start()
-            value = _receive(value_read)
+            value = receive(value_read, _NOTHING)
             if value is not _NOTHING:
                 func(value)
     except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
@@ -151,7 +144,7 @@ def _child(func, start, *, pipes):
         except Exception:  # noqa: BLE001  (an exception that does not pickle)
             exc = b""
         with contextlib.suppress(OSError):
-            _send(write, pickle.dumps((f"{type(err).__name__}: {err}", exc)))
+            send(write, (f"{type(err).__name__}: {err}", exc))
     finally:
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(Exception):
@@ -159,19 +152,10 @@ def _child(func, start, *, pipes):
         os._exit(code)
 
 
-def _receive(fd):
-    """The value the parent sent down ``fd``, or _NOTHING if it closed the pipe unsent."""
-    with os.fdopen(fd, "rb") as pipe:
-        size = pipe.read(8)
-        if len(size) < 8:
-            return _NOTHING
-        return pickle.loads(pipe.read(int.from_bytes(size, "little")))
-
-
 def _raise(message, status):
     """Raise what the child sent (``message``), if it ended with a non-zero ``status``."""
     if status:
-        text, exc = pickle.loads(message) if message else (f"status {status}", b"")
+        text, exc = message or (f"status {status}", b"")
         try:
             err = pickle.loads(exc)
         except Exception:  # noqa: BLE001  (an exception that does not unpickle)
@@ -179,8 +163,3 @@ def _raise(message, status):
         if isinstance(err, BaseException):
             raise err
         raise RuntimeError(f"the work set aside failed: {text}")
-
-
-def _send(fd, data):
-    while data:
-        data = data[os.write(fd, data) :]

@@ -1,0 +1,131 @@
+"""arraycal.forks: a map shared among forked children, and the sensors' searches run on it."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from arraycal.forks import forked_map
+from arraycal.kernels import cores_to_use
+
+
+@pytest.fixture
+def deadline():
+    """A child that never ends (an OpenMP region waiting for threads it does not have) fails
+    the test instead of hanging it."""
+
+    def expired(*_):
+        raise TimeoutError("a forked map did not finish in 120 s")
+
+    before = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(120)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, before)
+
+
+@pytest.mark.parametrize("workers, n", [(2, 7), (3, 10), (4, 2), (2, 1), (2, 0)])
+def test_the_map_in_order_in_other_processes(workers, n, deadline):
+    out = forked_map(lambda x: (x * x, os.getpid()), range(n), workers)
+    assert [v for v, _ in out] == [x * x for x in range(n)]
+    pids = {p for _, p in out}
+    if min(workers, n) > 1:
+        assert os.getpid() not in pids and len(pids) == min(workers, n)
+
+
+def test_in_place_with_one_worker_or_without_fork(monkeypatch):
+    assert {p for p in forked_map(lambda _: os.getpid(), range(4), 1)} == {os.getpid()}
+    monkeypatch.setenv("ARRAYCAL_FORK", "0")
+    assert {p for p in forked_map(lambda _: os.getpid(), range(4), 2)} == {os.getpid()}
+
+
+def test_a_childs_error_is_raised_in_the_parent(deadline):
+    def f(x):
+        if x == 3:
+            raise KeyError(f"item {x}")
+        return x
+
+    with pytest.raises(KeyError, match="item 3"):
+        forked_map(f, range(6), 2)
+    with pytest.raises(RuntimeError, match="Unpicklable: a lock"):
+        forked_map(lambda x: _raise_unpicklable() if x else x, range(2), 2)
+    with pytest.raises(RuntimeError, match="without its results"):
+        forked_map(lambda x: os._exit(3) if x else x, range(2), 2)
+
+
+class Unpicklable(Exception):
+    def __init__(self):
+        super().__init__("a lock")
+        self.lock = __import__("threading").Lock()
+
+
+def _raise_unpicklable():
+    raise Unpicklable()
+
+
+def test_in_child_runs_first_in_each_child(deadline):
+    seen = []
+    out = forked_map(lambda _: list(seen), range(4), 2, in_child=lambda: seen.append(os.getpid()))
+    assert all(len(s) == 1 and s[0] != os.getpid() for s in out) and seen == []
+
+
+def test_compiled_kernels_in_children_after_the_parent_ran_them(deadline):
+    """GNU OpenMP has no fork handler: a child's parallel region would wait for the parent's
+    threads for ever; ``kernels.one_thread`` keeps the children's loop to their own thread,
+    and the numbers are the same."""
+    import casadi as ca
+
+    from arraycal.kernels import Kernels, one_thread
+
+    z, d = ca.SX.sym("z", 3), ca.SX.sym("d", 2)
+    kern = Kernels([ca.Function("forks_test", [z, d], [ca.sumsqr(z) * d[0] + d[1]])])
+    if not kern.compiled:
+        pytest.skip("no C compiler: the kernels run in casadi's virtual machine")
+    rng = np.random.default_rng(0)
+    zs, block, data = rng.random((4, 3)), rng.integers(0, 4, 50_000), rng.random((50_000, 2))
+    here = kern.run("forks_test", zs, block, data)[0]  # the parent's OpenMP threads started
+    there = forked_map(
+        lambda k: kern.run("forks_test", zs, block[k::2], data[k::2])[0],
+        range(2),
+        2,
+        in_child=one_thread,
+    )
+    np.testing.assert_array_equal(np.concatenate(there), np.concatenate([here[0::2], here[1::2]]))
+
+
+def test_the_searches_forked_are_those_in_place(monkeypatch, deadline):
+    from arraycal.prepare import prepare
+    from arraycal.scenario import load_scenario
+    from arraycal.settings import SolveSettings
+    from arraycal.simulate import simulate
+    from arraycal.starts import searched_starts
+
+    from .conftest import ROOT
+
+    passes, _, layout = simulate(load_scenario(ROOT / "scenarios" / "array24.toml"), None, seed=1)
+    obs = prepare(passes)
+    ids = list(dict.fromkeys(o.sensor_id for o in obs))
+    opt = SolveSettings(start="layout").effective()
+    monkeypatch.setattr("arraycal.starts.cores_to_use", lambda: 2)
+    forked = searched_starts(obs, ids, opt, layout, given={ids[0]: "given"})
+    monkeypatch.setenv("ARRAYCAL_FORK", "0")
+    in_place = searched_starts(obs, ids, opt, layout)
+    assert forked[ids[0]] == "given" and len(ids) == 24
+    for sid in ids[1:]:
+        assert len(forked[sid]) == len(in_place[sid])
+        for (p, c), (q, d) in zip(forked[sid], in_place[sid]):
+            np.testing.assert_array_equal(p, q)
+            assert c == d
+
+
+def test_a_studys_worker_keeps_to_its_share(monkeypatch):
+    from arraycal.kernels import available_cores
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert cores_to_use() == 1
+    for unset in ("", "many", "0"):
+        monkeypatch.setenv("OMP_NUM_THREADS", unset)
+        assert cores_to_use() == available_cores()
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert cores_to_use() == available_cores()
