@@ -18,7 +18,6 @@ plan.toml (every table and key optional)::
 import dataclasses
 import json
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -333,3 +332,9 @@ def read_solution_poses(path):
         raise InputError(
             f"not an arraycal solution.json ({type(err).__name__}: {err})", path
         ) from None
+
+
+def escape(text):
+    """``text`` as XML character data: &, < and > as entities (what xml.sax.saxutils.escape
+    does, without its import of urllib.request, 45 ms of every command's start)."""
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
