@@ -225,3 +225,23 @@ def test_passes_read_together_are_read_as_one_by_one_and_fail_at_the_first(tmp_p
     for p in both:
         for sid, s in alone.sensors.items():
             assert p.sensors[sid].b_nT.tobytes() == s.b_nT.tobytes()
+
+
+def test_line_numbers_made_where_asked_index_as_their_array_does():
+    from arraycal.io.csvfile import Lines
+
+    lines, want = Lines(5, 12), np.arange(5, 17)
+    assert len(lines) == 12 and list(lines) == list(want)
+    np.testing.assert_array_equal(np.asarray(lines), want)
+    for k in (0, 7, 11, -1, -12, np.int64(3)):
+        assert lines[k] == want[k] and isinstance(lines[k], int)
+    for s in (slice(2, 9), slice(None, None, 3), slice(10, 2), slice(-4, None), slice(8, 1, -2)):
+        np.testing.assert_array_equal(np.asarray(lines[s]), want[s])
+    rows = np.array([11, 0, 3, 3, -2])
+    np.testing.assert_array_equal(lines[rows], want[rows])
+    mask = np.arange(12) % 5 == 1
+    np.testing.assert_array_equal(lines[mask], want[mask])
+    assert lines[2:9][1:3][0] == want[3]
+    for bad in (12, -13, np.array([0, 12]), np.ones(11, bool), np.array([0.5])):
+        with pytest.raises(IndexError):
+            lines[bad]

@@ -25,6 +25,43 @@ FAST_MIN_BYTES = 1 << 18
 BOM = b"\xef\xbb\xbf"  # UTF-8's byte order mark, which spreadsheets write
 
 
+class Lines:
+    """The line numbers of rows that lie on consecutive lines, row k on line ``first + k``,
+    made where asked for: an array of them was 95 MB for a 400-sensor pass's 12 M rows, and
+    twice that while it was made, to name a line in an error. Indexed as an array is (a row,
+    a slice, rows by index or mask); ``np.asarray`` makes the array."""
+
+    def __init__(self, first, n):
+        self.first, self.n = int(first), int(n)
+
+    def __len__(self):
+        return self.n
+
+    def __iter__(self):
+        return iter(range(self.first, self.first + self.n))
+
+    def __array__(self, dtype=None, copy=None):
+        return np.arange(self.first, self.first + self.n, dtype=dtype)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            start, stop, step = k.indices(self.n)
+            if step == 1:
+                return Lines(self.first + start, max(stop - start, 0))
+            return self.first + np.arange(start, stop, step)
+        k = np.asarray(k)
+        if k.dtype == bool:
+            if k.shape != (self.n,):
+                raise IndexError(f"a mask of {k.shape} for {self.n} rows")
+            return self.first + np.flatnonzero(k)
+        if k.dtype.kind not in "iu":
+            raise IndexError(f"rows indexed by {k.dtype}")
+        k = np.where(k < 0, k + self.n, k)
+        if k.size and (k.min() < 0 or k.max() >= self.n):
+            raise IndexError(f"row index outside {self.n} rows")
+        return self.first + int(k) if k.ndim == 0 else self.first + k
+
+
 class Table:
     """A CSV file read into columns. ``lines[k]`` is the file line number of data row k;
     ``columns`` maps each name (in file order) to its stripped cells (a list of str)."""

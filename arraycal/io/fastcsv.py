@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import InputError
-from .csvfile import Table, exact_table, header_names, is_preamble
+from .csvfile import Lines, Table, exact_table, header_names, is_preamble
 
 _NUMBER_CHARS = frozenset("0123456789+-.eE")
 STREAM_MIN_BYTES = 64 << 20  # files this large are read from the file (``FileText``)
@@ -291,7 +291,7 @@ def _fast_table(path, src, text):
     # first as if every line held a row (an empty line then fails as a short row)
     table = _parse(src, offset, numeric=numeric, quoted=quoted, skip_empty=False)
     if table is not None:
-        lines = np.arange(1, table.num_rows + 1)
+        lines = Lines(header_line + 1, table.num_rows)
         # with quotes a row may run over lines: then there are fewer rows than lines
         if quoted and table.num_rows != src.count(b"\n", offset) + (not src.endswith(b"\n")):
             return None
@@ -302,10 +302,11 @@ def _fast_table(path, src, text):
         lines = None if table is None else _nonempty_lines(src.data, offset, table.num_rows)
         if lines is None:
             return None
+        lines = header_line + lines
     if src.changed():
         return None
     arrays = {n: table.column(i) for i, n in enumerate(names)}
-    return FastTable(path, arrays, header_line + lines)
+    return FastTable(path, arrays, lines)
 
 
 def _first_row(data, start, skip):

@@ -150,7 +150,6 @@ def read_sensors(path, dead=None):
         first = order[np.minimum(starts, len(order) - 1)]
         time, b, lines = time[order], b[order], lines[order]
         del order
-    magnitude = np.sqrt(np.einsum("ij,ij->i", b, b))
     sensors, problems = {}, {}
     for c in np.argsort(first):  # the sensors in order of first appearance
         sid, rows = str(keys[c]), slice(int(starts[c]), int(ends[c]))
@@ -158,7 +157,7 @@ def read_sensors(path, dead=None):
         mine, field = time[rows], b[rows]
         _increasing(mine, sub, f" for sensor '{sid}'")
         try:
-            _plausible_field(magnitude[rows], sub)
+            _plausible_field(np.sqrt(np.einsum("ij,ij->i", field, field)), sub)
         except InputError as err:
             problems[sid] = str(err)
             continue
