@@ -245,3 +245,20 @@ def test_line_numbers_made_where_asked_index_as_their_array_does():
     for bad in (12, -13, np.array([0, 12]), np.ones(11, bool), np.array([0.5])):
         with pytest.raises(IndexError):
             lines[bad]
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_a_released_column_is_gone_and_the_others_stay(tmp_path, fast, monkeypatch):
+    if not fast:
+        monkeypatch.setattr(csvfile, "FAST_MIN_BYTES", 1 << 40)  # the row-by-row reader
+    path = tmp_path / "t.csv"
+    rows = "".join(f"{k * 0.5},{k},S{k % 3}\n" for k in range(20_000))
+    path.write_text("a,b,c\n" + rows)
+    t = csvfile.read_table(path, ("a", "b", "c"), text=("c",))
+    assert isinstance(t, fastcsv.FastTable) == fast
+    want = t.number("b").copy()
+    t.release("a")
+    with pytest.raises(ValueError, match="'a' .* was released"):
+        t.number("a")
+    np.testing.assert_array_equal(t.number("b"), want)
+    assert t.codes("c")[0] == ["S0", "S1", "S2"] and len(t) == 20_000

@@ -71,6 +71,7 @@ class Table:
         self.columns = columns
         self.lines = lines
         self.size = None  # bytes of the file read (None: all), see ``read_table``'s ``logged``
+        self.released = set()  # columns let go once read (``release``)
 
     def __len__(self):
         return len(self.lines)
@@ -129,7 +130,16 @@ class Table:
         for name in names:
             self._check(name)
 
+    def release(self, name):
+        """Let column ``name``'s cells go once read (a 400-sensor pass's columns are 95 MB
+        each); asking for it again is a programming error."""
+        self.released.add(name)
+        if name in self.columns:
+            dict.__setitem__(self.columns, name, None)
+
     def _check(self, name):
+        if name in self.released:
+            raise ValueError(f"column '{name}' of {self.path} was released")
         if name not in self.columns:
             raise InputError(
                 f"missing column '{name}' (columns found: {', '.join(self.columns)})", self.path

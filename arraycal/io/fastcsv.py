@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import InputError
-from .csvfile import Lines, Table, exact_table, header_names, is_preamble
+from .csvfile import Lines, Table, exact_table, header_names, is_preamble, release_unused
 
 _NUMBER_CHARS = frozenset("0123456789+-.eE")
 STREAM_MIN_BYTES = 64 << 20  # files this large are read from the file (``FileText``)
@@ -67,6 +67,14 @@ class FastTable(Table):
             else:
                 return
         out[:] = self.exact().number(name)
+
+    def release(self, name):
+        """Let column ``name``'s parsed array go once read (``Table.release``), back to the
+        system at once: pyarrow's threads allocated it from heaps that the arrays made of it
+        do not reuse."""
+        super().release(name)
+        self._arrays[name] = None
+        release_unused()
 
     def codes(self, name):
         self._check(name)

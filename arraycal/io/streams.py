@@ -137,7 +137,10 @@ def read_sensors(path, dead=None):
     sensors one after another already)."""
     t = read_table(path, SENSOR_COLUMNS, text=("sensor_id",), logged=True)
     keys, codes = t.codes("sensor_id")
-    time, b = t.number("time_s"), _fields(t, ("bx_nT", "by_nT", "bz_nT"))
+    t.release("sensor_id")
+    time = t.number("time_s")
+    t.release("time_s")
+    b = _fields(t, ("bx_nT", "by_nT", "bz_nT"))
     within(time, t, "time_s", limit=(MAX_TIME_S, "s"))
     # the parsed table goes before the rows are gathered (400 sensors: 0.5 GB of 1.9 at the peak)
     lines = t.lines
@@ -201,6 +204,7 @@ def _fields(t, columns):
     b, inside = np.empty((len(t), len(columns))), True
     for i, c in enumerate(columns):  # a column at a time: not three columns and their stack
         t.number_into(b[:, i], c)
+        t.release(c)  # (the checks below read b and the line numbers)
         inside &= _inside(b[:, i], MAX_FIELD_NT)
     for i, c in enumerate(columns if not inside else ()):  # the first bad value's error
         within(b[:, i], t, c, limit=(MAX_FIELD_NT, "nT"))
