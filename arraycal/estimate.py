@@ -73,12 +73,21 @@ def solve(
     sensor ids to starting poses, best first, with their delta chi-square ([(pose (6,),
     dchi2), ...]: a previous solution's pose and alternatives): no search. Returns a
     ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
+
+    ``observations`` may also be a function that returns them (``arraycal.rounds``): then the
+    solve holds them only until it has windowed them (400 sensors: 0.5 GB of readings the
+    joint solve does not use), and calls it again where a sensor moved between passes and is
+    solved again pass by pass.
     """
-    if not monitor:
-        observations = [replace(o, dmon_rate=None) for o in observations]
+    made = observations if callable(observations) else lambda: observations
+
+    def source():
+        obs = made()
+        return obs if monitor else [replace(o, dmon_rate=None) for o in obs]
+
     with blas_single_threaded():
         return _solve(
-            observations,
+            source,
             settings,
             layout,
             progress,
@@ -87,7 +96,9 @@ def solve(
         )
 
 
-def _solve(observations, settings, layout, progress, *, clock_reference=None, given=None):
+def _solve(source, settings, layout, progress, *, clock_reference=None, given=None):
+    """``solve`` of the observations ``source()`` returns (``solve``'s docstring)."""
+    observations = source()
     given = given or {}
     settings = settings or SolveSettings()
     if settings.start is None:
@@ -103,6 +114,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
     problem = Problem.build(
         window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference
     )
+    del observations  # (the samples the window leaves: ``solve``'s docstring)
     unk, free, mu = problem.unknowns, problem.free, problem.mean
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):
@@ -173,7 +185,7 @@ def _solve(observations, settings, layout, progress, *, clock_reference=None, gi
         moved = {sid: m for sid, m in zip(ids, moves) if m is not None and m.moved}
         if moved and not opt.assume_fixed:
             return _solve_moved(
-                observations, settings, layout, progress, moved=moved, reference=clock_reference
+                source(), settings, layout, progress, moved=moved, reference=clock_reference
             )
     raws = samples.split(samples.raw_residual(x))
     converged = status in GOOD_STATUS
@@ -326,7 +338,11 @@ def _solve_moved(observations, settings, layout, progress, *, moved, reference=N
                 index.append(k)
         layout = layout.subset(index, ids)
     sol = _solve(
-        split, replace(settings, assume_fixed=True), layout, progress, clock_reference=reference
+        lambda: split,
+        replace(settings, assume_fixed=True),
+        layout,
+        progress,
+        clock_reference=reference,
     )
     out, parts = [], {}
     for s in sol.sensors:

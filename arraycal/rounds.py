@@ -22,6 +22,7 @@ data the solver fits:
 """
 
 import dataclasses
+import functools
 import warnings
 
 import numpy as np
@@ -69,12 +70,12 @@ def solve_passes(
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
             fl = plain = _fluctuations(passes, offsets, own, lags=lags)  # plain: with no pose
-        observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
+        observed = functools.partial(_observed, passes, offsets, fl, own, warm)
+        observations = observed()
         walks = any(o.background_extra_nT > 0 for o in observations)
-        if warm:  # a later round: cold, the lines' errors make IPOPT crawl a valley
-            observations = by_line(observations)
+        handed, observations = _once(observations, observed), None  # (``estimate.solve``)
         sol = solve(
-            observations,
+            handed,
             settings,
             layout,
             progress,
@@ -156,6 +157,21 @@ def solve_passes(
         )
         _unsettled_weak(moving, rounds)
     return _with_dead_sensors(sol, passes)
+
+
+def _observed(passes, offsets, fl, own, warm):
+    """A round's observations: the passes prepared at its clock offsets and fluctuations, in
+    a later round each cut into its lines (``by_line``: cold, the lines' errors made IPOPT
+    crawl a valley)."""
+    observations = prepare(passes, time_offsets=offsets, fluctuations=fl, sensor_clocks=own)
+    return by_line(observations) if warm else observations
+
+
+def _once(observations, again):
+    """A function that returns ``observations`` the first time, forgetting them (so the solve
+    alone holds them, ``estimate.solve``), and ``again()`` after."""
+    held = [observations]
+    return lambda: held.pop() if held else again()
 
 
 def _unsettled_weak(moving, rounds):

@@ -185,3 +185,35 @@ def test_the_acceptable_level_is_a_converged_solution(monkeypatch):
     (a,), (b,) = loose.sensors, tight.sensors
     assert np.abs((a.pose - b.pose) / a.sigma).max() < 1e-6
     np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-5)
+
+
+def test_given_a_function_the_solve_lets_the_samples_it_does_not_keep_go(monkeypatch):
+    """Once windowed, a solve holds no prepared observation of its own (400 sensors: 0.5 GB
+    of readings the joint solve does not use): by the time the joint samples are made, every
+    prepared reading is gone, and ``rounds`` hands them over so."""
+    import weakref
+
+    from arraycal import estimate
+    from arraycal.rounds import solve_passes
+
+    passes, _, _ = simulate(scenario(noise_only), "L-L(5)", seed=2)
+    made, alive = [], []
+
+    def source():
+        obs = prepare(passes)
+        made.extend(weakref.ref(o.b_nT) for o in obs)
+        return obs
+
+    real = estimate.Samples
+
+    def samples(*args, **kwargs):
+        alive.append(sum(r() is not None for r in made))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(estimate, "Samples", samples)
+    solve(source)
+    assert made and alive == [0]
+    made.clear()
+    monkeypatch.setattr("arraycal.rounds.prepare", lambda *a, **k: source())
+    solve_passes(passes)
+    assert made and alive[1:] and not any(alive[1:])

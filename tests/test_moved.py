@@ -76,3 +76,23 @@ def test_the_closed_form_chi_square_tail_is_scipys():
     for x in (0.5, 3.0, 22.46, 40.0, 300.0):
         for dof in (6, 12, 18):
             assert chi2_sf_even(x, dof) == pytest.approx(chi2.sf(x, dof), rel=1e-9, abs=1e-300)
+
+
+def test_a_moved_sensors_second_solve_asks_for_the_observations_again():
+    """``estimate.solve`` given a function: called once, and again for the pass-by-pass solve
+    of a sensor that moved; the same answer as from the list."""
+    from arraycal.estimate import solve
+    from arraycal.prepare import prepare
+
+    passes, _, _ = simulate(two_passes({"dx_m": 0.3}), "L-L(5)", seed=4)
+    obs, calls = prepare(passes), []
+
+    def source():
+        calls.append(1)
+        return obs
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a, b = solve(source), solve(obs)
+    assert len(calls) == 2 and a.sensors[0].status == b.sensors[0].status == "moved"
+    np.testing.assert_array_equal(a.sensors[0].pose, b.sensors[0].pose)
