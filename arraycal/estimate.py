@@ -72,18 +72,15 @@ def solve(
     ``progress(done, total)`` hears of each iteratively reweighted round. ``starts`` maps
     sensor ids to starting poses, best first, with their delta chi-square ([(pose (6,),
     dchi2), ...]: a previous solution's pose and alternatives): no search. Returns a
-    ``Solution``; check ``Solution.converged`` and each sensor's ``status``.
-
-    ``observations`` may also be a function that returns them (``arraycal.rounds``): then the
-    solve holds them only until it has windowed them (400 sensors: 0.5 GB of readings the
-    joint solve does not use), and calls it again where a sensor moved between passes and is
-    solved again pass by pass.
+    ``Solution``; check ``Solution.converged`` and each sensor's ``status``. ``observations``
+    may be a function that returns them (``arraycal.rounds``): then the solve holds them only
+    until it has windowed them (400 sensors: 0.5 GB of readings the joint solve does not use),
+    and calls it again where a sensor moved between passes and is solved pass by pass.
     """
     made = observations if callable(observations) else lambda: observations
 
-    def source():
-        obs = made()
-        return obs if monitor else [replace(o, dmon_rate=None) for o in obs]
+    def source():  # (a list of its own)
+        return [o if monitor else replace(o, dmon_rate=None) for o in made()]
 
     with blas_single_threaded():
         return _solve(
@@ -111,10 +108,9 @@ def _solve(source, settings, layout, progress, *, clock_reference=None, given=No
         return Solution(_no_data(layout, ids), "No_Data", 0, settings)
     searched = searched_starts(observations, ids, opt, layout, given=given)
     starts = {sid: found[0][0] for sid, found in searched.items()}
-    problem = Problem.build(
-        window(observations, starts, opt), opt, layout=layout, clock_reference=clock_reference
-    )
-    del observations  # (the samples the window leaves: ``solve``'s docstring)
+    kept = window(observations, starts, opt, consume=True)  # (``solve``'s docstring)
+    problem = Problem.build(kept, opt, layout=layout, clock_reference=clock_reference)
+    del observations, kept
     unk, free, mu = problem.unknowns, problem.free, problem.mean
     x0 = np.zeros(unk.n)
     for k, sid in enumerate(ids):

@@ -70,7 +70,7 @@ def solve_passes(
         own = sensor_clocks(passes, layout, clocks)
         if use_fl and fl is None:
             fl = plain = _fluctuations(passes, offsets, own, lags=lags)  # plain: with no pose
-        observed = functools.partial(_observed, passes, offsets, fl, own, warm)
+        observed = functools.partial(_observed, passes, offsets=offsets, fl=fl, own=own, warm=warm)
         observations = observed()
         walks = any(o.background_extra_nT > 0 for o in observations)
         handed, observations = _once(observations, observed), None  # (``estimate.solve``)
@@ -159,7 +159,7 @@ def solve_passes(
     return _with_dead_sensors(sol, passes)
 
 
-def _observed(passes, offsets, fl, own, warm):
+def _observed(passes, *, offsets, fl, own, warm):
     """A round's observations: the passes prepared at its clock offsets and fluctuations, in
     a later round each cut into its lines (``by_line``: cold, the lines' errors made IPOPT
     crawl a valley)."""

@@ -5,16 +5,20 @@ near enough to a sensor's start to inform it."""
 import numpy as np
 
 from .forks import forked_map
+from .heap import Giver
 from .kernels import cores_to_use, one_thread
 from .nlp import DATA_FIELDS, kernels
 from .prepare import memory_key
 from .search import search_minima
 
 
-def window(observations, starts, opt):
+def window(observations, starts, opt, *, consume=False):
     """Keep each sensor's samples within ``window_depths`` depths (and at least 40 m)
     horizontally of its starting position: farther, the coil field is under 10 % of its peak and
-    its information (which falls as r^-8) is negligible, while it costs as much to evaluate."""
+    its information (which falls as r^-8) is negligible, while it costs as much to evaluate.
+    With ``consume`` the list ``observations`` is the caller's to give away: it is emptied, and
+    each sensor's prepared samples go as its window is packed (``arraycal.heap``: 400 sensors,
+    the peak 0.14 GB lower, the packed samples no longer made beside every prepared one)."""
     if not opt.window_depths:
         return observations
     picked, seen = [], {}
@@ -30,26 +34,32 @@ def window(observations, starts, opt):
         keep = np.hypot(x - p[0], y - p[1]) <= radius
         if keep.sum() >= 10:
             picked.append((o, keep))
-    out = _packed(picked)
-    kept = {o.sensor_id for o in out}
+    kept = {o.sensor_id for o, _ in picked}
     # a sensor whose start lies away from every sample keeps its data: the NLP decides
-    return out + [o for o in observations if o.sensor_id not in kept]
+    rest = [o for o in observations if o.sensor_id not in kept]
+    if consume:
+        observations.clear()
+    return _packed(picked, consume) + rest
 
 
-def _packed(picked):
+def _packed(picked, consume=False):
     """``o.subset(keep)`` of each (observations, keep) in ``picked``, the arrays the kernels read
     (``nlp.DATA_FIELDS``) views of one array per field, their rows one after another: the
     joint solve's samples as they are (``nlp.Samples``), not copied again beside these (400
-    sensors: 130 MB)."""
+    sensors: 130 MB). With ``consume``, ``picked`` is emptied as it goes (``window``)."""
     rows = np.cumsum([0] + [int(np.count_nonzero(keep)) for _, keep in picked])
     whole = {}
     for k in DATA_FIELDS if picked else ():
         first = getattr(picked[0][0], k)
         whole[k] = np.empty((rows[-1], *first.shape[1:]), first.dtype)
-    return [
-        o.subset(keep, into={k: w[a:b] for k, w in whole.items()})
-        for (o, keep), a, b in zip(picked, rows[:-1], rows[1:])
-    ]
+    out, giver = [], Giver()
+    for n, a, b in zip(range(len(picked)), rows[:-1], rows[1:]):
+        o, keep = picked[n]
+        out.append(o.subset(keep, into={k: w[a:b] for k, w in whole.items()}))
+        if consume:
+            picked[n] = None
+            giver.freed(o.b_nT.nbytes)
+    return out
 
 
 def window_radius_m(depth_m, opt):

@@ -129,3 +129,36 @@ def test_a_studys_worker_keeps_to_its_share(monkeypatch):
         assert cores_to_use() == available_cores()
     monkeypatch.delenv("OMP_NUM_THREADS")
     assert cores_to_use() == available_cores()
+
+
+def test_the_heap_is_given_back_every_so_many_bytes_freed(monkeypatch):
+    from arraycal import heap
+
+    calls = []
+    monkeypatch.setattr(heap, "give_back", lambda: calls.append(1))
+    giver = heap.Giver()
+    for _ in range(10):
+        giver.freed(heap.TRIM_EVERY_BYTES // 4)
+    assert len(calls) == 2 and giver.pending == 2 * heap.TRIM_EVERY_BYTES // 4
+
+
+def test_a_window_that_consumes_its_list_packs_the_same_samples():
+    from arraycal.prepare import prepare
+    from arraycal.scenario import load_scenario
+    from arraycal.settings import SolveSettings
+    from arraycal.simulate import simulate
+    from arraycal.starts import window
+
+    from .conftest import ROOT
+
+    passes, truth, _ = simulate(load_scenario(ROOT / "scenarios" / "array24.toml"), None, seed=1)
+    opt = SolveSettings().effective()
+    starts = dict(zip(truth.ids, truth.pose))
+    mine, theirs = prepare(passes), prepare(passes)
+    given = list(theirs)
+    a, b = window(mine, starts, opt), window(given, starts, opt, consume=True)
+    assert given == [] and len(mine) == len(theirs) and len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        assert x.sensor_id == y.sensor_id and x.pass_name == y.pass_name
+        for k in ("time_s", "coil_pose", "b_nT", "dmon_nT"):
+            np.testing.assert_array_equal(getattr(x, k), getattr(y, k))

@@ -19,7 +19,6 @@ The child must not start threads of the parent's libraries that do not survive a
 """
 
 import contextlib
-import ctypes
 import os
 import pickle
 import signal
@@ -27,6 +26,7 @@ import sys
 import time
 
 from ..forks import fork, fork_allowed, receive, send
+from ..heap import give_back
 
 _NOTHING = object()
 STOP_S = 5.0  # a stopped child's time to end before it is killed
@@ -91,7 +91,9 @@ def aside(func, *, start=None):
         else:
             yield Job(run=lambda value: (start(), func(value)))
         return
-    _give_back_free_pages()
+    # the child counts every page its parent has resident, freed or not (400 sensors: the
+    # child that writes fits.csv.gz 1.59 GB at its peak, 0.95 GB with them given back first)
+    give_back()
     read, write = os.pipe()  # child to parent: what it raised
     value_read, value_write = os.pipe() if start is not None else (None, None)
     pid = fork()
@@ -107,16 +109,6 @@ def aside(func, *, start=None):
         job.stop()
         raise
     job()
-
-
-def _give_back_free_pages():
-    """The heap's free pages given back to the system before a fork (glibc's ``malloc_trim``):
-    the child counts every page its parent has resident, and after a solve its freed arrays
-    sit there (400 sensors: the child that writes fits.csv.gz 1.59 GB resident at its peak,
-    0.95 GB with them given back), in 42 ms there; nothing where it is not glibc."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def _child(func, start, *, pipes):

@@ -6,9 +6,7 @@ whenever a value fails a check there, the row-by-row reader reads the file again
 answer (or its precise error: file, line, column) stands.
 """
 
-import contextlib
 import csv
-import ctypes
 import io
 import math
 import sys
@@ -18,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..heap import give_back
 from .atomic import write_text
 
 # below this size the row-by-row reader is as fast as starting the C parser (bytes)
@@ -213,9 +212,7 @@ def release_unused():
         pa = sys.modules["pyarrow"]
         for pool in (pa.default_memory_pool(), pa.system_memory_pool()):
             pool.release_unused()
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).malloc_trim(0)
+    give_back()
 
 
 def _size(path):
