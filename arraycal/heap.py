@@ -22,14 +22,14 @@ def give_back():
 
 
 class Giver:
-    """Counts the bytes let go (``freed(n)``) and gives the heap's free pages back every
-    TRIM_EVERY_BYTES of them."""
+    """Counts the bytes let go (``freed(n)``) and gives the heap's free pages back (``give``,
+    by default ``give_back``) every TRIM_EVERY_BYTES of them."""
 
-    def __init__(self):
-        self.pending = 0
+    def __init__(self, give=None):
+        self.pending, self.give = 0, give
 
     def freed(self, nbytes):
         self.pending += nbytes
         if self.pending >= TRIM_EVERY_BYTES:
-            give_back()
+            (self.give or give_back)()
             self.pending = 0

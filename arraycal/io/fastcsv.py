@@ -17,6 +17,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import InputError
+from ..heap import Giver
 from .csvfile import Lines, Table, exact_table, header_names, is_preamble, release_unused
 
 _NUMBER_CHARS = frozenset("0123456789+-.eE")
@@ -32,6 +33,7 @@ class FastTable(Table):
         super().__init__(path, _Columns(self, list(arrays)), lines)
         self._arrays = arrays
         self._exact = None
+        self._giver = Giver(release_unused)
 
     def exact(self):
         """The same file read by the row-by-row reader (once)."""
@@ -70,11 +72,13 @@ class FastTable(Table):
 
     def release(self, name):
         """Let column ``name``'s parsed array go once read (``Table.release``), back to the
-        system at once: pyarrow's threads allocated it from heaps that the arrays made of it
-        do not reuse."""
+        system every few tens of MB (``heap.Giver``): pyarrow's threads allocated it from heaps
+        that the arrays made of it do not reuse."""
         super().release(name)
-        self._arrays[name] = None
-        release_unused()
+        col = self._arrays.get(name)
+        nbytes = 0 if col is None else col.nbytes
+        self._arrays[name] = col = None  # (gone before the heap is given back)
+        self._giver.freed(nbytes)
 
     def codes(self, name):
         self._check(name)
