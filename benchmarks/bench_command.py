@@ -5,8 +5,8 @@ asserted.
 For each array size (default 25, 100 and 400 sensors: square grids at 25 m, 20-40 m deep, as
 ``bench_solve.py``) it simulates two passes at 5 Hz, H-H(5) equipment (lines over every
 column, then over every row), writes them as contract pass directories with ``layout.csv`` and
-the truth, then times, each as its own process (wall time, and the child's peak resident
-memory from ``os.wait4``):
+the truth, then times, each as its own process (wall time, and its peak resident memory from
+``os.wait4``, in a small process between this one and it: ``measure.py``):
 
 - the command: ``python -m arraycal solve pass1 pass2 --array layout.csv --out sol --quiet``
   (figures on, as by default);
@@ -29,6 +29,7 @@ third from one minute to the next: one run of each says little).
 
 import argparse
 import gc
+import json
 import os
 import subprocess
 import sys
@@ -96,18 +97,24 @@ def _write_sensors(sensors, path):
 
 
 def run(cmd):
-    """(wall s, peak RSS MB) of ``cmd`` run as a child process (importing this checkout's
-    arraycal); raises if it fails."""
+    """(wall s, peak RSS MB) of ``cmd`` run as a process of its own (importing this checkout's
+    arraycal), by ``measure.py``: a small process between this one and the command, so that
+    the command's peak is its own and not this process's (``measure.py``'s docstring); raises
+    if it fails."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    t = time.perf_counter()
-    child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    _, status, usage = os.wait4(child.pid, 0)
-    dt = time.perf_counter() - t
-    child.returncode = os.waitstatus_to_exitcode(status)
-    err = child.stderr.read().decode()
-    if child.returncode not in (0, 4, 5):
-        raise RuntimeError(f"{' '.join(map(str, cmd))} exited {child.returncode}: {err}")
-    return dt, usage.ru_maxrss / 1024
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "measure.py"), *map(str, cmd)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    try:
+        got = json.loads(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        raise RuntimeError(f"measure.py failed: {done.stderr}") from None
+    if got["exit"] not in (0, 4, 5):
+        raise RuntimeError(f"{' '.join(map(str, cmd))} exited {got['exit']}: {done.stderr}")
+    return got["wall_s"], got["peak_mb"]
 
 
 def _summary(runs):
