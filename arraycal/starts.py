@@ -53,7 +53,7 @@ def _packed(picked, consume=False):
         first = getattr(picked[0][0], k)
         whole[k] = np.empty((rows[-1], *first.shape[1:]), first.dtype)
     out, giver = [], Giver()
-    for n, a, b in zip(range(len(picked)), rows[:-1], rows[1:]):
+    for n, (a, b) in enumerate(zip(rows[:-1], rows[1:])):
         o, keep = picked[n]
         out.append(o.subset(keep, into={k: w[a:b] for k, w in whole.items()}))
         if consume:

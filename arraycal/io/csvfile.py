@@ -134,7 +134,7 @@ class Table:
         each); asking for it again is a programming error."""
         self.released.add(name)
         if name in self.columns:
-            dict.__setitem__(self.columns, name, None)
+            self.columns[name] = None
 
     def _check(self, name):
         if name in self.released:

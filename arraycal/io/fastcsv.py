@@ -77,7 +77,8 @@ class FastTable(Table):
         super().release(name)
         col = self._arrays.get(name)
         nbytes = 0 if col is None else col.nbytes
-        self._arrays[name] = col = None  # (gone before the heap is given back)
+        del col  # (gone before the heap is given back)
+        self._arrays[name] = None
         self._giver.freed(nbytes)
 
     def codes(self, name):
