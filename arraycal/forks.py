@@ -112,6 +112,9 @@ def _child(func, share, write, in_child):
     except BaseException:  # noqa: BLE001  (results that do not pickle, a closed pipe)
         code = code or 2
     finally:
+        for stream in (sys.stdout, sys.stderr):  # what the function wrote (os._exit drops it)
+            with contextlib.suppress(Exception):
+                stream.flush()
         os._exit(code)
 
 

@@ -162,3 +162,11 @@ def test_a_window_that_consumes_its_list_packs_the_same_samples():
         assert x.sensor_id == y.sensor_id and x.pass_name == y.pass_name
         for k in ("time_s", "coil_pose", "b_nT", "dmon_nT"):
             np.testing.assert_array_equal(getattr(x, k), getattr(y, k))
+
+
+def test_what_a_child_prints_is_not_lost(tmp_path, monkeypatch, deadline):
+    # a buffered stream, as a file or pipe is: os._exit would drop a child's buffer
+    with open(tmp_path / "out.txt", "w", buffering=1 << 16) as out:
+        monkeypatch.setattr("sys.stdout", out)
+        forked_map(lambda x: print(f"child {x};", end=""), range(2), 2)
+    assert sorted((tmp_path / "out.txt").read_text().split(";")) == ["", "child 0", "child 1"]
