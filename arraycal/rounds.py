@@ -73,7 +73,8 @@ def solve_passes(
         observed = functools.partial(_observed, passes, offsets=offsets, fl=fl, own=own, warm=warm)
         observations = observed()
         walks = any(o.background_extra_nT > 0 for o in observations)
-        handed, observations = _once(observations, observed), None  # (``estimate.solve``)
+        handed = _once(observations, observed)
+        del observations  # the solve alone holds them (``estimate.solve``)
         sol = solve(
             handed,
             settings,
