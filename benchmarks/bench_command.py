@@ -9,7 +9,8 @@ the truth, then times, each as its own process (wall time, and its peak resident
 ``os.wait4``, in a small process between this one and it: ``measure.py``):
 
 - the command: ``python -m arraycal solve pass1 pass2 --array layout.csv --out sol --quiet``
-  (figures on, as by default);
+  (figures on, as by default; the package's bytecode compiled before, as a user's runs after
+  the first find it);
 - the peer: ``python benchmarks/peer_lm.py pass1 pass2 --array layout.csv --out peer``
   (numpy's loadtxt, per-sensor scipy least_squares, LM with finite differences, the paper's
   model, from the layout), and their ratio;
@@ -28,6 +29,7 @@ third from one minute to the next: one run of each says little).
 """
 
 import argparse
+import compileall
 import gc
 import json
 import os
@@ -102,6 +104,7 @@ def run(cmd):
     the command's peak is its own and not this process's (``measure.py``'s docstring); raises
     if it fails."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # (a user's runs find the bytecode: ``main``)
     done = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "measure.py"), *map(str, cmd)],
         capture_output=True,
@@ -150,6 +153,10 @@ def main():
     )
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    # the package's bytecode written first, as a user's every run after the first finds it (a
+    # shell with PYTHONDONTWRITEBYTECODE, as this machine's, compiled the package in every
+    # command: 0.2-0.3 s of its start)
+    compileall.compile_dir(ROOT / "arraycal", quiet=1)
     print(f"load average before: {os.getloadavg()}", flush=True)
     results = {}
     for n in args.sizes:
