@@ -79,10 +79,13 @@ def nominal_pose(layout_pose):
     return pose
 
 
-def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=None):
+def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=None, cache=None):
     """Information each line gives each sensor it reaches: a list (one per line) of
     {k: (Observations, (20, 20))}, the Gauss-Newton normal matrix over the block unknowns (sensor
-    k's 12, moment scale, the pass's 4, background error 3; ``arraycal.nlp``).
+    k's 12, moment scale, the pass's 4, background error 3; ``arraycal.nlp``). ``cache``, a dict
+    the caller keeps for the same sensors, poses, survey, pass and settings, holds each (line,
+    sensor) pair's once made (a planner scores many designs that share lines: the 100-sensor
+    initial plan asked for 98,575 pairs, 40,219 of them distinct).
 
     The sum over samples is evaluated on every ``1 / STEPS_PER_DEPTH`` of the sensor's depth (or
     every sample, if they are farther apart) and scaled by the number of samples each stands
@@ -92,20 +95,30 @@ def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=No
     poses = nominal_pose(poses)  # unknown attitudes: level, heading 0
     settings = settings or SolveSettings()
     reach = np.array([window_radius_m(survey.coil_z_m - p[2], settings) for p in poses])
+    cache = {} if cache is None else cache
+    wanted = []  # (line index, sensor, key) of every pair within reach
     for j, line in enumerate(lines):
         near = segment_distance(line, np.asarray(poses)[:, :2]) <= reach
         for k in np.flatnonzero(near):
+            key = (*line[0], *line[1], int(k))
+            wanted.append((j, k, key))
+            if key in cache:
+                continue
             sid, pose = ids[k], poses[k]
             step = max(survey.step_m, (survey.coil_z_m - pose[2]) / STEPS_PER_DEPTH)
             obs = line_observations(
                 line, sid, pose, survey, pass_name=pass_name, settings=settings, step_m=step
             )
+            cache[key] = None  # (out of reach: None)
             if obs is not None:
-                pairs.append((j, k, obs, step / survey.step_m))
+                pairs.append((key, obs, step / survey.step_m))
+    normals = observation_information([(obs, poses[key[-1]]) for key, obs, _ in pairs])
+    for (key, obs, weight), normal in zip(pairs, normals):
+        cache[key] = (obs, weight * normal)
     out = [{} for _ in lines]
-    normals = observation_information([(obs, poses[k]) for _, k, obs, _ in pairs])
-    for (j, k, obs, weight), normal in zip(pairs, normals):
-        out[j][k] = (obs, weight * normal)
+    for j, k, key in wanted:
+        if cache[key] is not None:
+            out[j][k] = cache[key]
     return out
 
 
@@ -138,16 +151,18 @@ def observation_information(pairs):
     eye = np.tile(np.eye(3).ravel(), (total, 1))
     _, jt = kern.run("linearised", z, each, *data, np.zeros((total, 3)), eye)
     _, jn = kern.run("navigation", z, each, *data, np.zeros((total, 3)))
-    jt, jn = jt.reshape(-1, 3, N_BLOCK), jn.reshape(-1, 3, 6)
-    out, start = [], 0
-    for (obs, _), m in zip(pairs, n):
-        sl = slice(start, start + m)
-        start += m
-        cov = navigation_covariance(jn[sl], obs.noise.nav_variance())
-        w = reading_whitening(cov, reading_sigma(obs.noise, obs.has_monitor)).reshape(-1, 3, 3)
-        jw = np.einsum("nij,njk->nik", w, jt[sl]).reshape(-1, N_BLOCK)
-        out.append(jw.T @ jw)
-    return out
+    # every sample's noise (its observations') at once: one whitening, not one a pair
+    noises = {}  # (by identity: hashing a NoiseSpec a pair took longer than the rest)
+    for o, _ in pairs:
+        key = (id(o.noise), o.has_monitor)
+        if key not in noises:
+            noises[key] = (o.noise.nav_variance(), reading_sigma(o.noise, o.has_monitor))
+    var, sigma = zip(*[noises[(id(o.noise), o.has_monitor)] for o, _ in pairs])
+    cov = navigation_covariance(jn.reshape(-1, 3, 6), np.repeat(np.array(var), n, axis=0))
+    w = reading_whitening(cov, np.repeat(np.array(sigma, float), n)).reshape(-1, 3, 3)
+    jw = np.einsum("nij,njk->nik", w, jt.reshape(-1, 3, N_BLOCK)).reshape(-1, N_BLOCK)
+    ends = 3 * np.cumsum(n)
+    return [jw[a:b].T @ jw[a:b] for a, b in zip(ends - 3 * n, ends)]
 
 
 def predict(information, layout, settings=None, pose_prior_info=None):
@@ -238,13 +253,20 @@ def quick_cov(information, min_information=SolveSettings.min_information):
     ok = np.flatnonzero(np.all(d > 0, axis=1))
     if ok.size:
         dd = d[ok][:, :, None] * d[ok][:, None, :]
-        scaled = stack[ok] / dd
+        scaled = (stack if ok.size == len(stack) else stack[ok]) / dd
         # Cholesky: the smallest pivot squared bounds the smallest eigenvalue from above, so a
         # pivot below sqrt(min_information) is singular
         try:
             chol = np.linalg.cholesky(scaled)
             good = np.einsum("nii->ni", chol).min(axis=1) >= np.sqrt(min_information)
         except np.linalg.LinAlgError:
-            good = np.array([np.linalg.eigvalsh(a)[0] >= min_information for a in scaled])
-        out[ok[good]] = (np.linalg.inv(scaled[good]) / dd[good])[:, :6, :6]
+            good = np.linalg.eigvalsh(scaled)[:, 0] >= min_information
+        # the inverse's pose columns alone (the same numbers as the whole inverse's, in 2/3
+        # of its time)
+        kept = slice(None) if good.all() else good
+        pose = np.linalg.solve(scaled[kept], _POSE_COLUMNS)[:, :6, :]
+        out[ok[good]] = pose / dd[kept, :6, :6]
     return out.reshape(*m.shape[:-2], 6, 6)
+
+
+_POSE_COLUMNS = np.eye(N_BLOCK)[:, :6]

@@ -75,16 +75,19 @@ def top_up(
     pass_name,
     progress=None,
     scale=None,
+    cache=None,
 ):
     """Greedy lines for the sensors ``need`` (indices) whose information is ``state`` (20 x 20
     each, not changed): candidates over them, taken by the fall of the summed target deficit per
     second, until none is left, no line helps, or the budget or line count runs out. A sensor in
     ``close`` needs a line within reach whatever its sigma (the solve found it ambiguous).
-    ``scale`` (K, 2): each sensor's sigmas are scaled so (``target_deficit``). Returns the lines
-    taken."""
+    ``scale`` (K, 2): each sensor's sigmas are scaled so (``target_deficit``); ``cache`` is
+    ``fisher.line_information``'s. Returns the lines taken."""
     depth = survey.coil_z_m - poses[:, 2]
     cands = _candidates(need, poses, depth, area, settings=settings)
-    info = line_information([c.xy for c in cands], ids, poses, survey, pass_name=pass_name)
+    info = line_information(
+        [c.xy for c in cands], ids, poses, survey, pass_name=pass_name, cache=cache
+    )
     served = [set(sensors_served(c, need, poses, depth, settings=settings)) for c in cands]
     state = np.array(state, float)
     deficit = target_deficit(quick_cov(state), settings, scale)

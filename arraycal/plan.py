@@ -23,7 +23,7 @@ budget runs out; then they are ordered for short transits.
 """
 
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -57,6 +57,8 @@ class _Scoring:
     area: SurveyArea
     settings: PlanSettings
     pooled: bool = False  # each sensor's information pooled on the shared parameters
+    # every (line, sensor) pair's information once made (``fisher.line_information``)
+    cache: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -180,6 +182,7 @@ def _topped_up(d, scoring):
         area=scoring.area,
         settings=left,
         pass_name="initial",
+        cache=scoring.cache,
     )
     # the greedy counts no transits: drop its last lines until the design fits the budget
     for k in range(len(extra), max(len(extra) - 4, 0), -1):
@@ -199,7 +202,7 @@ def _score(lines, extra, scoring):
     every = sailing_order(every)
     s = scoring
     infos = line_information(
-        [ln.xy for ln in every], s.layout.ids, s.poses, s.survey, pass_name="initial"
+        [ln.xy for ln in every], s.layout.ids, s.poses, s.survey, pass_name="initial", cache=s.cache
     )
     settings = s.settings
     missing = int(np.sum(~_quick_meets(infos, s.priors, settings, s.pooled)))
