@@ -27,6 +27,11 @@ from .starts import window_radius_m
 from .weighting import reading_whitening
 
 STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per depth
+# a planned sample at the window's edge is within it: a candidate line's end lies at its
+# reach from the sensor it was made for (run-in and window both 2 depths), where the last
+# digits of the poses (another machine's arithmetic) would take it or leave it, and with it
+# a sixth of a depth's information
+REACH_SLACK = 1 + 1e-9
 
 
 def line_observations(
@@ -41,9 +46,12 @@ def line_observations(
     length = float(np.hypot(x1 - x0, y1 - y0))
     d = np.array([x1 - x0, y1 - y0]) / length
     step = step_m or survey.step_m
-    s = np.arange(0.0, length, step)
+    # samples from the start, short of the end: a line of a whole number of steps (a
+    # candidate's length is a number of depths, its step a sixth of a depth) has no sample at
+    # its end, whatever the last digits of its ends (``REACH_SLACK``)
+    s = np.arange(int(np.ceil(length / step - 1e-9))) * step
     xy = np.array([x0, y0]) + s[:, None] * d
-    reach = window_radius_m(survey.coil_z_m - pose[2], settings)
+    reach = window_radius_m(survey.coil_z_m - pose[2], settings) * REACH_SLACK
     keep = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1]) <= reach
     if keep.sum() * step < 10 * survey.step_m:  # the solver's minimum of 10 samples
         return None
@@ -95,6 +103,7 @@ def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=No
     poses = nominal_pose(poses)  # unknown attitudes: level, heading 0
     settings = settings or SolveSettings()
     reach = np.array([window_radius_m(survey.coil_z_m - p[2], settings) for p in poses])
+    reach *= REACH_SLACK
     cache = {} if cache is None else cache
     wanted = []  # (line index, sensor, key) of every pair within reach
     for j, line in enumerate(lines):
@@ -243,9 +252,10 @@ def sensor_prior_information(survey, sigma_hz_m=(np.nan, np.nan), pose_prior_inf
 def quick_cov(information, min_information=SolveSettings.min_information):
     """Pose covariance (6, 6) of one sensor from its block information (20, 20) alone: the
     shared parameters marginalised with that sensor's data and their priors only, so a little
-    larger than the joint bound of ``predict`` (which pools every sensor). NaN where singular:
-    the smallest eigenvalue of the normalised matrix below ``min_information``, as ``solve``
-    judges. Also takes a stack (N, 20, 20) and returns (N, 6, 6)."""
+    larger than the joint bound of ``predict`` (which pools every sensor). NaN where singular
+    (``solve``'s ``min_information`` on the smallest eigenvalue of the normalised matrix, here
+    by its Cholesky pivots: ``_pivots_at_least``). Also takes a stack (N, 20, 20) and returns
+    (N, 6, 6), each matrix's the same as it alone would give."""
     m = np.asarray(information, float)
     stack = m.reshape(-1, *m.shape[-2:])
     d = np.sqrt(np.maximum(np.einsum("nii->ni", stack), 0.0))
@@ -254,13 +264,7 @@ def quick_cov(information, min_information=SolveSettings.min_information):
     if ok.size:
         dd = d[ok][:, :, None] * d[ok][:, None, :]
         scaled = (stack if ok.size == len(stack) else stack[ok]) / dd
-        # Cholesky: the smallest pivot squared bounds the smallest eigenvalue from above, so a
-        # pivot below sqrt(min_information) is singular
-        try:
-            chol = np.linalg.cholesky(scaled)
-            good = np.einsum("nii->ni", chol).min(axis=1) >= np.sqrt(min_information)
-        except np.linalg.LinAlgError:
-            good = np.linalg.eigvalsh(scaled)[:, 0] >= min_information
+        good = _pivots_at_least(scaled, np.sqrt(min_information))
         # the inverse's pose columns alone (the same numbers as the whole inverse's, in 2/3
         # of its time)
         kept = slice(None) if good.all() else good
@@ -270,3 +274,20 @@ def quick_cov(information, min_information=SolveSettings.min_information):
 
 
 _POSE_COLUMNS = np.eye(N_BLOCK)[:, :6]
+
+
+def _pivots_at_least(stack, floor):
+    """(N,) whether each matrix of ``stack`` (N, n, n) has a Cholesky factor whose pivots are
+    all at least ``floor``: the smallest pivot squared bounds the smallest eigenvalue from
+    above, so a matrix with a smaller one is singular, and one with no factor is not positive
+    definite. Each matrix judged alone (numpy refuses a whole stack where one has no factor:
+    its halves are tried in turn)."""
+    try:
+        return np.einsum("nii->ni", np.linalg.cholesky(stack)).min(axis=1) >= floor
+    except np.linalg.LinAlgError:
+        if len(stack) == 1:
+            return np.zeros(1, bool)
+        h = len(stack) // 2
+        return np.concatenate(
+            [_pivots_at_least(stack[:h], floor), _pivots_at_least(stack[h:], floor)]
+        )

@@ -96,47 +96,64 @@ def top_up(
     keys = [np.array(list(i), int) for i in info]
     normals = [np.array([n for _, n in i.values()]).reshape(-1, N_BLOCK, N_BLOCK) for i in info]
     near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
-    gain = np.full(len(cands), np.nan)  # NaN: to be (re)computed
+    post = [np.zeros(k.size) for k in keys]  # each candidate's sensors' deficits were it sailed
 
-    def after(idx):
-        """Per candidate in ``idx``: the deficits of its sensors if it were sailed (one batch)."""
-        ks = [keys[i] for i in idx]
-        if not idx or not sum(k.size for k in ks):
-            return [np.zeros(0) for _ in idx]
-        flat = np.concatenate(ks)
+    def update(parts):
+        """Each (candidate, mask of its sensors) of ``parts``: those sensors' deficits were it
+        sailed into ``post`` (one batch), and the candidate's gain. A choice changes the
+        deficits of its own sensors alone: only they are made again."""
+        parts = [(i, m) for i, m in parts if m.any()]
+        if not parts:
+            return
+        flat = np.concatenate([keys[i][m] for i, m in parts])
         d = target_deficit(
-            quick_cov(state[flat] + np.concatenate([normals[i] for i in idx])),
+            quick_cov(state[flat] + np.concatenate([normals[i][m] for i, m in parts])),
             settings,
             None if scale is None else scale[flat],
         )
         pending = np.array([kk in close for kk in flat], bool)
-        d = np.where(
-            pending, np.where(np.concatenate([near[i] for i in idx]), 0.0, deficit[flat]), d
-        )
-        return np.split(d, np.cumsum([k.size for k in ks])[:-1])
+        near_flat = np.concatenate([near[i][m] for i, m in parts])
+        d = np.where(pending, np.where(near_flat, 0.0, deficit[flat]), d)
+        for (i, m), di in zip(parts, np.split(d, np.cumsum([m.sum() for _, m in parts])[:-1])):
+            post[i][m] = di
+            gain[i] = (deficit[keys[i]] - post[i]).sum() / cost[i]
 
+    gain = np.zeros(len(cands))
+    update([(i, np.ones(k.size, bool)) for i, k in enumerate(keys)])
     chosen, spent = [], 0.0
     while deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
-        stale = list(np.flatnonzero(np.isnan(gain)))
-        for i, d in zip(stale, after(stale)):
-            gain[i] = (deficit[keys[i]] - d).sum() / cost[i]
         rate = np.where((settings.budget_s or np.inf) >= spent + cost, gain, -np.inf)
         rate[chosen] = -np.inf
-        best = int(np.argmax(rate))
+        best = _first_best(rate)
         if not rate[best] > 0:
             break
         chosen.append(best)
         spent += cost[best]
         k = keys[best]
-        deficit[k] = after([best])[0]
+        deficit[k] = post[best]
         state[k] += normals[best]
         close -= {int(kk) for kk in k if deficit[kk] == 0}
         touched = np.zeros(len(state), bool)
         touched[k] = True
-        gain[[i for i in range(len(cands)) if touched[keys[i]].any()]] = np.nan
+        update([(i, touched[keys[i]]) for i in range(len(cands))])
         if progress:
             progress(len(chosen), None)
     return [cands[i] for i in chosen]
+
+
+TIE = 1e-9  # rates of deficit fall this close (relative) are the same (``_first_best``)
+
+
+def _first_best(rate):
+    """The first of the candidates whose ``rate`` is the largest within TIE: candidates that
+    tie (a close sensor's deficit taken off by any line within reach, lines of the same length)
+    differ only in the last digits of the poses they were made from, which differ from one
+    machine's arithmetic to another's; the first, in the candidates' own order, is the same on
+    every machine."""
+    top = np.max(rate)
+    if not np.isfinite(top):
+        return int(np.argmax(rate))
+    return int(np.flatnonzero(rate >= top - TIE * abs(top))[0])
 
 
 def _candidates(need, poses, depth, area, *, settings):

@@ -180,15 +180,20 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
         return sensors_served(ln, pic.need, pic.poses, depth, settings=settings)
 
     design = [ln for ln in intended if designed(ln) and serves(ln)]
+    cache = {}  # each (line, sensor) pair's information, made once (``line_information``)
     if design:
         lines = design
     else:
         lines = [ln for ln in intended if serves(ln)]
-        lines = _pruned(pic, lines, survey=survey, depth=depth, settings=settings, area=area)
-    state = _state(pic, lines, survey)
-    extra = _topped_up(pic, state, lines, survey=survey, depth=depth, settings=settings, area=area)
+        lines = _pruned(
+            pic, lines, survey=survey, depth=depth, settings=settings, area=area, cache=cache
+        )
+    state = _state(pic, lines, survey, cache)
+    extra = _topped_up(
+        pic, state, lines, survey=survey, depth=depth, settings=settings, area=area, cache=cache
+    )
     if extra:
-        state = _state(pic, lines + extra, survey)
+        state = _state(pic, lines + extra, survey, cache)
     if design:
         order = design + tour(extra, design[-1].end, area=area, survey=survey, settings=settings)
     else:
@@ -203,7 +208,7 @@ def rolling_plan(pic, intended, survey, *, area, settings, boat=None):
     return Plan("rolling", order, transits, prediction, survey, settings, pic.poses)
 
 
-def _topped_up(pic, state, lines, *, survey, depth, settings, area):
+def _topped_up(pic, state, lines, *, survey, depth, settings, area, cache=None):
     """Greedy follow-up lines (``greedy.top_up``) where ``lines`` (information ``state``) leave
     a sensor short; [] where none is."""
     left = _short(pic, state, lines, depth=depth, settings=settings)
@@ -225,6 +230,7 @@ def _topped_up(pic, state, lines, *, survey, depth, settings, area):
         settings=replace(settings, budget_s=budget),
         pass_name="live",
         scale=pic.scale,
+        cache=cache,
     )
     for line in extra:
         served = sensors_served(line, pic.need, pic.poses, depth, settings=settings)
@@ -232,9 +238,11 @@ def _topped_up(pic, state, lines, *, survey, depth, settings, area):
     return extra
 
 
-def _state(pic, lines, survey):
+def _state(pic, lines, survey, cache=None):
     """The sensors' block information (K, 20, 20) after ``lines`` too."""
-    info = line_information([ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live")
+    info = line_information(
+        [ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live", cache=cache
+    )
     return np.array(sensor_information(info, list(pic.information)))
 
 
@@ -255,14 +263,16 @@ def _short(pic, state, lines, *, depth, settings):
     return [k for k, dk in zip(pic.need, d) if dk > 0]
 
 
-def _pruned(pic, lines, *, survey, depth, settings, area):
+def _pruned(pic, lines, *, survey, depth, settings, area, cache=None):
     """``lines`` less those the others do as well without (the longest tried first); then each
     replaced by the best of its variants (``variants``: cut to the sensors still short, moved
     across) no longer than it, where that lowers the summed deficit, or keeps it and is
     shorter."""
     if not lines or not pic.need:
         return []
-    infos = line_information([ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live")
+    infos = line_information(
+        [ln.xy for ln in lines], pic.ids, pic.poses, survey, pass_name="live", cache=cache
+    )
 
     def deficit(items):
         state = np.array(sensor_information([i for _, i in items], list(pic.information)))
@@ -285,7 +295,9 @@ def _pruned(pic, lines, *, survey, depth, settings, area):
         ]
         if not vs:
             continue
-        vinfo = line_information([v.xy for v in vs], pic.ids, pic.poses, survey, pass_name="live")
+        vinfo = line_information(
+            [v.xy for v in vs], pic.ids, pic.poses, survey, pass_name="live", cache=cache
+        )
         best = None
         for v, info in zip(vs, vinfo):
             d = deficit(cur[:j] + [(v, info)] + cur[j + 1 :])

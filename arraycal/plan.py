@@ -307,6 +307,7 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
     # a sensor the solve left ambiguous or failed needs a close line even if its sigma is small
     close = {k for k in need if meets[k]}
     state = sensor_information([], priors)
+    cache = {}  # each (line, sensor) pair's information, made once (``line_information``)
     chosen = top_up(
         need,
         close,
@@ -318,9 +319,12 @@ def followup_plan(layout, solved, survey, area=None, *, settings=None, progress=
         settings=settings,
         pass_name="follow-up",
         progress=progress,
+        cache=cache,
     )
     lines = sailing_order(chosen)
-    infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
+    infos = line_information(
+        [ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up", cache=cache
+    )
     for k, line in enumerate(lines):
         line.track_id = f"F{k + 1:02d}"
         line.purpose = " ".join(
@@ -376,7 +380,10 @@ def remaining_plan(layout, solved, lines, survey, *, area=None, settings=None):
     ids, poses, prior_info, plan_layout, priors, before, status = _solved_priors(
         layout, solved, survey
     )
-    infos = line_information([ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up")
+    cache = {}  # each (line, sensor) pair's information, made once (``line_information``)
+    infos = line_information(
+        [ln.xy for ln in lines], ids, poses, survey, pass_name="follow-up", cache=cache
+    )
 
     def deficit(keep):
         cov = quick_cov(np.array(sensor_information([infos[i] for i in keep], priors)))
@@ -406,6 +413,7 @@ def remaining_plan(layout, solved, lines, survey, *, area=None, settings=None):
             area=area,
             settings=left,
             pass_name="follow-up",
+            cache=cache,
         )
         depth = survey.coil_z_m - poses[:, 2]
         for line in extra:
@@ -413,7 +421,7 @@ def remaining_plan(layout, solved, lines, survey, *, area=None, settings=None):
             line.purpose = " ".join(ids[k] for k in served)
         kept += extra
         infos += line_information(
-            [ln.xy for ln in extra], ids, poses, survey, pass_name="follow-up"
+            [ln.xy for ln in extra], ids, poses, survey, pass_name="follow-up", cache=cache
         )
     prediction = predict(infos, plan_layout, pose_prior_info=prior_info)
     plan = Plan(

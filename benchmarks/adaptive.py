@@ -33,7 +33,10 @@
 2. The re-solve and re-plan after one line (``nextline.update``, warm-started), timed: every
    update of part 1 (24 sensors), and for a 100-sensor array (10 x 10 grid at 25 m, depths
    20-40 m) under 10 north-south lines: the update after line 6 warm from the update after
-   line 5 (its plan the lines left of line 5's, as ``watch`` carries them).
+   line 5 (its plan the lines left of line 5's, as ``watch`` carries them), and that update
+   after line 5 itself, cold (no update before it, no plan carried: every sensor searched, and
+   the plan topped up from nothing, as an update tops up once the lines carried are all sailed
+   with sensors still short).
 
 Run: ``python benchmarks/adaptive.py --seeds 3`` (about 15 s a seed, plus half a minute for the
 100 sensors, on the 2-core machine); ``--skip-100`` leaves part 2's large array out; ``--first
@@ -182,7 +185,9 @@ def row(name, f):
 
 
 def large_array_update():
-    """Seconds of one update (solve warm + plan) for 100 sensors, after line 6 of 10."""
+    """Seconds (solve, plan) of two updates for 100 sensors: after line 5 of 10 cold (no
+    update before it: every sensor searched, and no plan carried, so the plan is topped up from
+    none), and after line 6 warm from it."""
     base = tomllib.loads((ROOT / "scenarios" / "paper.toml").read_text())
     table = line_pass("pass1", grid_lines(10, 10, along="y"))
     data = _merge(base, {"sensors": grid_array(10, 10, seed=7), "passes": [table]})
@@ -195,9 +200,7 @@ def large_array_update():
     p = passes[0]
     on = p.nav.current_A != 0
     ends = p.nav.time_s[np.flatnonzero(on[:-1] & ~on[1:])]
-    t0 = time.perf_counter()
     before = update([cut_pass(p, ends[4] + 5.0)], layout, settings=settings, **kwargs)
-    cold = time.perf_counter() - t0
     after = update(
         [cut_pass(p, ends[5] + 5.0)],
         layout,
@@ -206,7 +209,7 @@ def large_array_update():
         intended=unsailed(before.intended, [grid_lines(10, 10, along="y")[5]]),
         **kwargs,
     )
-    return cold, after.solve_s, after.plan_s
+    return (before.solve_s, before.plan_s), (after.solve_s, after.plan_s)
 
 
 def main():
@@ -273,11 +276,12 @@ def main():
         f"{total[0]:.2f}); target: at most 2 s"
     )
     if not args.skip_100:
-        cold, solve_s, plan_s = large_array_update()
+        cold, warm = large_array_update()
         print(
-            f"  100 sensors, after line 6 of 10: solve {solve_s:.1f} s + plan {plan_s:.1f} s = "
-            f"{solve_s + plan_s:.1f} s (target: at most 10 s); the update after line 5, cold "
-            f"(with the search): {cold:.1f} s"
+            f"  100 sensors, after line 6 of 10: solve {warm[0]:.1f} s + plan {warm[1]:.1f} s = "
+            f"{sum(warm):.1f} s (target: at most 10 s); the update after line 5, cold (every "
+            f"sensor searched, the plan topped up from none carried): solve {cold[0]:.1f} s + "
+            f"plan {cold[1]:.1f} s = {sum(cold):.1f} s"
         )
 
 

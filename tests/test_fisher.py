@@ -102,6 +102,43 @@ def test_quick_cov_is_a_little_larger_than_the_joint_bound():
         assert np.all(q <= joint.sigma[k] * 1.5)
 
 
+def test_quick_cov_judges_each_matrix_alone():
+    """A stack's covariances are each matrix's alone, a matrix that is not positive definite
+    among them too (numpy's Cholesky refuses the whole stack for it), and the pose block is
+    the inverse's."""
+    lay, survey = small_array(), Survey(noise=GRADES["low"])
+    info = line_information(LINES, lay.ids, lay.pose, survey)
+    prior = fisher.sensor_prior_information(survey, lay.sigma_hz_m[0])
+    stack = np.array([prior + sum(ln[k][1] for ln in info if k in ln) for k in range(4)])
+    # its smallest eigenvalue under min_information, its pivots not: kept by the pivots'
+    # rule, alone or beside one that has no factor
+    eps = 0.7 * SolveSettings.min_information
+    edge = np.eye(len(prior))
+    edge[0, 1] = edge[1, 0] = 1 - eps
+    indefinite = np.eye(len(prior))
+    indefinite[0, 1] = indefinite[1, 0] = 1.5
+    stack = np.concatenate([stack, [indefinite], np.zeros_like(stack[:1]), [edge], stack[::-1]])
+    got = quick_cov(stack)
+    for m, c in zip(stack, got):
+        assert np.array_equal(quick_cov(m), c, equal_nan=True)
+    assert np.all(np.isnan(got[4:6])) and np.all(np.isfinite(got[:4])) and np.isfinite(got[6]).all()
+    assert np.allclose(got[0], np.linalg.inv(stack[0])[:6, :6], rtol=1e-9, atol=0)
+
+
+def test_line_information_cache_gives_the_same():
+    """A planner's cache (``line_information(..., cache=)``) gives each pair's information as
+    made afresh, a line asked for twice in one call included."""
+    lay, survey = small_array(), Survey(noise=GRADES["low"])
+    fresh = line_information(LINES + LINES[:1], lay.ids, lay.pose, survey)
+    cache = {}
+    line_information(LINES[1:], lay.ids, lay.pose, survey, cache=cache)
+    got = line_information(LINES + LINES[:1], lay.ids, lay.pose, survey, cache=cache)
+    assert [list(a) for a in got] == [list(a) for a in fresh] and got[0] and got[3]
+    for a, b in zip(got, fresh):
+        for k in a:
+            assert np.array_equal(a[k][1], b[k][1])
+
+
 def test_sensor_out_of_reach_has_no_prediction():
     lay = small_array()
     pose = np.vstack([lay.pose, [[500, 500, -30, 0, 0, 0]]])

@@ -156,6 +156,32 @@ def test_followup_lines_pass_close_over_the_sensors_they_serve(first, layout, co
     assert np.all(after <= before * 1.001 + 1e-12)
 
 
+def test_followup_ties_do_not_turn_on_the_last_digits(first, layout, config):
+    """Lines that serve a close sensor (weak, inside the target: any line within reach will do)
+    tie; which is taken must not turn on the last digits of the solved poses (another machine's
+    arithmetic), nor on the first of several equal rates by index (``greedy._first_best``)."""
+    from arraycal.greedy import _first_best
+
+    assert _first_best(np.array([1.0, 3.0, 3.0 * (1 + 1e-15), 2.0])) == 1
+    assert _first_best(np.array([-np.inf, -np.inf])) == 0
+    weak = ("A001", "A006", "A012", "A019")
+    solved = _solved_from(first, layout, shift_weak=weak)
+    rng = np.random.default_rng(0)
+
+    def lines(s):
+        plan = followup_plan(layout, s, config.survey, config.area, settings=config.settings)
+        return [np.round(ln.xy, 6).tolist() for ln in plan.lines]
+
+    want = lines(solved)
+    assert want
+    for _ in range(3):  # (each of these nudges changed the plan before)
+        nudged = {
+            sid: (pose * (1 + 1e-13 * rng.choice([-1, 1], 6)), cov, status)
+            for sid, (pose, cov, status) in solved.items()
+        }
+        assert lines(nudged) == want
+
+
 def test_sensor_under_a_keep_out_is_reported(layout, config):
     k = layout.ids.index("A016")
     x, y = layout.pose[k, :2]
