@@ -97,6 +97,12 @@ def top_up(
     normals = [np.array([n for _, n in i.values()]).reshape(-1, N_BLOCK, N_BLOCK) for i in info]
     near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
     post = [np.zeros(k.size) for k in keys]  # each candidate's sensors' deficits were it sailed
+    holding = [[] for _ in state]  # each sensor's candidates
+    for i, k in enumerate(keys):
+        for kk in k:
+            holding[kk].append(i)
+    is_close = np.zeros(len(state), bool)
+    is_close[list(close)] = True
 
     def update(parts):
         """Each (candidate, mask of its sensors) of ``parts``: those sensors' deficits were it
@@ -111,7 +117,7 @@ def top_up(
             settings,
             None if scale is None else scale[flat],
         )
-        pending = np.array([kk in close for kk in flat], bool)
+        pending = is_close[flat]
         near_flat = np.concatenate([near[i][m] for i, m in parts])
         d = np.where(pending, np.where(near_flat, 0.0, deficit[flat]), d)
         for (i, m), di in zip(parts, np.split(d, np.cumsum([m.sum() for _, m in parts])[:-1])):
@@ -132,10 +138,10 @@ def top_up(
         k = keys[best]
         deficit[k] = post[best]
         state[k] += normals[best]
-        close -= {int(kk) for kk in k if deficit[kk] == 0}
+        is_close[k[deficit[k] == 0]] = False
         touched = np.zeros(len(state), bool)
         touched[k] = True
-        update([(i, touched[keys[i]]) for i in range(len(cands))])
+        update([(i, touched[keys[i]]) for i in sorted({i for kk in k for i in holding[kk]})])
         if progress:
             progress(len(chosen), None)
     return [cands[i] for i in chosen]
