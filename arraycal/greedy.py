@@ -106,11 +106,16 @@ def top_up(
 
     def update(parts):
         """Each (candidate, mask of its sensors) of ``parts``: those sensors' deficits were it
-        sailed into ``post`` (one batch), and the candidate's gain. A choice changes the
-        deficits of its own sensors alone: only they are made again."""
+        sailed into ``post``, and the candidate's gain, in batches of about BATCH sensors (a
+        400-sensor plan's first had 100 thousand, each batch's arrays 20 x 20 a sensor). A
+        choice changes the deficits of its own sensors alone: only they are made again."""
         parts = [(i, m) for i, m in parts if m.any()]
-        if not parts:
-            return
+        sizes = np.cumsum([m.sum() for _, m in parts])
+        for batch in np.split(np.arange(len(parts)), np.flatnonzero(np.diff(sizes // BATCH)) + 1):
+            if batch.size:
+                _batch([parts[b] for b in batch])
+
+    def _batch(parts):
         flat = np.concatenate([keys[i][m] for i, m in parts])
         d = target_deficit(
             quick_cov(state[flat] + np.concatenate([normals[i][m] for i, m in parts])),
@@ -147,6 +152,7 @@ def top_up(
     return [cands[i] for i in chosen]
 
 
+BATCH = 4096  # sensors' deficits made at once (``top_up``)
 TIE = 1e-9  # rates of deficit fall this close (relative) are the same (``_first_best``)
 
 
