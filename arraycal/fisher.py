@@ -34,50 +34,65 @@ STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per d
 REACH_SLACK = 1 + 1e-9
 
 
-def line_observations(
-    line, sensor_id, pose, survey, *, pass_name="plan", settings=None, step_m=None
-):
-    """Noise-free ``Observations`` of one sensor (nominal ``pose`` (6,) m/rad) along a straight
-    coil-on ``line`` ((x0, y0), (x1, y1)) m, only the samples the solver would fit (within its
-    window); None when the line does not come within reach. ``step_m`` spaces the samples (the
-    default is the survey's: speed / sample rate)."""
-    settings = settings or SolveSettings()
+def along_line(line, ks, ids, poses, survey, *, reach, pass_name="plan"):
+    """Noise-free ``Observations`` of the sensors ``ks`` (indices into ``ids`` and ``poses``,
+    nominal poses (K, 6) m/rad) along a straight coil-on ``line`` ((x0, y0), (x1, y1)) m, each
+    with only the samples the solver would fit (within its window, ``reach`` (K,) m), every
+    ``1 / STEPS_PER_DEPTH`` of its depth (or every sample, if they are farther apart): a list of
+    (Observations or None where the line does not come within reach, the number of samples
+    each stands for). The sensors' samples are made together, their arrays views of one array
+    per field (a planner asks for 100 thousand pairs: made one by one, they were a fifth of its
+    time)."""
+    ks = np.asarray(ks, int)
+    if not ks.size:
+        return []
     (x0, y0), (x1, y1) = line
     length = float(np.hypot(x1 - x0, y1 - y0))
     d = np.array([x1 - x0, y1 - y0]) / length
-    step = step_m or survey.step_m
+    steps = np.maximum(survey.step_m, (survey.coil_z_m - poses[ks, 2]) / STEPS_PER_DEPTH)
     # samples from the start, short of the end: a line of a whole number of steps (a
     # candidate's length is a number of depths, its step a sixth of a depth) has no sample at
     # its end, whatever the last digits of its ends (``REACH_SLACK``)
-    s = np.arange(int(np.ceil(length / step - 1e-9))) * step
-    xy = np.array([x0, y0]) + s[:, None] * d
-    reach = window_radius_m(survey.coil_z_m - pose[2], settings) * REACH_SLACK
-    keep = np.hypot(xy[:, 0] - pose[0], xy[:, 1] - pose[1]) <= reach
-    if keep.sum() * step < 10 * survey.step_m:  # the solver's minimum of 10 samples
-        return None
-    n = int(keep.sum())
-    coil_pose = np.zeros((n, 6))
-    coil_pose[:, :2] = xy[keep]
+    counts = np.ceil(length / steps - 1e-9).astype(int)
+    of = np.repeat(np.arange(ks.size), counts)  # each sample's sensor
+    s = (np.arange(of.size) - (np.cumsum(counts) - counts)[of]) * steps[of]
+    x, y = x0 + s * d[0], y0 + s * d[1]
+    keep = np.hypot(x - poses[ks, 0][of], y - poses[ks, 1][of]) <= reach[ks][of]
+    n = np.bincount(of[keep], minlength=ks.size)
+    valid = ~(n * steps < 10 * survey.step_m)  # the solver's minimum of 10 samples
+    keep &= valid[of]
+    coil_pose = np.zeros((int(keep.sum()), 6))
+    coil_pose[:, 0], coil_pose[:, 1] = x[keep], y[keep]
     coil_pose[:, 2] = survey.coil_z_m
     coil_pose[:, 3] = np.arctan2(d[0], d[1])  # heading clockwise from north
-    rate = np.zeros((n, 6))
+    rate = np.zeros_like(coil_pose)
     rate[:, :2] = survey.speed_mps * d
-    zeros = np.zeros((n, 3))
-    return Observations(
-        sensor_id,
-        pass_name,
-        survey.coil,
-        s[keep] / survey.speed_mps,
-        coil_pose,
-        rate,
-        np.full(n, survey.ampere_turns),
-        zeros,
-        zeros,
-        np.zeros(3),
-        survey.background_samples(1),
-        True,
-        survey.noise,
-    )
+    time = s[keep] / survey.speed_mps
+    ampere_turns = np.full(len(time), survey.ampere_turns)
+    zeros = np.zeros((len(time), 3))
+    n_off = survey.background_samples(1)
+    stops = np.cumsum(np.where(valid, n, 0))
+    out = []
+    for q, (k, a, b) in enumerate(zip(ks, stops - np.where(valid, n, 0), stops)):
+        obs = None
+        if valid[q]:
+            obs = Observations(
+                ids[k],
+                pass_name,
+                survey.coil,
+                time[a:b],
+                coil_pose[a:b],
+                rate[a:b],
+                ampere_turns[a:b],
+                zeros[a:b],
+                zeros[a:b],
+                np.zeros(3),
+                n_off,
+                True,
+                survey.noise,
+            )
+        out.append((obs, steps[q] / survey.step_m))
+    return out
 
 
 def nominal_pose(layout_pose):
@@ -107,20 +122,17 @@ def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=No
     cache = {} if cache is None else cache
     wanted = []  # (line index, sensor, key) of every pair within reach
     for j, line in enumerate(lines):
-        near = segment_distance(line, np.asarray(poses)[:, :2]) <= reach
-        for k in np.flatnonzero(near):
-            key = (*line[0], *line[1], int(k))
-            wanted.append((j, k, key))
-            if key in cache:
-                continue
-            sid, pose = ids[k], poses[k]
-            step = max(survey.step_m, (survey.coil_z_m - pose[2]) / STEPS_PER_DEPTH)
-            obs = line_observations(
-                line, sid, pose, survey, pass_name=pass_name, settings=settings, step_m=step
-            )
+        near = np.flatnonzero(segment_distance(line, np.asarray(poses)[:, :2]) <= reach)
+        keys = [(*line[0], *line[1], int(k)) for k in near]
+        wanted += zip([j] * len(keys), near, keys)
+        todo = [(k, key) for k, key in zip(near, keys) if key not in cache]
+        made = along_line(
+            line, [k for k, _ in todo], ids, poses, survey, reach=reach, pass_name=pass_name
+        )
+        for (_, key), (obs, weight) in zip(todo, made):
             cache[key] = None  # (out of reach: None)
             if obs is not None:
-                pairs.append((key, obs, step / survey.step_m))
+                pairs.append((key, obs, weight))
     normals = observation_information([(obs, poses[key[-1]]) for key, obs, _ in pairs])
     for (key, obs, weight), normal in zip(pairs, normals):
         cache[key] = (obs, weight * normal)
