@@ -34,7 +34,7 @@ STEPS_PER_DEPTH = 6  # information sums are evaluated on this many samples per d
 REACH_SLACK = 1 + 1e-9
 
 
-def along_line(line, ks, ids, poses, survey, *, reach, pass_name="plan"):
+def along_line(line, ks, ids, poses, *, survey, reach, pass_name="plan"):
     """Noise-free ``Observations`` of the sensors ``ks`` (indices into ``ids`` and ``poses``,
     nominal poses (K, 6) m/rad) along a straight coil-on ``line`` ((x0, y0), (x1, y1)) m, each
     with only the samples the solver would fit (within its window, ``reach`` (K,) m), every
@@ -61,6 +61,7 @@ def along_line(line, ks, ids, poses, survey, *, reach, pass_name="plan"):
     n = np.bincount(of[keep], minlength=ks.size)
     valid = ~(n * steps < 10 * survey.step_m)  # the solver's minimum of 10 samples
     keep &= valid[of]
+    n = np.where(valid, n, 0)
     coil_pose = np.zeros((int(keep.sum()), 6))
     coil_pose[:, 0], coil_pose[:, 1] = x[keep], y[keep]
     coil_pose[:, 2] = survey.coil_z_m
@@ -71,9 +72,9 @@ def along_line(line, ks, ids, poses, survey, *, reach, pass_name="plan"):
     ampere_turns = np.full(len(time), survey.ampere_turns)
     zeros = np.zeros((len(time), 3))
     n_off = survey.background_samples(1)
-    stops = np.cumsum(np.where(valid, n, 0))
+    stops = np.cumsum(n)
     out = []
-    for q, (k, a, b) in enumerate(zip(ks, stops - np.where(valid, n, 0), stops)):
+    for q, (k, a, b) in enumerate(zip(ks, stops - n, stops)):
         obs = None
         if valid[q]:
             obs = Observations(
@@ -127,7 +128,7 @@ def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=No
         wanted += zip([j] * len(keys), near, keys)
         todo = [(k, key) for k, key in zip(near, keys) if key not in cache]
         made = along_line(
-            line, [k for k, _ in todo], ids, poses, survey, reach=reach, pass_name=pass_name
+            line, [k for k, _ in todo], ids, poses, survey=survey, reach=reach, pass_name=pass_name
         )
         for (_, key), (obs, weight) in zip(todo, made):
             cache[key] = None  # (out of reach: None)

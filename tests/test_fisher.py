@@ -125,6 +125,38 @@ def test_quick_cov_judges_each_matrix_alone():
     assert np.allclose(got[0], np.linalg.inv(stack[0])[:6, :6], rtol=1e-9, atol=0)
 
 
+def test_along_line_takes_each_sensors_samples_within_its_reach():
+    """The planned samples of several sensors made at once are those of each sensor alone, by
+    a sample at every sixth of its depth from the line's start, short of its end, kept within
+    its window's reach (the edge included)."""
+    lay, survey = small_array(), Survey(noise=GRADES["low"])
+    poses = fisher.nominal_pose(lay.pose)
+    reach = np.array(
+        [fisher.window_radius_m(survey.coil_z_m - p[2], SolveSettings()) for p in poses]
+    )
+    depth = survey.coil_z_m - poses[0, 2]
+    edge = ((poses[0, 0] - 2 * depth, poses[0, 1]), (poses[0, 0] + 2 * depth, poses[0, 1]))
+    for line in LINES + [edge]:
+        got = fisher.along_line(
+            line, range(4), lay.ids, poses, survey=survey, reach=reach * 1.000001
+        )
+        (x0, y0), (x1, y1) = line
+        length = np.hypot(x1 - x0, y1 - y0)
+        for k, (obs, weight) in enumerate(got):
+            step = max(survey.step_m, (survey.coil_z_m - poses[k, 2]) / fisher.STEPS_PER_DEPTH)
+            s = np.arange(0.0, length - 1e-6, step)
+            xy = np.array([x0, y0]) + s[:, None] * np.array([x1 - x0, y1 - y0]) / length
+            keep = np.hypot(*(xy - poses[k, :2]).T) <= reach[k] * 1.000001
+            assert weight == pytest.approx(step / survey.step_m)
+            if keep.sum() * step < 10 * survey.step_m:
+                assert obs is None
+                continue
+            assert obs.sensor_id == lay.ids[k]
+            np.testing.assert_allclose(obs.coil_pose[:, :2], xy[keep], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(obs.time_s, s[keep] / survey.speed_mps, atol=1e-9)
+    assert got[0][0] is not None and len(got[0][0]) == 24  # the edge line: its start, not end
+
+
 def test_line_information_cache_gives_the_same():
     """A planner's cache (``line_information(..., cache=)``) gives each pair's information as
     made afresh, a line asked for twice in one call included."""
