@@ -115,13 +115,13 @@ def line_information(lines, ids, poses, survey, *, pass_name="plan", settings=No
     every sample, if they are farther apart) and scaled by the number of samples each stands
     for: the summand varies on the scale of the depth, so this changes the information by well
     under 1 % (``tests/test_fisher.py``) at a fraction of the cost."""
-    pairs = []
     poses = nominal_pose(poses)  # unknown attitudes: level, heading 0
     settings = settings or SolveSettings()
     reach = np.array([window_radius_m(survey.coil_z_m - p[2], settings) for p in poses])
     reach *= REACH_SLACK
     cache = {} if cache is None else cache
     wanted = []  # (line index, sensor, key) of every pair within reach
+    pairs = []  # (key, Observations, weight) of the pairs made here
     for j, line in enumerate(lines):
         near = np.flatnonzero(segment_distance(line, np.asarray(poses)[:, :2]) <= reach)
         keys = [(*line[0], *line[1], int(k)) for k in near]

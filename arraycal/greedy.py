@@ -97,6 +97,7 @@ def top_up(
     normals = [np.array([n for _, n in i.values()]).reshape(-1, N_BLOCK, N_BLOCK) for i in info]
     near = [np.array([kk in served[i] for kk in keys[i]], bool) for i in range(len(cands))]
     post = [np.zeros(k.size) for k in keys]  # each candidate's sensors' deficits were it sailed
+    gain = np.zeros(len(cands))
     holding = [[] for _ in state]  # each sensor's candidates
     for i, k in enumerate(keys):
         for kk in k:
@@ -109,13 +110,18 @@ def top_up(
         sailed into ``post``, and the candidate's gain, in batches of about BATCH sensors (a
         400-sensor plan's first had 100 thousand, each batch's arrays 20 x 20 a sensor). A
         choice changes the deficits of its own sensors alone: only they are made again."""
-        parts = [(i, m) for i, m in parts if m.any()]
-        sizes = np.cumsum([m.sum() for _, m in parts])
-        for batch in np.split(np.arange(len(parts)), np.flatnonzero(np.diff(sizes // BATCH)) + 1):
-            if batch.size:
-                _batch([parts[b] for b in batch])
+        batch, size = [], 0
+        for i, m in parts:
+            if m.any():
+                batch.append((i, m))
+                size += int(m.sum())
+            if size >= BATCH:
+                one_batch(batch)
+                batch, size = [], 0
+        if batch:
+            one_batch(batch)
 
-    def _batch(parts):
+    def one_batch(parts):
         flat = np.concatenate([keys[i][m] for i, m in parts])
         d = target_deficit(
             quick_cov(state[flat] + np.concatenate([normals[i][m] for i, m in parts])),
@@ -129,7 +135,6 @@ def top_up(
             post[i][m] = di
             gain[i] = (deficit[keys[i]] - post[i]).sum() / cost[i]
 
-    gain = np.zeros(len(cands))
     update([(i, np.ones(k.size, bool)) for i, k in enumerate(keys)])
     chosen, spent = [], 0.0
     while deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
