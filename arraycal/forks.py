@@ -4,9 +4,10 @@ would take turns holding the GIL for most of it.
 
 ``forked_map(func, items, workers)`` forks ``workers`` children, each of which maps ``func``
 over every ``workers``-th item and sends its results back pickled; the parent puts them back
-in order. A child's exception is raised in the parent; if the parent is interrupted, the
-children are stopped. Where ``os.fork`` is missing (Windows) or unsafe (macOS), with
-``ARRAYCAL_FORK=0``, or with one worker, the map runs in place.
+in order. A child's exception is raised in the parent, and its warnings are warned again
+there (a child's own would go to its copy of the parent's record, and be lost); if the parent
+is interrupted, the children are stopped. Where ``os.fork`` is missing (Windows) or unsafe
+(macOS), with ``ARRAYCAL_FORK=0``, or with one worker, the map runs in place.
 """
 
 import contextlib
@@ -101,12 +102,15 @@ def _child(func, share, write, in_child):
     """A child's side: map, send the results (or what it raised), and end without returning
     into the caller's code."""
     code = 0
-    try:
-        if in_child is not None:
-            in_child()
-        message = (True, [func(x) for x in share])
-    except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
-        code, message = 1, (False, _picklable(err))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            if in_child is not None:
+                in_child()
+            message = (True, [func(x) for x in share])
+        except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
+            code, message = 1, (False, _picklable(err))
+    message += ([(str(w.message), w.category) for w in caught],)
     try:
         send(write, message)
     except BaseException:  # noqa: BLE001  (results that do not pickle, a closed pipe)
@@ -130,7 +134,9 @@ def _result(message, status):
     """A child's results from its ``message``, or what it raised; ``status`` its exit status."""
     if message is None:
         raise RuntimeError(f"a forked worker ended without its results (status {status})")
-    ok, value = message
+    ok, value, caught = message
+    for text, category in caught:
+        warnings.warn(text, category, stacklevel=3)
     if not ok:
         raise value
     return value

@@ -2,6 +2,7 @@
 
 import os
 import signal
+import warnings
 
 import numpy as np
 import pytest
@@ -170,3 +171,16 @@ def test_what_a_child_prints_is_not_lost(tmp_path, monkeypatch, deadline):
         monkeypatch.setattr("sys.stdout", out)
         forked_map(lambda x: print(f"child {x};", end=""), range(2), 2)
     assert sorted((tmp_path / "out.txt").read_text().split(";")) == ["", "child 0", "child 1"]
+
+
+def test_a_childs_warnings_reach_the_parents_record(deadline):
+    # the CLI records warnings to print them as one line each: a child's own record is lost
+    def f(x):
+        warnings.warn(f"item {x} is odd", UserWarning, stacklevel=1)
+        return x
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert forked_map(f, range(3), 2) == [0, 1, 2]
+    assert sorted(str(w.message) for w in caught) == [f"item {x} is odd" for x in range(3)]
+    assert {w.category for w in caught} == {UserWarning}
