@@ -18,7 +18,14 @@ from .geodesy import Site
 from .io.aside import Job, aside
 from .io.atomic import prepare_output_dir, removed_on_failure, write_text
 from .io.fitfile import write_fit_series
-from .io.passdir import read_layout, read_passes, write_layout, write_pass
+from .io.passdir import (
+    SIMULATED,
+    clear_for_simulate,
+    read_layout,
+    read_passes,
+    write_layout,
+    write_pass,
+)
 from .io.planfile import read_plan, read_plan_config, read_solution_poses, write_plan
 from .io.solution import file_digest, json_safe, write_solution
 from .plan import followup_plan, initial_plan
@@ -51,8 +58,9 @@ def simulate_to_dir(
         scenario = dataclasses.replace(scenario, passes=[pass_plan(table, plan_path)])
     out = prepare_output_dir(out, inputs)
     passes, truth, layout = simulate(scenario, cfg, seed, noise_seed)
+    clear_for_simulate(out, [p.name for p in passes])
     note = [
-        f"arraycal simulate {Path(scenario_path).name} --config {cfg.name} --seed {seed}"
+        f"{SIMULATED}{Path(scenario_path).name} --config {cfg.name} --seed {seed}"
         + (f" --noise-seed {noise_seed}" if noise_seed is not None else "")
         + (f" --plan {plan_path}" if plan_path else "")
         + f" (arraycal {__version__})"

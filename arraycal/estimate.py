@@ -395,7 +395,7 @@ def _gated(results, problem, checks, bounded):
         what = (
             "the coil moment scale"
             if i == unk.moment
-            else f"{PARAMETER_WORDS[list(unk.passes(j)).index(i)]} of pass {unk.pass_names[j]}"
+            else f"{PASS_WORDS[list(unk.passes(j)).index(i)]} of pass {unk.pass_names[j]}"
         )
         for k, bs in enumerate(problem.by_sensor):
             if j is None or any(b.pass_index == j for b in bs):
@@ -417,7 +417,7 @@ def _gated(results, problem, checks, bounded):
     return out + results[len(checks) :]
 
 
-PARAMETER_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
+PASS_WORDS = ("the heading bias", "the pitch bias", "the roll bias", "the clock offset")
 
 
 def _shared_report(problem, x, post, nav_factor, *, bounded=()):
@@ -454,21 +454,23 @@ def _shared_report(problem, x, post, nav_factor, *, bounded=()):
         )
         passes.append(PassParameters(name, *deg, entry(idx[3], 1.0, "s"), nav))
     clocks = clock_parameters(problem, lambda i: entry(i, 1.0, "s"), lambda i: entry(i, 1e6, "ppm"))
-    every = [moment] + [q for p in passes for q in p.parameters]
-    every += [q for c in clocks for q in (c.offset, c.drift)]
-    for p in every:
-        if p.at_bound:
+    named = [("the coil moment scale", moment)]
+    named += [
+        (f"{w} of pass {p.pass_name}", q) for p in passes for w, q in zip(PASS_WORDS, p.parameters)
+    ]
+    for c in clocks:  # a drift (unnamed) often left to its prior: seen for a minute or two
+        named += [(f"the offset of clock {c.clock} in {c.pass_name}", c.offset), (None, c.drift)]
+    for w, q in named:
+        if q.at_bound:
             warnings.warn(
-                f"a shared parameter sits at its bound ({p.value:.4g} {p.unit}): the fits that "
-                "share it are marked misfit",
+                f"{w or 'a clock drift'} sits at its bound ({q.value:.4g} {q.unit}): the fits "
+                "that share it are marked misfit",
                 stacklevel=3,
             )
-    # an own clock's drift is often left to its prior (its sensors seen for a minute or two):
-    # what it would do to them is in their covariance
-    if any(p.estimated and not p.determined for p in every if p.unit != "ppm"):
+    if vague := [w for w, q in named if w and q.estimated and not q.determined]:
         warnings.warn(
-            "some shared parameters are not determined by the data (see solution.json"
-            " 'shared' and 'clocks'); their estimates are their priors",
+            f"not determined by the data, so left at their priors: {', '.join(vague)} "
+            "(solution.json 'shared' and 'clocks'; the sensors' sigmas carry their priors)",
             stacklevel=3,
         )
     return moment, passes, clocks
@@ -491,12 +493,11 @@ def _navigation_noise(noise, factor):
 def _no_data(layout, ids):
     if layout is None:
         return []
-    nan6 = np.full((6, 6), np.nan)
     return [
         SensorResult(
             sid,
             layout.pose[layout.index()[sid]].copy(),
-            nan6,
+            np.full((6, 6), np.nan),
             status="unobservable",
             note="no coil-on samples for this sensor in any pass",
         )

@@ -256,8 +256,13 @@ def watch_pass(
         w.start()
         last_growth = time.monotonic()
         ready = False
+        told = False
         while stop is None or not stop.is_set():
             ready = ready or check_watchable(pass_dir)
+            if not ready and not told:  # (a mistyped PASS_DIR waits too: say for what)
+                told = True
+                w.say("waiting", f"no {pass_dir / 'pass.toml'} yet: waiting for it to appear")
+                w.write("waiting")
             if ready and w.step():
                 last_growth = time.monotonic()
             if idle_exit_s is not None and time.monotonic() - last_growth >= idle_exit_s:

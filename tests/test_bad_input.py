@@ -157,6 +157,15 @@ CASES = {
         lambda d: edit(d / SEN, drop_column("sensor_id")),
         "missing column 'sensor_id'",
     ),
+    "sensors separated by semicolons": (  # a spreadsheet's export: said, not only "missing"
+        lambda d: edit(d / SEN, lambda ls: [x.replace(",", ";") for x in ls]),
+        "missing column 'time_s' (columns found: time_s;sensor_id;bx_nT;by_nT;bz_nT); the "
+        "header's names are separated by ';': the contract's CSV files use commas",
+    ),
+    "layout with decimal commas": (
+        lambda d: edit(d / LAY, lambda ls: [x.replace(",", ";").replace(".", ",") for x in ls]),
+        "fields, header has 1; the header's names are separated by ';'",
+    ),
     "sensors empty id": (
         lambda d: edit(d / SEN, set_cell("sensor_id", 2, "")),
         "line 4, column 'sensor_id': empty value",

@@ -36,6 +36,26 @@ def test_simulate_writes_the_contract(simulated):
     assert json.loads((simulated / "truth.json").read_text())["config"] == "L-L(5)"
 
 
+def test_simulate_replaces_its_own_files_but_never_anothers(tmp_path):
+    out = tmp_path / "sim"
+    assert run("simulate", PAPER, "--out", out, "--quiet").returncode == 0
+    first = (out / "pass1" / "nav.csv").read_bytes()
+    # a second simulate into the same --out replaces what the first wrote
+    r = run("simulate", PAPER, "--out", out, "--seed", "4", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert (out / "pass1" / "nav.csv").read_bytes() != first
+    # a file of the user's where simulate would write: refused, left as it was, nothing written
+    (out / "pass1" / "sensors.csv").write_text("time_s,sensor_id,bx_nT,by_nT,bz_nT\n")
+    nav = (out / "pass1" / "nav.csv").read_bytes()
+    r = run("simulate", PAPER, "--out", out, "--seed", "5", "--quiet")
+    assert r.returncode == 3 and r.stderr.count("\n") == 1, r.stderr
+    assert (
+        f"{out / 'pass1' / 'sensors.csv'}: exists and no `arraycal simulate` wrote it" in r.stderr
+    )
+    assert (out / "pass1" / "sensors.csv").read_text() == "time_s,sensor_id,bx_nT,by_nT,bz_nT\n"
+    assert (out / "pass1" / "nav.csv").read_bytes() == nav
+
+
 def test_solve_end_to_end(simulated, tmp_path):
     r = run(
         "solve", simulated / "pass1", "--out", tmp_path / "sol", "--array", simulated / "layout.csv"
@@ -167,3 +187,23 @@ def test_the_command_keeps_numpy_from_asking_for_huge_pages():
     env["NUMPY_MADVISE_HUGEPAGE"] = "1"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.stdout.strip() == "True", out.stderr
+
+
+def test_a_warning_met_twice_is_printed_once():
+    # a solve's rounds meet the same data again, and warn of it again
+    import warnings
+
+    import click
+    from click.testing import CliRunner
+
+    from arraycal.cli.common import _guard
+
+    @click.command()
+    @_guard
+    def cmd():
+        for text in ("the same", "another", "the same"):
+            warnings.warn(text, UserWarning, stacklevel=1)
+
+    r = CliRunner().invoke(cmd, [])
+    assert r.exit_code == 0
+    assert r.stderr.splitlines() == ["arraycal: warning: the same", "arraycal: warning: another"]

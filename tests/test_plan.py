@@ -245,6 +245,12 @@ def test_plan_command_writes_its_files_and_refuses_bad_input(tmp_path, layout):
     r = run("plan", "--array", lay, "--config", bad, "--out", tmp_path / "p2")
     assert r.returncode == 3 and "bad.toml" in r.stderr and "area.boundary" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "p2" / "plan.json").exists()
+    # a key mistyped in a table is refused, not left at its default (a 20-min window ignored)
+    bad.write_text('format = "arraycal-plan/1"\n[survey]\nbudget = 600.0\n')
+    r = run("plan", "--array", lay, "--config", bad, "--out", tmp_path / "p2")
+    assert r.returncode == 3 and "bad.toml" in r.stderr and r.stderr.count("\n") == 1
+    assert "[survey] unknown key(s) 'budget' (did you mean 'budget_s'?)" in r.stderr
+    assert not (tmp_path / "p2").exists()
     r = run("plan", "--array", tmp_path / "nope.csv", "--out", tmp_path / "p3")
     assert r.returncode == 3 and "nope.csv" in r.stderr
     (tmp_path / "sol.json").write_text('{"sensors": [{"sensor_id": "A001"}]}')

@@ -226,6 +226,25 @@ def warnings_of(result):
     return [ln for ln in result.stderr.splitlines() if ln.startswith("arraycal: warning: ")]
 
 
+def test_a_mistyped_key_in_pass_toml_is_warned_of_once_naming_the_key_it_is_like(
+    good, tmp_path, clean_pose
+):
+    # another program's pass.toml may carry keys of its own (not refused); a typo left silent
+    # would leave the default in place (turns 200, no lag)
+    work = copy(good, tmp_path)
+    path = work / "pass1" / P
+    path.write_text(path.read_text().replace("sensor_lag_s", "sensor_lag"))
+    result = solve(work / "pass1", tmp_path / "out", work / LAY)
+    assert result.exit_code == 0, result.stderr
+    said = [w for w in warnings_of(result) if "unknown key" in w]
+    assert said == [
+        f"arraycal: warning: {path}: [timing] unknown key(s) 'sensor_lag' (did you mean "
+        "'sensor_lag_s'?); the keys it takes: sensor_lag_s: ignored"
+    ], said
+    # the lag left out, the clock offset is found and the pass solved again: its warnings once
+    assert len(warnings_of(result)) == len(set(warnings_of(result))) > 1, result.stderr
+
+
 @pytest.mark.parametrize(
     "name, chars",
     [(NAV, 5), (NAV, 40), (SEN, 6), (SEN, 30), (MON, 4)],

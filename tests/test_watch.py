@@ -271,6 +271,21 @@ def test_watch_refuses_a_bad_layout_and_leaves_no_out(tmp_path):
     assert not (tmp_path / "w").exists()
 
 
+def test_watch_says_it_waits_for_a_pass_directory_that_is_not_there(tmp_path):
+    # waited for (a logger not started yet), but said: a mistyped PASS_DIR looked like a watch
+    (tmp_path / "layout.csv").write_text("sensor_id,x_m,y_m,z_m\nA,0,0,-20\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "arraycal", "watch", str(tmp_path / "nopass"), "--array",
+         str(tmp_path / "layout.csv"), "--out", str(tmp_path / "w"), "--idle-exit", "1"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    said = f"waiting: no {tmp_path / 'nopass' / 'pass.toml'} yet: waiting for it to appear"
+    assert r.stdout.count(said) == 1, r.stdout  # the log, on stdout as text
+    assert r.returncode == 3 and "pass directory not found" in r.stderr
+    log = json.loads((tmp_path / "w" / "live.json").read_text())["log"]
+    assert any("waiting for it to appear" in e["message"] for e in log)
+
+
 # ---- the page -----------------------------------------------------------------------------
 
 

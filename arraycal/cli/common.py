@@ -50,9 +50,9 @@ def _guard(func):
                     err=True,
                 )
                 sys.exit(EXIT_INTERNAL)
-            finally:
-                for w in caught:
-                    click.echo(f"arraycal: warning: {w.message}", err=True)
+            finally:  # each once (a solve's rounds meet the same data again)
+                for message in dict.fromkeys(str(w.message) for w in caught):
+                    click.echo(f"arraycal: warning: {message}", err=True)
         sys.exit(code or EXIT_OK)
 
     return wrapper

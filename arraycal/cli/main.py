@@ -61,7 +61,8 @@ def main():
 @_output_options
 @_guard
 def simulate(*, scenario, out, config, seed, plan_path, pass_name, noise_seed):
-    """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out."""
+    """Simulate SCENARIO: write pass directories, layout.csv, truth.csv and truth.json to --out
+    (replacing an earlier simulate's; any other file in their place is refused)."""
     from ..api import simulate_to_dir
 
     dirs = simulate_to_dir(
@@ -284,7 +285,9 @@ def plan(
     progress.close()
     summary = result.summary()
     _say(format_plan_summary(summary))
-    _say(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png, plan.json")
+    also = ", plan.geojson, plan.gpx" if (Path(out) / "plan.gpx").is_file() else ""
+    also += ", report.html" if report else ""
+    _say(f"wrote {Path(out) / 'plan.csv'}, predicted.csv, route.csv, plan_map.png{also}, plan.json")
     _emit({"out": str(out), **summary_doc(summary)})
     return EXIT_OK
 

@@ -141,7 +141,9 @@ class Table:
             raise ValueError(f"column '{name}' of {self.path} was released")
         if name not in self.columns:
             raise InputError(
-                f"missing column '{name}' (columns found: {', '.join(self.columns)})", self.path
+                f"missing column '{name}' (columns found: {', '.join(self.columns)})"
+                + separator_hint(list(self.columns)),
+                self.path,
             )
 
     def _get(self, name):
@@ -231,6 +233,16 @@ def read_bytes(path):
         raise InputError(f"cannot read: {err.strerror}", path) from None
 
 
+def separator_hint(names):
+    """What to say of a header read as one column that holds another separator (a spreadsheet's
+    ';', a tab): '' otherwise."""
+    seps = [s for s in (";", "\t", "|") if len(names) == 1 and s in names[0]]
+    if not seps:
+        return ""
+    shown = "a tab" if seps[0] == "\t" else f"'{seps[0]}'"
+    return f"; the header's names are separated by {shown}: the contract's CSV files use commas"
+
+
 def exact_table(path, size=None):
     """The row-by-row reader (Python's csv module): the reference for every file (its first
     ``size`` bytes where given)."""
@@ -255,7 +267,11 @@ def exact_table(path, size=None):
         if len(row) != len(names):
             if any("\n" in c or "\r" in c for c in row):
                 raise InputError('a quote (") opened on this line is never closed', path, start)
-            raise InputError(f"{len(row)} fields, header has {len(names)}", path, lineno)
+            raise InputError(
+                f"{len(row)} fields, header has {len(names)}" + separator_hint(names),
+                path,
+                lineno,
+            )
         cells.append([c.strip() for c in row])
         lines.append(lineno)
     if header is None:

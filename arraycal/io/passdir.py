@@ -1,5 +1,7 @@
 """Pass directories and layout files of the file contract (``docs/formats.md``, v1)."""
 
+import json
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -15,10 +17,17 @@ from .atomic import write_text
 from .csvfile import read_table, release_unused, write_csv
 from .projected import enu_positions, true_headings_deg
 from .streams import MONITOR_COLUMNS, NAV_LIMITS, POSE_COLUMNS, read_sensors, within
-from .tomlfile import read_toml
+from .tomlfile import SITE_KEYS, read_toml, unknown_keys
 
 PASS_FORMAT = "arraycal-pass/1"
 TABLES = ("coil", "timing", "noise", "site", "nav", "monitor", "time")  # pass.toml's [tables]
+# the keys of the contract's own tables: others are warned of and ignored (another program's
+# file may carry keys of its own; a typo left silent would leave its default in place)
+KEYS = {
+    "coil": ("side_x_m", "side_y_m", "turns", "lever_arm_m", "mounting_deg"),
+    "timing": ("sensor_lag_s",),
+    "site": SITE_KEYS,
+}
 MAX_COIL_SIDE_M = 100.0  # a boat's coil; larger is a unit error
 MAX_TURNS = 100_000
 
@@ -102,6 +111,9 @@ def _read_pass_toml(path):
             raise InputError(
                 f"{key} must be a table ([{key}] and its keys below it), got {meta[key]!r}", path
             )
+        wrong = key in KEYS and key in meta and unknown_keys(meta[key], KEYS[key], key)
+        if wrong:
+            warnings.warn(f"{path}: {wrong}: ignored", stacklevel=3)
     return meta
 
 
@@ -131,6 +143,41 @@ def read_coil(table, path):
             allowed=lambda v: 0 < v <= MAX_TURNS,
         ),
     )
+
+
+SIMULATED = "arraycal simulate "  # how simulate's note, heading each file it writes, begins
+PASS_FILES = ("pass.toml", "nav.csv", "sensors.csv", "monitor.csv")
+
+
+def clear_for_simulate(out, pass_names):
+    """Make room in ``out`` for a simulate's passes ``pass_names``, layout.csv, truth.csv and
+    truth.json: an InputError for any of those files there that no simulate wrote (field data,
+    a layout of one's own: never overwritten); an earlier simulate's pass files removed (a
+    monitor.csv that a pass without a monitor would leave beside the new files)."""
+    passes = [out / name / f for name in pass_names for f in PASS_FILES]
+    there = [f for f in passes + [out / "layout.csv", out / "truth.csv"] if f.is_file()]
+    for f in there + [out / "truth.json"]:
+        if f.is_file() and not _simulated(f):
+            raise InputError(
+                "exists and no `arraycal simulate` wrote it: simulate does not overwrite it "
+                "(choose another --out)",
+                f,
+            )
+    for f in there:
+        if f in passes:
+            f.unlink()
+
+
+def _simulated(path):
+    """Whether ``path`` is a file simulate wrote: its first line simulate's note (truth.json:
+    simulate's keys)."""
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            if path.suffix == ".json":
+                return {"scenario", "config", "seed", "sensors"} <= set(json.load(f))
+            return f.readline().startswith(f"# {SIMULATED}")
+    except (OSError, UnicodeDecodeError, ValueError, TypeError):
+        return False
 
 
 def write_pass(p, directory, comments=()):

@@ -33,10 +33,29 @@ from .atomic import write_text
 from .csvfile import read_table, write_csv
 from .passdir import read_coil
 from .solution import POSE, SIGMA, json_safe, site_doc
-from .tomlfile import read_toml
+from .tomlfile import SITE_KEYS, read_toml, unknown_keys
 
 PLAN_FORMAT = "arraycal-plan/1"
 PLAN_COLUMNS = ("track_id", "x0_m", "y0_m", "x1_m", "y1_m", "speed_mps")
+
+
+# the keys of each table (``[noise]``'s are ``NoiseSpec``'s, checked by it)
+KEYS = {
+    "survey": (
+        "speed_mps",
+        "transit_speed_mps",
+        "turn_s",
+        "background_s",
+        "sample_hz",
+        "coil_z_m",
+        "budget_s",
+    ),
+    "target": ("position_m", "attitude_deg"),
+    "coil": ("side_x_m", "side_y_m", "turns", "current_A"),
+    "area": ("boundary", "keep_out"),
+    "followup": ("max_lines",),
+    "site": SITE_KEYS,
+}
 
 
 @dataclasses.dataclass
@@ -71,6 +90,9 @@ def read_plan_config(path=None, grade=None, **overrides):
     for name, table in data.items():
         if name != "format" and not isinstance(table, dict):
             raise InputError(f"{name} must be a table ([{name}]), got {table!r}", path)
+        wrong = name in KEYS and unknown_keys(table, KEYS[name], name)
+        if wrong:
+            raise InputError(wrong, path)
     survey_t, target, coil_t = data.get("survey", {}), data.get("target", {}), data.get("coil", {})
     noise_t = dict(data.get("noise", {}))
     g = grade or noise_t.pop("grade", "low")
@@ -112,6 +134,10 @@ def read_plan_config(path=None, grade=None, **overrides):
     polys = [
         _polygon(k.get("polygon"), f"area.keep_out #{i + 1}", path) for i, k in enumerate(keep)
     ]
+    for i, k in enumerate(keep):
+        wrong = unknown_keys(k, ("name", "polygon"), f"area.keep_out #{i + 1}")
+        if wrong:
+            raise InputError(wrong, path)
     names = [str(k.get("name", f"keep-out {i + 1}")) for i, k in enumerate(keep)]
     try:
         area = SurveyArea(boundary, polys, names)
