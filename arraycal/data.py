@@ -25,10 +25,12 @@ class Nav:
 
 @dataclass
 class Series:
-    """A three-axis magnetometer record: ``time_s`` (N,), ``b_nT`` (N, 3)."""
+    """A three-axis magnetometer record: ``time_s`` (N,), ``b_nT`` (N, 3); the ``path`` of the
+    file it was read from, where errors should name it (a monitor's)."""
 
     time_s: np.ndarray
     b_nT: np.ndarray
+    path: Path | None = None
 
 
 @dataclass

@@ -75,6 +75,13 @@ def _checked_crs(crs, path):
             "no crs (lat_deg, lon_deg)",
             path,
         )
+    units = {a.unit_name for a in parsed.axis_info}
+    if units - {"metre"}:  # the columns are easting_m, northing_m: read as feet, 3.3 times off
+        raise InputError(
+            f"[site] crs = {crs!r} ({parsed.name}) is in {', '.join(sorted(units))}: the files' "
+            "easting_m and northing_m are metres; give the CRS's metric form",
+            path,
+        )
     return crs
 
 

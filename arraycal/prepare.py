@@ -259,7 +259,7 @@ def _prepare_one(p, sid, series, *, tau=0.0, clock=None, shared=None, fl=None):
             raise InputError(
                 f"monitor covers {mt[0]:.3f}-{mt[-1]:.3f} s, sensor '{sid}' coil-on "
                 f"samples {t[on][0]:.3f}-{t[on][-1]:.3f} s: they do not overlap",
-                p.path / "monitor.csv" if p.path else None,
+                p.monitor.path or (p.path / "monitor.csv" if p.path else None),
             )
         dropped = int((on & ~cover).sum())
         if dropped:

@@ -182,7 +182,10 @@ def test_pass_read_the_same_by_both_readers(tmp_path, monkeypatch):
         assert s.b_nT.tobytes() == exact.sensors[sid].b_nT.tobytes()
     for a, b in ((fast.nav, exact.nav), (fast.monitor, exact.monitor)):
         for x, y in zip(vars(a).values(), vars(b).values()):
-            assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+            if isinstance(x, np.ndarray):
+                assert x.tobytes() == y.tobytes()
+            else:
+                assert x == y  # (the file read)
 
 
 def test_a_fast_table_is_freed_without_the_garbage_collector(tmp_path):

@@ -19,7 +19,7 @@ from arraycal.simulate import simulate
 
 from .conftest import scenario
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 SEEDS = (0, 1, 2)
 
 

@@ -28,7 +28,7 @@ from .conftest import scenario, toml_value
 
 SITE = Site(54.33, 10.17, 41.5)
 ORIGIN = datetime(2024, 3, 1)
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 
 
 @settings(max_examples=60, deadline=None)
@@ -337,6 +337,22 @@ def test_clear_errors_for_field_inputs(tmp_path):
         (d / "pass.toml").write_text(text)
         with pytest.raises(InputError, match=expect):
             read_pass(d)
+
+
+def test_a_monitor_file_of_another_day_is_named_in_the_refusal(tmp_path):
+    # the refusal named monitor.csv, a file the pass does not have
+    from arraycal.api import solve_dirs
+
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=6)
+    write_pass(passes[0], tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "f", (0.0, 0.0, 0.0))
+    toml = (tmp_path / "f" / "pass.toml").read_text()
+    (tmp_path / "f" / "pass.toml").write_text(
+        toml.replace("offset_s = { nav = -0.25 }", "offset_s = { nav = -0.25, monitor = -86400.0 }")
+    )
+    with pytest.raises(InputError, match="monitor covers -86") as err:
+        solve_dirs([tmp_path / "f"], tmp_path / "s")
+    assert str(err.value).startswith(f"{tmp_path / 'f' / 'mon.iaga'}: ")
 
 
 def test_monitor_named_on_the_command_line(tmp_path):

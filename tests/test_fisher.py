@@ -19,7 +19,7 @@ from arraycal.simulate import simulate
 
 from .conftest import noise_free, noise_only, scenario
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 
 OFF_S = 20.0
 LINES = [((-100.0, -8.0), (100.0, 2.0)), ((4.0, 100.0), (-3.0, -100.0)), ((-80, -70), (70, 80))]

@@ -20,7 +20,7 @@ from arraycal.simulate import simulate
 
 from .conftest import ROOT, noise_free, scenario
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 
 
 def test_noise_free_self_calibration_recovers_pose_and_axes():

@@ -34,7 +34,7 @@ from arraycal.simulate import simulate
 from .conftest import scenario
 from .test_iaga_files import _write_hdzf
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 SITE = Site(54.33, 10.17, 41.5)
 
 
@@ -147,6 +147,75 @@ def test_pos_across_a_leap_second_is_refused_naming_the_line(tmp_path):
     assert f"leap.pos:{len(lines) - 1}" in str(err.value) or "line" in str(err.value)
 
 
+def test_pos_heights_above_the_geoid_are_found_in_the_header(tmp_path):
+    # rtkpost with out-height = geodetic says so in its header; read as ellipsoidal, the
+    # coil came out 40 m deep and every sensor with it, status ok
+    text = POS_WHOLE_SECONDS.format(system="GPST")
+    (tmp_path / "ell.pos").write_text(text)
+    (tmp_path / "geo.pos").write_text(text.replace("WGS84/ellipsoidal", "WGS84/geodetic"))
+    origin = datetime(2023, 7, 11, 6)
+    info = {}
+    read_pos(tmp_path / "ell.pos", origin, info=info)
+    assert info["geoid_line"] is None
+    read_pos(tmp_path / "geo.pos", origin, info=info)
+    assert info["geoid_line"] == 22  # the header line that says so
+
+
+def test_pos_files_of_two_runs_joined_are_read_whole(tmp_path):
+    # only the rows after the last header were read: half the pass dropped without a word
+    first = POS_WHOLE_SECONDS.format(system="GPST")
+    second = first.replace("06:04:3", "06:05:3")
+    (tmp_path / "joined.pos").write_text(first + second)
+    t, *_ = read_pos(tmp_path / "joined.pos", datetime(2023, 7, 11, 6))
+    np.testing.assert_allclose(t, [272, 273, 274, 332, 333, 334])
+    other = second.replace("  Q  ns", "  Q  ns  vn(m/s)")
+    (tmp_path / "mixed.pos").write_text(first + other)
+    with pytest.raises(InputError, match="line 49: this header names other columns than line 23"):
+        read_pos(tmp_path / "mixed.pos", datetime(2023, 7, 11, 6))
+
+
+def test_a_pos_last_line_cut_is_left_out_with_a_warning(tmp_path):
+    # as a CSV logger's: a .pos copied while rtkpost still writes it
+    text = POS_WHOLE_SECONDS.format(system="GPST")
+    (tmp_path / "cut.pos").write_text(text[:-40])
+    with pytest.warns(UserWarning, match="line 26: the last line has no line end and only 10 fields"):
+        t, *_ = read_pos(tmp_path / "cut.pos", datetime(2023, 7, 11, 6))
+    np.testing.assert_allclose(t, [272, 273])
+    (tmp_path / "short.pos").write_text(text[:-40] + "\n")  # with its line end: refused
+    with pytest.raises(InputError, match="line 26: 10 fields, expected 15"):
+        read_pos(tmp_path / "short.pos", datetime(2023, 7, 11, 6))
+
+
+def test_pos_times_after_the_known_table_warn(tmp_path):
+    from arraycal.io.leapseconds import KNOWN_THROUGH
+
+    year = f"{KNOWN_THROUGH.year + 1}/07/11"
+    (tmp_path / "late.pos").write_text(
+        POS_WHOLE_SECONDS.format(system="GPST").replace("2023/07/11", year)
+    )
+    origin = datetime(KNOWN_THROUGH.year + 1, 7, 11, 6)
+    with pytest.warns(UserWarning, match="leap-second table"):
+        read_pos(tmp_path / "late.pos", origin, to_utc=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_pos(tmp_path / "late.pos", origin)  # as written: no table used
+
+
+def test_origin_utc_with_an_offset_or_as_a_toml_date_time():
+    # "+02:00" and TOML's own date-time (aware, Z) ended in a TypeError (naive - aware)
+    import tomllib
+
+    from arraycal.io.iaga import parse_utc
+
+    given = ["2023-07-11T06:00:00", "2023-07-11T06:00:00Z", "2023-07-11T08:00:00+02:00"]
+    given += [
+        tomllib.loads(f"t = {v}")["t"] for v in ("2023-07-11T06:00:00Z", "2023-07-11T06:00:00")
+    ]
+    for v in given:
+        assert parse_utc(v) == datetime(2023, 7, 11, 6), v
+        assert parse_utc(v).tzinfo is None
+
+
 # ---------------------------------------------------------------- files are closed
 
 
@@ -203,6 +272,27 @@ def _pashr(when, heading, roll, pitch):
     return _nmea(
         f"PASHR,{when:%H%M%S}.{when.microsecond // 1000:03d},{heading % 360:.5f},T,{roll:+.5f},{pitch:+.5f},0.01,0.020,0.020,0.050,1,1"
     )
+
+
+@pytest.mark.parametrize("decimals", [0, 1, 2, 3])
+def test_pashr_times_of_any_decimals_are_read(tmp_path, decimals):
+    # pynmea2 takes a PASHR for an attitude only with 2-3 decimals: the others were dropped
+    # uncounted, and the log said to have no PASHR sentences
+    when = datetime(2024, 3, 1, 10, 0, 0)
+    lines = []
+    for k in range(3):
+        t = when + timedelta(seconds=k + 0.5 * (decimals > 0))
+        stamp = f"{t:%H%M%S}" + (f"{t.microsecond / 1e6:.{decimals}f}"[1:] if decimals else "")
+        lines += [
+            _gga(t, 54.33, 10.17, 41.5),
+            _nmea(f"PASHR,{stamp},{90 + k:.2f},T,+1.50,-0.75,0.01,0.020,0.020,0.050,1,1"),
+        ]
+    (tmp_path / "a.nmea").write_text("\n".join(lines) + "\n")
+    log = read_nmea(tmp_path / "a.nmea", when)
+    np.testing.assert_allclose(log.attitude_time_s, np.arange(3) + 0.5 * (decimals > 0))
+    np.testing.assert_allclose(log.roll_deg, 1.5)
+    np.testing.assert_allclose(log.pitch_deg, -0.75)
+    np.testing.assert_allclose(log.heading_deg, [90, 91, 92])
 
 
 def test_nmea_log_across_midnight(tmp_path):
@@ -373,6 +463,11 @@ def test_nmea_pass_errors(enu_pass, tmp_path):
             "unknown",
         ),
         "no origin": (toml.replace("origin_utc", "origin_x"), "origin_utc"),
+        # the sea surface's height given as the ellipsoid's (or heights above the geoid)
+        "coil off the surface": (
+            toml.replace("height_m = 41.5", "height_m = 0.0"),
+            r"the coil is 41\.\d m above the site's \[site\] height_m",
+        ),
     }
     for name, (text, expect) in cases.items():
         d = tmp_path / name.replace(" ", "_")

@@ -14,7 +14,7 @@ import pytest
 from arraycal.errors import InputError
 from arraycal.io.iaga import read_iaga2002, write_iaga2002
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 
 
 # ---------------------------------------------------------------- IAGA-2002 as USGS writes it
@@ -98,6 +98,18 @@ def test_usgs_variation_hdzf_is_turned_by_decbas(tmp_path):
     dec = np.degrees(np.arctan2(b[:, 0], b[:, 1]))
     np.testing.assert_allclose(dec, (552.7 + D_OBS) / 60.0, atol=1e-9)
     assert info["baseline_min"] == pytest.approx(552.7) and info["data_type"] == "variation"
+
+
+@pytest.mark.parametrize("encoding", ["utf-8", "latin-1"])
+def test_a_station_name_outside_ascii_is_read(tmp_path, encoding):
+    # the format says ASCII; an observatory's header may still spell Tromsø as it is spelled
+    path = _write_hdzf(tmp_path / "bou.min")
+    want = read_iaga2002(path, T0)
+    text = path.read_text().replace("Boulder", "Tromsø")
+    assert "Tromsø" in text
+    path.write_bytes(text.encode(encoding))
+    for a, b in zip(read_iaga2002(path, T0), want):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_variation_d_without_a_baseline_is_refused_or_declared(tmp_path):

@@ -9,7 +9,7 @@ from arraycal.loop import closed_loop
 
 from .conftest import ROOT
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 
 
 @pytest.fixture(scope="module")

@@ -26,7 +26,7 @@ from arraycal.simulate import simulate
 
 from .conftest import ROOT, scenario
 
-pytestmark = pytest.mark.filterwarnings("ignore:some shared parameters")
+pytestmark = pytest.mark.filterwarnings("ignore:not determined by the data")
 SITE = Site(54.33, 10.17, 41.5)
 UTM32 = "EPSG:32632"  # WGS 84 / UTM zone 32N: central meridian 9 E, so SITE is 1.17 deg east
 
@@ -75,6 +75,7 @@ def test_site_crs_in_pass_and_plan_tables():
         ("EPSG:4326", "not projected"),
         ("EPSG:99999999", "not a CRS"),
         (5, "CRS name"),
+        ("EPSG:2229", "is in US survey foot: the files' easting_m and northing_m are metres"),
     ):
         with pytest.raises(InputError, match=why):
             Site.from_table({"crs": bad, "lat_deg": 54.0, "lon_deg": 10.0}, "pass.toml")

@@ -40,7 +40,7 @@ the whole second (minute for ``mm-mm`` windows). Without a window (``1-second``,
 import math
 import re
 import warnings
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
@@ -58,11 +58,23 @@ _WINDOW_MM = re.compile(r"\(\s*(\d{1,2})\s*-\s*(\d{1,2})\s*\)")
 
 
 def parse_utc(text, where=None):
-    """An ISO 8601 UT time (``2024-03-01T00:00:00``, optional fraction, optional Z)."""
+    """An ISO 8601 UT time (``2024-03-01T00:00:00``, optional fraction, optional Z or offset
+    from UTC), or a TOML date-time: a naive datetime in UTC."""
     try:
-        return datetime.fromisoformat(str(text).replace("Z", "").replace(" ", "T"))
+        when = datetime.fromisoformat(str(text).replace("Z", "+00:00").replace(" ", "T"))
     except ValueError:
         raise InputError(f"not an ISO 8601 UTC time: {text!r}", where) from None
+    # with an offset (+02:00, or TOML's own date-time with Z): the same instant in UTC
+    return when if when.tzinfo is None else when.astimezone(UTC).replace(tzinfo=None)
+
+
+def _text(data):
+    """An IAGA-2002 file's text: ASCII by the format, but UTF-8 or else Latin-1 (every byte a
+    letter) read too: only the header's free text may hold such letters, the data are numbers."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
 
 
 def read_iaga2002(path, origin_utc, *, baseline_min=None, info=None):
@@ -73,12 +85,10 @@ def read_iaga2002(path, origin_utc, *, baseline_min=None, info=None):
     given, receives ``data_type``, ``interval``, ``baseline_min`` (as used, or None) and
     ``shift_s`` (seconds added to the stamps). Errors name the file and line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="ascii", errors="strict")
+    try:  # ASCII by the format; a station name in another alphabet's letters is read too
+        text = _text(path.read_bytes())
     except FileNotFoundError:
         raise InputError("file not found", path) from None
-    except UnicodeDecodeError as err:
-        raise InputError(f"not ASCII text ({err.reason} at byte {err.start})", path) from None
     except OSError as err:
         raise InputError(f"cannot read: {err.strerror}", path) from None
     lines = text.splitlines()

@@ -72,12 +72,18 @@ def gpst_to_utc(gpst_times):
     """A sequence of GPST datetimes as UTC datetimes (leap seconds from each date); warns once
     if a date lies after ``KNOWN_THROUGH``."""
     out = [t - timedelta(seconds=gpst_minus_utc_s(t)) for t in gpst_times]
-    late = [t for t in out if t.date() > KNOWN_THROUGH]
-    if late:
+    if out:
+        warn_if_late(max(out))
+    return out
+
+
+def warn_if_late(utc):
+    """Warn (once per call) if the UTC instant ``utc``, the last one turned from GPST, lies
+    after ``KNOWN_THROUGH``."""
+    if utc.date() > KNOWN_THROUGH:
         warnings.warn(
             f"GPST to UTC after {KNOWN_THROUGH}: arraycal's leap-second table is known good to "
             f"then and uses {LEAP_SECONDS[-1][1]} s; check IERS Bulletin C for a newer leap "
             "second (or set [time] gpst_to_utc = false and give offset_s.nav)",
             stacklevel=3,
         )
-    return out

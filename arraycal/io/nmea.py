@@ -28,6 +28,7 @@ rollover). A later RMC/ZDA date that disagrees with the day so counted is refuse
 """
 
 import math
+import re
 import warnings
 from dataclasses import dataclass
 from datetime import date, datetime, time, timedelta
@@ -165,10 +166,25 @@ def _record(msg, geoid_separation_m, path, k):
         return "HDG", None, None, (float(msg.heading),), k
     if kind == "THS" and msg.heading is not None and msg.mode != "V":
         return "HDG", None, None, (float(msg.heading),), k
+    if kind == "ASH":  # a PASHR whose time has not 2-3 decimals: pynmea2 makes no ATT of it
+        return _pashr(msg.data, k)
     if kind == "ASHRATT" and tod is not None and msg.roll is not None:
         heading = msg.true_heading if msg.true_heading is not None else math.nan
         return "ATT", tod, None, (float(heading), float(msg.roll), float(msg.pitch)), k
     return None
+
+
+def _pashr(data, k):
+    """The ATT record of a PASHR sentence's fields (``R``, time ``hhmmss[.s...]``, heading,
+    ``T``, roll, pitch, ...), or None where it is another PASHR message."""
+    if len(data) < 6 or not re.fullmatch(r"\d{6}(\.\d+)?", data[1]):
+        return None
+    s = data[1]
+    if int(s[:2]) > 23 or int(s[2:4]) > 59 or float(s[4:]) >= 60:
+        raise ValueError(f"not a time of day: {s}")
+    tod = int(s[:2]) * 3600 + int(s[2:4]) * 60 + float(s[4:])
+    heading = float(data[2]) if data[2] else math.nan
+    return "ATT", tod, None, (heading, float(data[4]), float(data[5])), k
 
 
 def _date(value):

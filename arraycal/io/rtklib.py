@@ -21,6 +21,7 @@ offset), ``heading_deg``, ``pitch_deg``, ``roll_deg`` and ``current_A`` (the coi
 the GNSS receiver does not know).
 """
 
+import warnings
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -30,7 +31,7 @@ import pymap3d
 from ..errors import InputError
 from .atomic import write_text
 from .csvfile import read_table
-from .leapseconds import gpst_minus_utc_s
+from .leapseconds import gpst_minus_utc_s, warn_if_late
 
 SYSTEMS = ("GPST", "UTC", "JST")
 JST_MINUS_UTC_S = 9 * 3600
@@ -43,9 +44,13 @@ def read_pos(path, origin, *, to_utc=False, info=None):
     """(time_s since ``origin`` (datetime), lat_deg, lon_deg, height_m, quality Q) arrays from an
     RTKLIB .pos file; errors name the file and line. Times stay in the file's time system unless
     ``to_utc`` (then ``origin`` is UTC). ``info`` (a dict), if given, receives ``system`` (the
-    header's time system) and ``shift_s`` (the set of whole seconds subtracted)."""
+    header's time system), ``shift_s`` (the set of whole seconds subtracted) and ``geoid_line``
+    (the header line saying the heights are above the geoid, RTKLIB's ``out-height =
+    geodetic``; else None). Files of several runs joined, each with its header, are read
+    whole (their column headers must agree)."""
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
+        text = Path(path).read_text(encoding="utf-8")
+        lines = text.splitlines()
     except FileNotFoundError:
         raise InputError("file not found", path) from None
     except UnicodeDecodeError as err:
@@ -53,13 +58,29 @@ def read_pos(path, origin, *, to_utc=False, info=None):
     header = [i for i, ln in enumerate(lines) if ln.startswith("%")]
     if not header:
         raise InputError("no '%' header lines: not an RTKLIB .pos file", path)
-    names = lines[header[-1]].lstrip("%").split()
+    # the column header of each run's block (files of several runs joined: every block read)
+    columns = [i for i in header if (lines[i].lstrip("%").split() or [""])[0] in SYSTEMS]
+    first = columns[0] if columns else header[-1]
+    names = lines[first].lstrip("%").split()
     if not names or names[0] not in SYSTEMS:
         raise InputError(
             f"last header line names no time system (GPST, UTC or JST): {names[:1]}",
             path,
-            header[-1] + 1,
+            first + 1,
         )
+    other = next((i for i in columns if lines[i].lstrip("%").split() != names), None)
+    if other is not None:
+        raise InputError(
+            f"this header names other columns than line {first + 1}'s: join only .pos files "
+            "written with the same settings",
+            path,
+            other + 1,
+        )
+    heights = [i for i in header if "height=" in lines[i]]
+    if heights and "geodetic" in lines[heights[-1]].split("height=")[1].split(",")[0]:
+        geoid = heights[-1] + 1  # out-height = geodetic: heights above the geoid
+    else:
+        geoid = None
     system = names[0]
     if "latitude(deg)" in names:
         pos_cols, ecef = ("latitude(deg)", "longitude(deg)", "height(m)"), False
@@ -69,18 +90,25 @@ def read_pos(path, origin, *, to_utc=False, info=None):
         raise InputError(
             "positions must be latitude(deg) longitude(deg) height(m) or x/y/z-ecef(m)",
             path,
-            header[-1] + 1,
+            first + 1,
         )
     if "Q" not in names:
-        raise InputError("no Q (solution quality) column", path, header[-1] + 1)
+        raise InputError("no Q (solution quality) column", path, first + 1)
     # the time takes two fields (date and time, or week and tow); names has one for it
     idx = {n: names.index(n) + 1 for n in (*pos_cols, "Q")}
     times, pos, quality, where, shifts = [], [], [], [], set()
-    for k, ln in enumerate(lines[header[-1] + 1 :], start=header[-1] + 2):
+    for k, ln in enumerate(lines[first + 1 :], start=first + 2):
         if not ln.strip() or ln.startswith("%"):
             continue
         f = ln.split()
         if len(f) < len(names) + 1:
+            if k == len(lines) and not text.endswith(("\n", "\r")):  # a file still written
+                warnings.warn(
+                    f"{path}, line {k}: the last line has no line end and only {len(f)} fields "
+                    "(the file was copied while being written?): left out",
+                    stacklevel=2,
+                )
+                break
             raise InputError(f"{len(f)} fields, expected {len(names) + 1}", path, k)
         try:
             t = _epoch(f[0], f[1])
@@ -108,8 +136,10 @@ def read_pos(path, origin, *, to_utc=False, info=None):
     if ecef:
         lat, lon, h = pymap3d.ecef2geodetic(pos[:, 0], pos[:, 1], pos[:, 2])
         pos = np.column_stack([lat, lon, h])
+    if to_utc and system == "GPST":
+        warn_if_late(origin + timedelta(seconds=float(times[-1])))
     if info is not None:
-        info.update(system=system, shift_s=shifts)
+        info.update(system=system, shift_s=shifts, geoid_line=None if ecef else geoid)
     return times, pos[:, 0], pos[:, 1], pos[:, 2], np.array(quality)
 
 

@@ -142,6 +142,17 @@ def _rtklib(d, table, meta, *, site, offsets):
             "[time] gpst_to_utc = false to convert by hand)",
             toml,
         )
+    if info["geoid_line"] is not None:  # RTKLIB's out-height = geodetic: above the geoid
+        sep = _separation(table, toml)
+        if sep is None:
+            raise InputError(
+                "heights are above the geoid (RTKLIB's out-height = geodetic), not the "
+                "ellipsoid: give [nav] geoid_separation_m (the geoid's height above the "
+                "ellipsoid at the site) or write the file with ellipsoidal heights",
+                pos_path,
+                info["geoid_line"],
+            )
+        h = h + sep
     names = np.array([QUALITY.get(int(v), "unknown") for v in q])
     t, lat, lon, h = _quality(
         table, toml, pos_path, names, t=t + offsets["nav"], lat=lat, lon=lon, h=h
@@ -161,11 +172,7 @@ def _rtklib(d, table, meta, *, site, offsets):
 def _nmea(d, table, meta, *, site, offsets):
     toml = d / "pass.toml"
     path = _file(d, table, "nav.nmea")
-    sep = table.get("geoid_separation_m")
-    if sep is not None and (
-        isinstance(sep, bool) or not isinstance(sep, int | float) or not np.isfinite(sep)
-    ):
-        raise InputError(f"[nav] geoid_separation_m must be metres, got {sep!r}", toml)
+    sep = _separation(table, toml)
     log = read_nmea(path, _origin(meta, toml, path.name), geoid_separation_m=sep)
     t = log.time_s + offsets["nav"]
     h = log.height_m
@@ -188,7 +195,7 @@ def _nmea(d, table, meta, *, site, offsets):
         )
     if not log.attitude_time_s.size:
         raise InputError(
-            "the NMEA log has no roll and pitch (no PASHR sentences): give [nav] attitude = "
+            "the NMEA log has no roll and pitch (no PASHR sentence read): give [nav] attitude = "
             "'<attitude log>.csv' (time_s, heading_deg, pitch_deg, roll_deg, current_A)",
             path,
         )
@@ -251,6 +258,19 @@ def _quality(table, toml, path, names, *, t, lat, lon, h):
     return t[keep], lat[keep], lon[keep], h[keep]
 
 
+SURFACE_M = 15.0  # how far (m) the coil may ride from the site's height: tide, a datum's error
+
+
+def _separation(table, toml):
+    """``[nav] geoid_separation_m`` (m: the geoid's height above the ellipsoid), or None."""
+    sep = table.get("geoid_separation_m")
+    if sep is not None and (
+        isinstance(sep, bool) or not isinstance(sep, int | float) or not np.isfinite(sep)
+    ):
+        raise InputError(f"[nav] geoid_separation_m must be metres, got {sep!r}", toml)
+    return sep
+
+
 def _track(site, fixes, fix_path, attitude, *, current, log_path):
     """Nav at the position epochs (inside the attitude log's span): ENU positions, attitude
     interpolated (unwrapped), the current held from its last logged value."""
@@ -266,6 +286,15 @@ def _track(site, fixes, fix_path, attitude, *, current, log_path):
     inside = (t >= ta[0]) & (t <= ta[-1])
     t, lat, lon, h = t[inside], lat[inside], lon[inside], h[inside]
     e, n, u = geodetic2enu(site, lat, lon, h)
+    rise = float(np.median(u)) if u.size else 0.0
+    if abs(rise) > SURFACE_M:  # the coil rides on the sea surface, which [site] height_m is
+        raise InputError(
+            f"the coil is {abs(rise):.1f} m {'below' if rise < 0 else 'above'} the site's "
+            "[site] height_m (the sea surface's ellipsoidal height) in the median: heights "
+            "above the geoid read as ellipsoidal (give [nav] geoid_separation_m), or a "
+            "height_m of another datum?",
+            fix_path,
+        )
     unwrapped = np.unwrap(att, axis=0)
     pose = np.column_stack([e, n, u] + [np.interp(t, ta, unwrapped[:, i]) for i in range(3)])
     # the current is a switched level: hold the last logged value
@@ -344,7 +373,7 @@ def monitor(d, meta, override=None):
             series = Series(series.time_s[~bad], series.b_nT[~bad])
     else:
         raise InputError(f"[monitor] format = {fmt!r}: arraycal reads 'csv' or 'iaga2002'", toml)
-    return Series(series.time_s + time_offsets(meta, toml)["monitor"], series.b_nT)
+    return Series(series.time_s + time_offsets(meta, toml)["monitor"], series.b_nT, path)
 
 
 def _looks_iaga(path):
