@@ -159,6 +159,7 @@ def solve_dirs(
                         f"sensor '{sid}' is in the data but not in the layout {layout_path}",
                         p.path / "sensors.csv",
                     )
+        _track_near(passes, layout, layout_path)
 
     def draw(sensors):
         from .plots import save_figure, survey_map
@@ -181,6 +182,25 @@ def solve_dirs(
     if report:
         write_report(out)
     return solution
+
+
+def _track_near(passes, layout, layout_path):
+    """InputError where a pass's coil track comes nowhere near the layout's sensors (more than
+    ten times the deepest's depth, and 1 km, from every one): positions of two frames (a UTM
+    zone, a [site] of another place), which would solve to nothing or to nonsense."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(layout.pose[:, :2])
+    reach = max(1000.0, 10 * float(np.max(-layout.pose[:, 2])))
+    for p in passes:
+        nearest = float(tree.query(p.nav.pose[:: max(1, len(p.nav.time_s) // 5000), :2])[0].min())
+        if nearest > reach:
+            raise InputError(
+                f"the coil's track comes no nearer than {nearest / 1000:.1f} km to any sensor "
+                f"of the layout {layout_path}: are the two in one frame (the [site], its crs, "
+                "a UTM zone)?",
+                p.path,
+            )
 
 
 # an earlier solve's outputs, cleared before a solve into the same directory (solution.json,

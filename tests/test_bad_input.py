@@ -212,6 +212,10 @@ CASES = {
         "above the sea surface",
     ),
     "layout missing z": (lambda d: edit(d / LAY, drop_column("z_m")), "missing column 'z_m'"),
+    "layout in another frame": (  # a UTM zone off: it solved to nonsense, 'unobservable'
+        lambda d: edit(d / LAY, map_columns(["x_m"], lambda c: repr(float(c) + 5e5))),
+        "the coil's track comes no nearer than 499.9 km to any sensor of the layout",
+    ),
     "layout without the data's sensor": (
         lambda d: edit(d / LAY, set_cell("sensor_id", 0, "X9")),
         "not in the layout",
