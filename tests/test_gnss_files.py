@@ -178,7 +178,9 @@ def test_a_pos_last_line_cut_is_left_out_with_a_warning(tmp_path):
     # as a CSV logger's: a .pos copied while rtkpost still writes it
     text = POS_WHOLE_SECONDS.format(system="GPST")
     (tmp_path / "cut.pos").write_text(text[:-40])
-    with pytest.warns(UserWarning, match="line 26: the last line has no line end and only 10 fields"):
+    with pytest.warns(
+        UserWarning, match="line 26: the last line has no line end and only 10 fields"
+    ):
         t, *_ = read_pos(tmp_path / "cut.pos", datetime(2023, 7, 11, 6))
     np.testing.assert_allclose(t, [272, 273])
     (tmp_path / "short.pos").write_text(text[:-40] + "\n")  # with its line end: refused

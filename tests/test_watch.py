@@ -260,25 +260,25 @@ def test_watch_command_on_a_finished_pass(tmp_path):
     assert (tmp_path / "w" / "solution.csv").is_file()
 
 
-def test_watch_refuses_a_bad_layout_and_leaves_no_out(tmp_path):
-    (tmp_path / "layout.csv").write_text("sensor_id,x_m,y_m,z_m\nA,0,0,oops\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "arraycal", "watch", str(tmp_path / "p"), "--array",
+def _watch_for_a_second(tmp_path, pass_dir, layout_text):
+    """``arraycal watch PASS_DIR --out tmp_path/w --idle-exit 1`` with a layout of that text."""
+    (tmp_path / "layout.csv").write_text(layout_text)
+    return subprocess.run(
+        [sys.executable, "-m", "arraycal", "watch", str(pass_dir), "--array",
          str(tmp_path / "layout.csv"), "--out", str(tmp_path / "w"), "--idle-exit", "1"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
+
+
+def test_watch_refuses_a_bad_layout_and_leaves_no_out(tmp_path):
+    r = _watch_for_a_second(tmp_path, tmp_path / "p", "sensor_id,x_m,y_m,z_m\nA,0,0,oops\n")
     assert r.returncode == 3 and "layout.csv" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "w").exists()
 
 
 def test_watch_says_it_waits_for_a_pass_directory_that_is_not_there(tmp_path):
     # waited for (a logger not started yet), but said: a mistyped PASS_DIR looked like a watch
-    (tmp_path / "layout.csv").write_text("sensor_id,x_m,y_m,z_m\nA,0,0,-20\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "arraycal", "watch", str(tmp_path / "nopass"), "--array",
-         str(tmp_path / "layout.csv"), "--out", str(tmp_path / "w"), "--idle-exit", "1"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+    r = _watch_for_a_second(tmp_path, tmp_path / "nopass", "sensor_id,x_m,y_m,z_m\nA,0,0,-20\n")
     said = f"waiting: no {tmp_path / 'nopass' / 'pass.toml'} yet: waiting for it to appear"
     assert r.stdout.count(said) == 1, r.stdout  # the log, on stdout as text
     assert r.returncode == 3 and "pass directory not found" in r.stderr
