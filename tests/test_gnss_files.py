@@ -297,6 +297,19 @@ def test_pashr_times_of_any_decimals_are_read(tmp_path, decimals):
     np.testing.assert_allclose(log.heading_deg, [90, 91, 92])
 
 
+def test_a_gga_whose_time_cannot_be_read_is_counted(tmp_path):
+    # pynmea2 hands back "235960.00" as text: the fix was dropped without a word
+    when = datetime(2024, 3, 1, 10)
+    good = [_gga(when, 54.33, 10.17, 41.5), _gga(when + timedelta(seconds=1), 54.33, 10.17, 41.5)]
+    bad = _gga(when, 54.33, 10.17, 41.5).split(",")
+    bad[1] = "235960.00"
+    bad = _nmea(",".join(bad)[1:].split("*")[0])
+    (tmp_path / "g.nmea").write_text("\n".join([good[0], bad, good[1]]) + "\n")
+    with pytest.warns(UserWarning, match="1 lines are not valid NMEA sentences .* on line 2"):
+        log = read_nmea(tmp_path / "g.nmea", when)
+    np.testing.assert_allclose(log.time_s, [0.0, 1.0])
+
+
 def test_nmea_log_across_midnight(tmp_path):
     """GGA, RMC, HDT and PASHR at 5 Hz over midnight (RMC dates the log); a line with a bad
     checksum and a logger's time-stamp prefix."""
