@@ -110,7 +110,7 @@ def _child(func, share, write, in_child):
             message = (True, [func(x) for x in share])
         except BaseException as err:  # noqa: BLE001  (sent to the parent, raised there)
             code, message = 1, (False, _picklable(err))
-    message += ([(str(w.message), w.category) for w in caught],)
+    message += ([(str(w.message), _category(w.category)) for w in caught],)
     try:
         send(write, message)
     except BaseException:  # noqa: BLE001  (results that do not pickle, a closed pipe)
@@ -120,6 +120,16 @@ def _child(func, share, write, in_child):
             with contextlib.suppress(Exception):
                 stream.flush()
         os._exit(code)
+
+
+def _category(category):
+    """A warning's category as it can be sent: itself, or UserWarning where it does not pickle
+    (a class made inside a function)."""
+    try:
+        pickle.dumps(category)
+        return category
+    except Exception:  # noqa: BLE001
+        return UserWarning
 
 
 def _picklable(err):

@@ -75,8 +75,10 @@ def _checked_crs(crs, path):
             "no crs (lat_deg, lon_deg)",
             path,
         )
-    units = {a.unit_name for a in parsed.axis_info}
-    if units - {"metre"}:  # the columns are easting_m, northing_m: read as feet, 3.3 times off
+    flat = parsed.sub_crs_list[0] if parsed.is_compound else parsed  # (a height's aside)
+    axes = [a for a in flat.axis_info if a.direction in ("east", "north")] or flat.axis_info[:2]
+    units = {a.unit_name for a in axes if abs(a.unit_conversion_factor - 1.0) > 1e-12}
+    if units:  # the columns are easting_m, northing_m: read as feet, 3.3 times off
         raise InputError(
             f"[site] crs = {crs!r} ({parsed.name}) is in {', '.join(sorted(units))}: the files' "
             "easting_m and northing_m are metres; give the CRS's metric form",

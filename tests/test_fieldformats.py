@@ -355,6 +355,29 @@ def test_a_monitor_file_of_another_day_is_named_in_the_refusal(tmp_path):
     assert str(err.value).startswith(f"{tmp_path / 'f' / 'mon.iaga'}: ")
 
 
+def test_pos_heights_above_the_geoid_need_the_separation_and_a_tall_mast_is_fine(tmp_path):
+    # rtkpost's out-height = geodetic read as ellipsoidal put every sensor 40 m deep, status ok
+    passes, _, _ = simulate(scenario(), "H-H(5)", seed=6)
+    write_pass(passes[0], tmp_path / "enu")
+    _field_pass(tmp_path / "enu", tmp_path / "f", (0.0, -2.0, -18.0))  # the antenna 18 m up
+    want = read_pass(tmp_path / "f").nav  # (the coil on the surface, its antenna not)
+    lines = (tmp_path / "f" / "rover.pos").read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("% GPST"))
+    lines.insert(k, "% (lat/lon/height=WGS84/geodetic,Q=1:fix,2:float,3:sbas,4:dgps,5:single)")
+    for i in range(k + 2, len(lines)):
+        f = lines[i].split()
+        lines[i] = " ".join(f[:4] + [f"{float(f[4]) - 40.1:.4f}"] + f[5:])
+    (tmp_path / "f" / "rover.pos").write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=f"rover.pos, line {k + 1}: heights are above the geoid"):
+        read_pass(tmp_path / "f")
+    toml = (tmp_path / "f" / "pass.toml").read_text()
+    (tmp_path / "f" / "pass.toml").write_text(
+        toml.replace("[nav]\n", "[nav]\ngeoid_separation_m = 40.1\n")
+    )
+    got = read_pass(tmp_path / "f").nav
+    np.testing.assert_allclose(got.pose[:, :3], want.pose[:, :3], atol=2e-4)
+
+
 def test_monitor_named_on_the_command_line(tmp_path):
     """`solve --monitor FILE`: one IAGA-2002 file for the passes, instead of pass.toml's."""
     import subprocess

@@ -184,3 +184,17 @@ def test_a_childs_warnings_reach_the_parents_record(deadline):
         assert forked_map(f, range(3), 2) == [0, 1, 2]
     assert sorted(str(w.message) for w in caught) == [f"item {x} is odd" for x in range(3)]
     assert {w.category for w in caught} == {UserWarning}
+
+
+def test_a_warning_of_a_category_that_does_not_pickle_still_arrives(deadline):
+    class Local(UserWarning):  # made inside a function: pickled by reference, it cannot be
+        pass
+
+    def f(x):
+        warnings.warn(f"item {x}", Local, stacklevel=1)
+        return x
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert forked_map(f, range(2), 2) == [0, 1]
+    assert sorted(str(w.message) for w in caught) == ["item 0", "item 1"]

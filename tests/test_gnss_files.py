@@ -168,6 +168,10 @@ def test_pos_files_of_two_runs_joined_are_read_whole(tmp_path):
     (tmp_path / "joined.pos").write_text(first + second)
     t, *_ = read_pos(tmp_path / "joined.pos", datetime(2023, 7, 11, 6))
     np.testing.assert_allclose(t, [272, 273, 274, 332, 333, 334])
+    geodetic = second.replace("WGS84/ellipsoidal", "WGS84/geodetic")  # the same columns
+    (tmp_path / "heights.pos").write_text(first + geodetic)
+    with pytest.raises(InputError, match="line 48: this header's heights are WGS84/geodetic"):
+        read_pos(tmp_path / "heights.pos", datetime(2023, 7, 11, 6))
     other = second.replace("  Q  ns", "  Q  ns  vn(m/s)")
     (tmp_path / "mixed.pos").write_text(first + other)
     with pytest.raises(InputError, match="line 49: this header names other columns than line 23"):
@@ -304,7 +308,8 @@ def test_a_gga_whose_time_cannot_be_read_is_counted(tmp_path):
     bad = _gga(when, 54.33, 10.17, 41.5).split(",")
     bad[1] = "235960.00"
     bad = _nmea(",".join(bad)[1:].split("*")[0])
-    (tmp_path / "g.nmea").write_text("\n".join([good[0], bad, good[1]]) + "\n")
+    adu = _nmea("PASHR,ATT,360000.0,90.0,-0.5,1.2,0.0,0.0,0")  # Ashtech ADU's: not ours, ignored
+    (tmp_path / "g.nmea").write_text("\n".join([good[0], bad, adu, good[1]]) + "\n")
     with pytest.warns(UserWarning, match="1 lines are not valid NMEA sentences .* on line 2"):
         log = read_nmea(tmp_path / "g.nmea", when)
     np.testing.assert_allclose(log.time_s, [0.0, 1.0])

@@ -76,9 +76,16 @@ def test_site_crs_in_pass_and_plan_tables():
         ("EPSG:99999999", "not a CRS"),
         (5, "CRS name"),
         ("EPSG:2229", "is in US survey foot: the files' easting_m and northing_m are metres"),
+        ("EPSG:2229+6360", "is in US survey foot"),
     ):
         with pytest.raises(InputError, match=why):
             Site.from_table({"crs": bad, "lat_deg": 54.0, "lon_deg": 10.0}, "pass.toml")
+
+
+def test_a_metric_crs_with_a_height_in_feet_or_as_wkt_is_taken():
+    # only the eastings and northings are read: a compound CRS's height is not
+    for crs in ("EPSG:32632+6360", pyproj.CRS(UTM32).to_wkt(version="WKT1_GDAL")):
+        assert Site.from_table({"crs": crs, "lat_deg": 54.0, "lon_deg": 10.0}).crs == crs
 
 
 def _utm_layout(layout, path):

@@ -130,7 +130,8 @@ def _record(msg, geoid_separation_m, path, k):
     """(kind, time of day or None, date or None, values, line) of one sentence, or None."""
     kind = type(msg).__name__
     tod = getattr(msg, "timestamp", None) if kind != "HDT" else None
-    if isinstance(tod, str) and tod.strip():  # (pynmea2 hands back a time it cannot read)
+    timed = kind in ("GGA", "RMC", "ZDA") or (kind == "ASHRATT" and msg.data[1] != "ATT")
+    if timed and isinstance(tod, str) and tod.strip():  # (a time pynmea2 could not read)
         raise ValueError(f"not a time of day: {tod}")
     if isinstance(tod, time):
         tod = tod.hour * 3600 + tod.minute * 60 + tod.second + tod.microsecond / 1e6

@@ -131,13 +131,16 @@ def read_plan_config(path=None, grade=None, **overrides):
     area_t = data.get("area", {})
     boundary = _polygon(area_t["boundary"], "area.boundary", path) if "boundary" in area_t else None
     keep = area_t.get("keep_out", [])
-    polys = [
-        _polygon(k.get("polygon"), f"area.keep_out #{i + 1}", path) for i, k in enumerate(keep)
-    ]
+    keep = keep if isinstance(keep, list) else [keep]  # ([area.keep_out]: one, as a table)
     for i, k in enumerate(keep):
+        if not isinstance(k, dict):
+            raise InputError(f"[[area.keep_out]] #{i + 1} must be a table (name, polygon)", path)
         wrong = unknown_keys(k, ("name", "polygon"), f"area.keep_out #{i + 1}")
         if wrong:
             raise InputError(wrong, path)
+    polys = [
+        _polygon(k.get("polygon"), f"area.keep_out #{i + 1}", path) for i, k in enumerate(keep)
+    ]
     names = [str(k.get("name", f"keep-out {i + 1}")) for i, k in enumerate(keep)]
     try:
         area = SurveyArea(boundary, polys, names)

@@ -77,10 +77,15 @@ def read_pos(path, origin, *, to_utc=False, info=None):
             other + 1,
         )
     heights = [i for i in header if "height=" in lines[i]]
-    if heights and "geodetic" in lines[heights[-1]].split("height=")[1].split(",")[0]:
-        geoid = heights[-1] + 1  # out-height = geodetic: heights above the geoid
-    else:
-        geoid = None
+    kinds = [lines[i].split("height=")[1].split(",")[0].strip() for i in heights]
+    if len(set(kinds)) > 1:
+        raise InputError(
+            f"this header's heights are {kinds[-1]}, line {heights[0] + 1}'s {kinds[0]}: join "
+            "only .pos files written with the same settings",
+            path,
+            heights[-1] + 1,
+        )
+    geoid = heights[-1] + 1 if kinds and "geodetic" in kinds[-1] else None  # above the geoid
     system = names[0]
     if "latitude(deg)" in names:
         pos_cols, ecef = ("latitude(deg)", "longitude(deg)", "height(m)"), False

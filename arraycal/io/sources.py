@@ -118,7 +118,26 @@ def navigation(d, meta):
         )
     else:
         raise InputError(f"[nav] format = {fmt!r}: arraycal reads 'csv', 'rtklib' or 'nmea'", toml)
-    return _mounted(nav, meta.get("coil", {}), toml)
+    nav = _mounted(nav, meta.get("coil", {}), toml)
+    if fmt != "csv":
+        _on_the_surface(nav, _file(d, table, "nav.pos" if fmt == "rtklib" else "nav.nmea"))
+    return nav
+
+
+def _on_the_surface(nav, path):
+    """InputError unless the coil rides within SURFACE_M of the site's height (the sea
+    surface's, [site] height_m) in the median, the earth's curvature taken off (the plane ENU
+    falls below the surface by d^2 / 2R at d from the origin)."""
+    e, n, u = nav.pose[:, :3].T
+    rise = float(np.median(u + (e * e + n * n) / (2 * EARTH_RADIUS_M)))
+    if abs(rise) > SURFACE_M:
+        raise InputError(
+            f"the coil is {abs(rise):.1f} m {'below' if rise < 0 else 'above'} the site's "
+            "[site] height_m (the sea surface's ellipsoidal height) in the median: heights "
+            "above the geoid read as ellipsoidal (give [nav] geoid_separation_m), a lever arm "
+            "left out, or a height_m of another datum?",
+            path,
+        )
 
 
 def _rtklib(d, table, meta, *, site, offsets):
@@ -259,6 +278,7 @@ def _quality(table, toml, path, names, *, t, lat, lon, h):
 
 
 SURFACE_M = 15.0  # how far (m) the coil may ride from the site's height: tide, a datum's error
+EARTH_RADIUS_M = 6.371e6
 
 
 def _separation(table, toml):
@@ -285,16 +305,13 @@ def _track(site, fixes, fix_path, attitude, *, current, log_path):
         )
     inside = (t >= ta[0]) & (t <= ta[-1])
     t, lat, lon, h = t[inside], lat[inside], lon[inside], h[inside]
-    e, n, u = geodetic2enu(site, lat, lon, h)
-    rise = float(np.median(u)) if u.size else 0.0
-    if abs(rise) > SURFACE_M:  # the coil rides on the sea surface, which [site] height_m is
+    if not t.size:
         raise InputError(
-            f"the coil is {abs(rise):.1f} m {'below' if rise < 0 else 'above'} the site's "
-            "[site] height_m (the sea surface's ellipsoidal height) in the median: heights "
-            "above the geoid read as ellipsoidal (give [nav] geoid_separation_m), or a "
-            "height_m of another datum?",
-            fix_path,
+            f"no position of {fix_path.name} lies within the attitude's span "
+            f"{ta[0]:.3f}-{ta[-1]:.3f} s (after their declared offsets)",
+            log_path,
         )
+    e, n, u = geodetic2enu(site, lat, lon, h)
     unwrapped = np.unwrap(att, axis=0)
     pose = np.column_stack([e, n, u] + [np.interp(t, ta, unwrapped[:, i]) for i in range(3)])
     # the current is a switched level: hold the last logged value
