@@ -265,6 +265,7 @@ def _copies(a, b):
     return all(file_digest(x) == file_digest(y) for x, y in files)
 
 
+@removed_on_failure()
 def plan_to_dir(
     layout_path,
     out,

@@ -10,6 +10,7 @@ from shapely import LineString, Point, Polygon, unary_union
 from .errors import InputError
 
 CLEARANCE_M = 2.0  # transits keep this far from a keep-out zone
+EDGE_M = 1e-3  # lines cut at a keep-out zone end this far outside it
 
 
 class SurveyArea:
@@ -43,8 +44,9 @@ class SurveyArea:
         (x0, y0), (x1, y1) = line
         seg = LineString([(x0, y0), (x1, y1)])
         free = seg if self.boundary is None else seg.intersection(self.boundary)
-        if not self.blocked.is_empty:
-            free = free.difference(self.blocked)
+        if not self.blocked.is_empty:  # ends just clear of a zone: on its edge, a slanted
+            # edge's intersection fell inside by the last digits, and no transit left it
+            free = free.difference(self.blocked.buffer(EDGE_M))
         d = np.array([x1 - x0, y1 - y0])
         pieces = []
         for g in getattr(free, "geoms", [free]):

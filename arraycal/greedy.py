@@ -137,7 +137,7 @@ def top_up(
 
     update([(i, np.ones(k.size, bool)) for i, k in enumerate(keys)])
     chosen, spent = [], 0.0
-    while deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
+    while cands and deficit.sum() > 0 and len(chosen) < settings.max_followup_lines:
         rate = np.where((settings.budget_s or np.inf) >= spent + cost, gain, -np.inf)
         rate[chosen] = -np.inf
         best = _first_best(rate)

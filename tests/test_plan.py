@@ -198,6 +198,37 @@ def test_sensor_under_a_keep_out_is_reported(layout, config):
     assert "A016" in fu.missing and "keep-out" in fu.notes["A016"]
 
 
+def test_a_sensor_outside_the_area_is_reported_not_a_crash(layout, config):
+    # the top-up met a short sensor that no candidate line reaches: max() of no rates
+    import dataclasses
+
+    from arraycal.data import Layout
+
+    _, _, east, north = config.area.boundary.bounds
+    pose = np.vstack([layout.pose, [east + 30, north + 30, -25, np.nan, np.nan, np.nan]])
+    out = Layout(layout.ids + ["X01"], pose, np.vstack([layout.sigma_hz_m, [[2.0, 3.0]]]))
+    for budget in (None, config.settings.budget_s):
+        loose = dataclasses.replace(config.settings, budget_s=budget)
+        plan = initial_plan(out, config.survey, config.area, settings=loose)
+        assert "X01" in plan.missing and "no line inside the area reaches it" in plan.notes["X01"]
+
+
+@pytest.mark.parametrize("corners", [4, 12])
+def test_a_line_cut_at_a_slanted_keep_out_is_sailed_on_from(layout, config, corners):
+    # a line cut at a diamond's (or a 12-gon buoy's) edge ended inside it by the last digits,
+    # and no transit could leave it: no plan at all ("no way from ...", exit 3)
+    x, y = layout.pose[0, :2] + (9.0, 7.0)
+    ang = np.linspace(0, 2 * np.pi, corners, endpoint=False) + 0.3
+    buoy = Polygon(np.column_stack([x + 6 * np.cos(ang), y + 6 * np.sin(ang)]))
+    zones = [*config.area.keep_outs, buoy]
+    area = SurveyArea(
+        config.area.boundary.exterior.coords[:-1], [z.exterior.coords[:-1] for z in zones]
+    )
+    plan = initial_plan(layout, config.survey, area, settings=config.settings)
+    legs = [(ln.start, ln.end) for ln in plan.lines] + [tuple(map(tuple, w)) for w in plan.transits]
+    assert all(LineString(leg).intersection(buoy).length == 0 for leg in legs)
+
+
 def test_geojson_is_rfc7946_and_round_trips(first):
     site = Site(54.33, 10.17)
     doc = json.loads(json.dumps(geojson(first, site)))
@@ -256,6 +287,25 @@ def test_plan_command_writes_its_files_and_refuses_bad_input(tmp_path, layout):
     (tmp_path / "sol.json").write_text('{"sensors": [{"sensor_id": "A001"}]}')
     r = run("plan", "--array", lay, "--solution", tmp_path / "sol.json", "--out", tmp_path / "p4")
     assert r.returncode == 3 and "sol.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_refused_plan_leaves_no_out_and_a_mistyped_setting_is_an_error(
+    tmp_path, layout, monkeypatch
+):
+    import arraycal.api as api
+    from arraycal.io.passdir import write_layout
+
+    write_layout(layout, tmp_path / "layout.csv")
+
+    def refuse(*_, **__):
+        raise InputError("no way from (0, 0) to (1, 1) m inside the survey area")
+
+    monkeypatch.setattr(api, "initial_plan", refuse)
+    with pytest.raises(InputError, match="no way from"):
+        api.plan_to_dir(tmp_path / "layout.csv", tmp_path / "p")
+    assert not (tmp_path / "p").exists()  # (an empty one was left)
+    with pytest.raises(TypeError, match="bugdet_s"):  # (ignored: the default budget planned)
+        api.plan_to_dir(tmp_path / "layout.csv", tmp_path / "p", bugdet_s=10.0)
 
 
 _KEYS = {

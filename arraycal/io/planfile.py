@@ -124,6 +124,9 @@ def read_plan_config(path=None, grade=None, **overrides):
         budget_s=num(survey_t, "budget_s", p.budget_s, "survey"),
         max_followup_lines=int(num(fu, "max_lines", p.max_followup_lines, "followup")),
     )
+    unknown = [k for k in overrides if not hasattr(survey, k) and not hasattr(settings, k)]
+    if unknown:  # a caller's typo (bugdet_s) would leave the default in place
+        raise TypeError(f"read_plan_config() got unknown setting(s) {unknown}")
     survey_over = {k: v for k, v in overrides.items() if v is not None and hasattr(survey, k)}
     plan_over = {k: v for k, v in overrides.items() if v is not None and hasattr(settings, k)}
     survey = dataclasses.replace(survey, **survey_over)
