@@ -25,6 +25,7 @@ class SurveyArea:
             if poly is not None and (not poly.is_valid or poly.area <= 0):
                 raise InputError(f"{name}: the polygon is not valid (self-crossing or empty)")
         self.blocked = unary_union(self.keep_outs) if self.keep_outs else Polygon()
+        self._cut = self.blocked.buffer(EDGE_M, join_style="mitre")  # where ``clip`` cuts a line
         self._nodes = None
 
     def contains(self, xy):
@@ -46,7 +47,7 @@ class SurveyArea:
         free = seg if self.boundary is None else seg.intersection(self.boundary)
         if not self.blocked.is_empty:  # ends just clear of a zone: on its edge, a slanted
             # edge's intersection fell inside by the last digits, and no transit left it
-            free = free.difference(self.blocked.buffer(EDGE_M))
+            free = free.difference(self._cut)
         d = np.array([x1 - x0, y1 - y0])
         pieces = []
         for g in getattr(free, "geoms", [free]):
