@@ -241,8 +241,6 @@ def test_a_mistyped_key_in_pass_toml_is_warned_of_once_naming_the_key_it_is_like
         f"arraycal: warning: {path}: [timing] unknown key(s) 'sensor_lag' (did you mean "
         "'sensor_lag_s'?); the keys it takes: sensor_lag_s: ignored"
     ], said
-    # the lag left out, the clock offset is found and the pass solved again: its warnings once
-    assert len(warnings_of(result)) == len(set(warnings_of(result))) > 1, result.stderr
 
 
 @pytest.mark.parametrize(

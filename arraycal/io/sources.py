@@ -96,6 +96,9 @@ def _file(d, table, default):
     return d / name
 
 
+NAV_FILES = {"rtklib": "nav.pos", "nmea": "nav.nmea"}  # [nav] file where it names none
+
+
 def navigation(d, meta):
     """Coil navigation of pass directory ``d`` (a ``Nav``) from whatever ``[nav]`` names, on the
     survey clock, in site ENU, at the coil centre in the coil's axes."""
@@ -120,7 +123,7 @@ def navigation(d, meta):
         raise InputError(f"[nav] format = {fmt!r}: arraycal reads 'csv', 'rtklib' or 'nmea'", toml)
     nav = _mounted(nav, meta.get("coil", {}), toml)
     if fmt != "csv":
-        _on_the_surface(nav, _file(d, table, "nav.pos" if fmt == "rtklib" else "nav.nmea"))
+        _on_the_surface(nav, _file(d, table, NAV_FILES[fmt]))
     return nav
 
 
@@ -144,7 +147,7 @@ def _rtklib(d, table, meta, *, site, offsets):
     toml = d / "pass.toml"
     if "attitude" not in table:
         raise InputError("[nav] format = 'rtklib' needs attitude = '<attitude log>.csv'", toml)
-    pos_path = _file(d, table, "nav.pos")
+    pos_path = _file(d, table, NAV_FILES["rtklib"])
     to_utc = meta.get("time", {}).get("gpst_to_utc", True)
     if not isinstance(to_utc, bool):
         raise InputError(f"[time] gpst_to_utc must be true or false, got {to_utc!r}", toml)
@@ -190,7 +193,7 @@ def _rtklib(d, table, meta, *, site, offsets):
 
 def _nmea(d, table, meta, *, site, offsets):
     toml = d / "pass.toml"
-    path = _file(d, table, "nav.nmea")
+    path = _file(d, table, NAV_FILES["nmea"])
     sep = _separation(table, toml)
     log = read_nmea(path, _origin(meta, toml, path.name), geoid_separation_m=sep)
     t = log.time_s + offsets["nav"]
